@@ -1,0 +1,33 @@
+"""contourdtm: contour lines to a medial-axis TIN and a gridded DTM.
+
+The method of A. H. J. Christensen, *Fitting a Triangulation to Contour
+Lines*: between two adjacent contours the terrain is a ruled surface; the
+Medial Axis of each region between contours carries pointers to its nearest
+contour points, gets elevations (main lines: the mean of their two contours;
+branches: varying along the branch), and contour points are triangulated
+against axis points, so that no triangle crosses a contour and none has its
+three vertices on one contour. The grid is computed from the triangles.
+
+Pipeline (one module per stage): :mod:`~contourdtm.contours` ->
+:mod:`~contourdtm.faces` -> :mod:`~contourdtm.axis` ->
+:mod:`~contourdtm.heights` -> :mod:`~contourdtm.tin` -> :mod:`~contourdtm.grid`;
+I/O in :mod:`~contourdtm.io`.
+"""
+from .contours import ContourSet, detect_interval, from_lines
+from .errors import ContourDTMError, InputError
+from .grid import Grid, GridSpec, grid_tin, rasterize, spec_from_bounds
+from .pipeline import build_tin
+from .tin import TIN
+
+__version__ = "0.1.0"
+
+__all__ = ["ContourSet", "from_lines", "detect_interval", "build_tin", "TIN", "Grid", "GridSpec", "grid_tin",
+           "rasterize", "spec_from_bounds", "read_contours", "read_grid_spec", "write_geotiff", "write_tin",
+           "write_axis", "InputError", "ContourDTMError", "__version__"]
+
+
+def __getattr__(name):  # I/O needs GDAL; import it on first use
+    if name in ("read_contours", "read_grid_spec", "write_geotiff", "write_tin", "write_axis"):
+        from . import io
+        return getattr(io, name)
+    raise AttributeError(name)

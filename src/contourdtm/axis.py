@@ -1,0 +1,234 @@
+"""The Medial Axis of each face, as a graph with its pointers.
+
+Section "The Medial Axis Transformation": the Medial Axis of a region is "a
+network of lines whose elements are equidistant from the closest pairs of
+elements in the shape", and the Parallel Pairs procedure loads it "with
+pointers ... linking its elements to the equidistant edges of the input
+polygon". Here each Delaunay triangle of a face (see :mod:`contourdtm.faces`)
+gives one axis vertex, its circumcentre: a Voronoi vertex of the dense contour
+sample, which lies on the (approximate) Medial Axis. Its three vertices are its
+pointers (its nearest contour points) and the circumradius its distance to
+them. Two axis vertices are joined when their triangles share an edge that is
+not a contour: that is the Voronoi edge between them.
+
+Classification (section "Assigning elevations to the Medial Axis"):
+
+* **main** — the pointers reach contours of two different levels: the axis
+  between two successive contours;
+* **branch** — the pointers reach one level only: the axis reaching into a lobe
+  of one contour, ending in a dangling node;
+* **hair** — a branch piece pruned as digitising noise (see
+  :func:`medial_axis`); it is still a triangle vertex, but not drawn;
+* **top**, **depression**, **level** — the axis of a face bounded by one level
+  only (a closed contour with no other contour inside, and its like), set by
+  :mod:`contourdtm.heights`;
+* **frame** — pointers on the map frame only.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .faces import Faces
+
+__all__ = ["MedialAxis", "medial_axis", "KINDS", "PRUNE_RATIO"]
+
+log = logging.getLogger(__name__)
+
+#: Kind codes of axis vertices, and their names.
+KINDS = ("main", "branch", "hair", "top", "depression", "level", "frame")
+MAIN, BRANCH, HAIR, TOP, DEPRESSION, LEVEL, FRAMEK = range(7)
+
+#: An axis point is part of a significant branch when the axis beyond it reaches
+#: a contour at least this many times farther than the point's own distance to
+#: the contour. A piece of branch that stays inside the maximal disc of the
+#: point it grows from describes nothing that the disc does not: it is a hair
+#: made by digitising noise. The criterion is relative to the local width of the
+#: face, so it is scale free.
+PRUNE_RATIO = 1.5
+
+
+@dataclass(frozen=True)
+class MedialAxis:
+    """The Medial Axis of all faces.
+
+    Attributes
+    ----------
+    tri : ndarray (V,)
+        The Delaunay triangle (index into ``Faces.simplices``) of each vertex.
+    xy : ndarray (V, 2)
+        Axis vertex coordinates (local).
+    radius : ndarray (V,)
+        Distance to the pointers.
+    pointers : ndarray (V, 3)
+        Indices (into ``Faces.points``) of the nearest contour or frame points.
+    face : ndarray (V,)
+    kind : ndarray (V,) of int8
+        Index into :data:`KINDS` (tops and the like are set by the heights stage).
+    lo, hi : ndarray (V,)
+        Lowest / highest contour level among the pointers (NaN: frame only).
+    edges : ndarray (E, 2)
+        Axis graph edges (vertex pairs, i < j).
+    root : ndarray (V,)
+        The vertex each branch hangs from: the nearest main vertex along the
+        axis, or, in a face without main line, the face's centre (the vertex
+        with the largest radius).
+    t : ndarray (V,)
+        Distance along the axis from ``root``.
+    parent : ndarray (V,)
+        Next vertex towards ``root`` (-1 at a root).
+    reach : ndarray (V,)
+        Distance from the vertex along its branch, away from ``root``, to the
+        contour: the paper's "length of the Branch plus the length of the
+        shortest edge that connect the dangling end of the Branch with the
+        contour", measured from this vertex (the longest such way when the
+        branch forks).
+    n_clamped : int
+        Triangles whose circumcentre fell across a contour or the frame and was
+        replaced by the triangle's centroid.
+    """
+
+    tri: np.ndarray
+    xy: np.ndarray
+    radius: np.ndarray
+    pointers: np.ndarray
+    face: np.ndarray
+    kind: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    edges: np.ndarray
+    root: np.ndarray
+    t: np.ndarray
+    parent: np.ndarray
+    reach: np.ndarray
+    n_clamped: int
+
+    @property
+    def n(self) -> int:
+        return len(self.xy)
+
+
+def circumcentres(p: np.ndarray):
+    """Circumcentres and circumradii of triangles ``p`` (T, 3, 2)."""
+    a = p[:, 0]
+    b = p[:, 1] - a
+    c = p[:, 2] - a
+    d = 2.0 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
+    b2 = (b ** 2).sum(axis=1)
+    c2 = (c ** 2).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (c[:, 1] * b2 - b[:, 1] * c2) / d
+        uy = (b[:, 0] * c2 - c[:, 0] * b2) / d
+    return a + np.column_stack([ux, uy]), np.hypot(ux, uy)
+
+
+def _cross(o, a, b):
+    return (a[:, 0] - o[:, 0]) * (b[:, 1] - o[:, 1]) - (a[:, 1] - o[:, 1]) * (b[:, 0] - o[:, 0])
+
+
+@numba.njit(cache=True)
+def _reach_and_keep(order, parent, wpar, radius, seed):
+    """Process vertices leaves first: reach[p] = max(reach[p], reach[v] + w), and
+    propagate `keep` to the root so that pruning never disconnects the axis."""
+    reach = radius.copy()
+    keep = seed.copy()
+    for i in range(len(order)):
+        v = order[i]
+        p = parent[v]
+        if p >= 0:
+            r = reach[v] + wpar[v]
+            if r > reach[p]:
+                reach[p] = r
+    for i in range(len(order)):
+        v = order[i]
+        keep[v] = keep[v] or reach[v] > PRUNE_RATIO * radius[v]
+        p = parent[v]
+        if p >= 0 and keep[v]:
+            keep[p] = True
+    return reach, keep
+
+
+def medial_axis(faces: Faces) -> MedialAxis:
+    """Compute the Medial Axis graph of every face, with pointers and classes.
+
+    Implements section "The Medial Axis Transformation" (axis and pointers) and
+    the classification of "Assigning elevations to the Medial Axis" (main
+    lines, branches, dangling nodes). Hairs made by digitising noise are
+    pruned by :data:`PRUNE_RATIO`; a vertex is kept whenever any vertex beyond
+    it is kept, so pruning only ever removes the ends of branches and never
+    disconnects the axis.
+    """
+    inside = np.flatnonzero(faces.face >= 0)
+    simp = faces.simplices[inside]
+    p = faces.points[simp]
+    xy, r = circumcentres(p)
+    # a circumcentre across one of its own contour/frame edges (possible only
+    # where splitting could not make a segment Gabriel) is replaced by the
+    # centroid, which is inside the triangle
+    bad = ~np.isfinite(xy).all(axis=1)
+    con = faces.constrained[inside]
+    for k in range(3):
+        o, a, b = p[:, k], p[:, (k + 1) % 3], p[:, (k + 2) % 3]
+        s_o = _cross(a, b, o)
+        s_c = _cross(a, b, xy)
+        bad |= con[:, k] & (s_o * s_c <= 0)
+    n_clamped = int(bad.sum())
+    if n_clamped:
+        cen = p[bad].mean(axis=1)
+        xy[bad] = cen
+        r[bad] = np.min(np.hypot(*(p[bad] - cen[:, None, :]).transpose(2, 0, 1)), axis=1)
+        log.info("axis: %d circumcentres across a contour replaced by centroids", n_clamped)
+    lv = faces.level[simp]
+    with np.errstate(all="ignore"):
+        lo = np.where(np.isnan(lv).all(axis=1), np.nan, np.nanmin(np.where(np.isnan(lv), np.inf, lv), axis=1))
+        hi = np.where(np.isnan(lv).all(axis=1), np.nan, np.nanmax(np.where(np.isnan(lv), -np.inf, lv), axis=1))
+    face = faces.face[inside]
+    main = hi > lo
+    n = len(inside)
+    # axis graph: triangles adjacent across an unconstrained edge
+    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
+    vid[inside] = np.arange(n)
+    nb = faces.neighbors[inside]
+    tt, kk = np.nonzero(~con & (nb >= 0))
+    j = vid[nb[tt, kk]]
+    ok = (j > tt)
+    e = np.column_stack([tt[ok], j[ok]])
+    scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
+    w = np.maximum(np.hypot(*(xy[e[:, 0]] - xy[e[:, 1]]).T), 1e-12 * scale)
+    g = coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
+    # roots: main vertices; in faces without a main vertex, the vertex of largest radius
+    has_main = np.zeros(faces.n_faces, bool)
+    has_main[face[main]] = True
+    rr = np.where(has_main[face], -np.inf, r)
+    order_f = np.lexsort((-rr, face))
+    firsts = order_f[np.r_[True, face[order_f][1:] != face[order_f][:-1]]]
+    centre = firsts[~has_main[face[firsts]]]
+    roots = np.r_[np.flatnonzero(main), centre]
+    if n == 0:
+        empty = np.zeros(0, np.int64)
+        return MedialAxis(inside, xy, r, simp, face, np.zeros(0, np.int8), lo, hi, np.zeros((0, 2), np.int64),
+                          empty, np.zeros(0), empty, np.zeros(0), 0)
+    t, pred, src = dijkstra(g, directed=False, indices=roots, min_only=True, return_predecessors=True)
+    pred = pred.astype(np.int64)
+    pred[pred < 0] = -1
+    src = src.astype(np.int64)
+    unreached = ~np.isfinite(t)
+    if unreached.any():  # cannot happen for a connected face; keep them as their own roots
+        t[unreached] = 0.0
+        src[unreached] = np.flatnonzero(unreached)
+    wpar = np.where(pred >= 0, np.hypot(*(xy - xy[np.maximum(pred, 0)]).T), 0.0)
+    order = np.argsort(-t, kind="stable")
+    seed = main.copy()
+    seed[roots] = True
+    reach, keep = _reach_and_keep(order, pred, wpar, r, seed)
+    kind = np.full(n, BRANCH, dtype=np.int8)
+    kind[main] = MAIN
+    kind[~keep] = HAIR
+    kind[np.isnan(lo)] = FRAMEK
+    return MedialAxis(tri=inside, xy=xy, radius=r, pointers=simp, face=face, kind=kind, lo=lo, hi=hi, edges=e,
+                      root=src, t=t, parent=pred, reach=reach, n_clamped=n_clamped)

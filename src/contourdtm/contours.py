@@ -1,0 +1,336 @@
+"""Contours: the input lines with their levels, cleaned and sampled.
+
+The paper's preprocessing (section "The Contour-to-Grid Proposed Solution",
+*Preprocessing of contours*): "all the contours are assumed distinct and without
+gaps". This module turns shapely lines and their levels into a compact
+:class:`ContourSet` of numpy arrays, repairs what can be repaired without
+changing the map (consecutive duplicate vertices, the repeated closing vertex of
+a ring), reports it, and refuses what cannot (missing or non-finite levels).
+
+All coordinates are stored relative to a local origin (``origin``), so that
+large map coordinates (UTM northings of 5e6, the British grid) cost no
+precision in the geometric predicates downstream.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+
+from .errors import InputError
+
+__all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "clip_contours"]
+
+log = logging.getLogger(__name__)
+
+#: Consecutive vertices of a line closer than this fraction of the map's
+#: diagonal are merged (and the merge is reported).
+MERGE_TOL = 1e-7
+
+
+@dataclass(frozen=True)
+class ContourSet:
+    """Contour lines as flat arrays.
+
+    Attributes
+    ----------
+    coords : ndarray (N, 2)
+        Vertex coordinates relative to ``origin``. A closed ring does not repeat
+        its first vertex at the end; ``closed`` says it wraps.
+    offsets : ndarray (M + 1,)
+        Line ``i`` is ``coords[offsets[i]:offsets[i + 1]]``.
+    levels : ndarray (M,)
+        Elevation of each line.
+    fids : ndarray (M,)
+        Source feature id of each line (parts of a MultiLineString share it).
+    closed : ndarray (M,) of bool
+        Whether the line is a closed ring.
+    origin : ndarray (2,)
+        Add it to ``coords`` to get map coordinates.
+    crs : object
+        Whatever the reader found (a pyproj CRS or None).
+    repairs : dict
+        What was repaired or skipped while building the set, by kind.
+    """
+
+    coords: np.ndarray
+    offsets: np.ndarray
+    levels: np.ndarray
+    fids: np.ndarray
+    closed: np.ndarray
+    origin: np.ndarray
+    crs: object = None
+    repairs: dict = field(default_factory=dict)
+
+    @property
+    def n_lines(self) -> int:
+        return len(self.levels)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.coords)
+
+    def line_of_vertex(self) -> np.ndarray:
+        """Line index of every vertex."""
+        return np.repeat(np.arange(self.n_lines), np.diff(self.offsets))
+
+    def segments(self) -> np.ndarray:
+        """Vertex index pairs (K, 2) of all segments, rings wrapped."""
+        n = np.diff(self.offsets)
+        start = self.offsets[:-1]
+        nseg = np.where(self.closed, n, n - 1)
+        line = np.repeat(np.arange(self.n_lines), nseg)
+        k = np.arange(nseg.sum()) - np.repeat(np.cumsum(nseg) - nseg, nseg)
+        a = start[line] + k
+        b = np.where(self.closed[line] & (k == n[line] - 1), start[line], a + 1)
+        return np.column_stack([a, b])
+
+    def bounds(self):
+        """(xmin, ymin, xmax, ymax) in map coordinates."""
+        lo = self.coords.min(axis=0) + self.origin
+        hi = self.coords.max(axis=0) + self.origin
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    def geometries(self):
+        """The lines as shapely LineStrings in map coordinates (rings closed)."""
+        out = []
+        for i in range(self.n_lines):
+            c = self.coords[self.offsets[i]:self.offsets[i + 1]] + self.origin
+            if self.closed[i]:
+                c = np.vstack([c, c[:1]])
+            out.append(shapely.linestrings(c))
+        return np.array(out, dtype=object)
+
+
+def _count(repairs, key, n):
+    if n:
+        repairs[key] = repairs.get(key, 0) + int(n)
+
+
+def from_lines(geoms, levels=None, fids=None, crs=None, origin=None) -> ContourSet:
+    """Build a :class:`ContourSet` from shapely lines and their levels.
+
+    Parameters
+    ----------
+    geoms : sequence of shapely LineString / MultiLineString / LinearRing
+        The contour lines, in map coordinates.
+    levels : array_like, optional
+        One elevation per geometry. When omitted, the Z of the (3D) lines is
+        used; a line whose vertices do not share one Z is refused.
+    fids : array_like of int, optional
+        Source feature ids, used in messages (default: 0..n-1).
+    crs : optional
+        Carried along unchanged.
+    origin : (float, float), optional
+        Local origin; default: the lower left corner of the lines' bounds,
+        rounded down to a whole number.
+
+    Returns
+    -------
+    ContourSet
+
+    Raises
+    ------
+    InputError
+        No usable line, a missing or non-finite level, a 2D line without a
+        level.
+    """
+    geoms = np.asarray(geoms, dtype=object)
+    n = len(geoms)
+    fids = np.arange(n) if fids is None else np.asarray(fids)
+    repairs: dict = {}
+    if n == 0:
+        raise InputError("no line features in the input")
+    missing = shapely.is_missing(geoms) | shapely.is_empty(geoms)
+    _count(repairs, "empty geometries skipped", missing.sum())
+    for i in np.flatnonzero(missing):
+        log.warning("skipped feature %s: empty geometry", fids[i])
+    types = shapely.get_type_id(geoms)
+    ok = ~missing
+    bad = ok & ~np.isin(types, [1, 2, 5])  # LineString, LinearRing, MultiLineString
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"not a line geometry ({shapely.get_type_id(geoms[i])} is "
+                         f"{geoms[i].geom_type})", fid=fids[i])
+    if levels is not None:
+        levels = np.asarray(levels, dtype=np.float64)
+        if levels.shape != (n,):
+            raise InputError(f"{len(levels)} levels for {n} lines")
+        nonfinite = ok & ~np.isfinite(levels)
+        if nonfinite.any():
+            i = int(np.flatnonzero(nonfinite)[0])
+            xy = shapely.get_coordinates(geoms[i])[0]
+            raise InputError("contour level is missing or not a finite number", fid=fids[i], xy=xy)
+    # explode multi-lines into parts
+    parts, pidx = shapely.get_parts(geoms[ok], return_index=True)
+    src = np.flatnonzero(ok)[pidx]
+    has_z = shapely.has_z(parts)
+    coords, cidx = shapely.get_coordinates(parts, include_z=levels is None, return_index=True)
+    if levels is None:
+        if not has_z.all():
+            i = src[np.flatnonzero(~has_z)[0]]
+            raise InputError("no elevation: the line is 2D and no elevation field was given",
+                             fid=fids[i], xy=shapely.get_coordinates(geoms[i])[0])
+        z = coords[:, 2]
+        coords = coords[:, :2]
+        zmin = np.full(len(parts), np.inf)
+        zmax = np.full(len(parts), -np.inf)
+        np.minimum.at(zmin, cidx, z)
+        np.maximum.at(zmax, cidx, z)
+        bad = ~np.isfinite(zmin) | ~np.isfinite(zmax) | (zmax - zmin > 1e-9 * np.maximum(1, np.abs(zmax)))
+        if bad.any():
+            p = int(np.flatnonzero(bad)[0])
+            raise InputError("the Z of a contour line is not one finite level",
+                             fid=fids[src[p]], xy=coords[cidx == p][0])
+        part_level = zmin
+    else:
+        part_level = levels[src]
+    if not np.isfinite(coords).all():
+        p = int(cidx[np.flatnonzero(~np.isfinite(coords).all(axis=1))[0]])
+        raise InputError("non-finite coordinate in a contour line", fid=fids[src[p]])
+    if origin is None:
+        origin = np.floor(coords.min(axis=0)) if len(coords) else np.zeros(2)
+    origin = np.asarray(origin, dtype=np.float64)
+    local = coords - origin
+
+    # drop consecutive duplicates within each part
+    same_part = np.r_[False, cidx[1:] == cidx[:-1]]
+    # vertices closer than this to their predecessor are merged: below it the
+    # geometric predicates of the triangulation cannot tell them apart
+    tol = MERGE_TOL * max(1.0, float(np.hypot(*np.ptp(local, axis=0)))) if len(local) else 0.0
+    step = np.r_[np.inf, np.hypot(*(local[1:] - local[:-1]).T)]
+    dup = same_part & (step <= tol)
+    npart = len(parts)
+    first = np.r_[0, np.flatnonzero(cidx[1:] != cidx[:-1]) + 1] if len(cidx) else np.zeros(0, int)
+    last = np.r_[first[1:] - 1, len(cidx) - 1] if len(cidx) else np.zeros(0, int)
+    closed = (np.hypot(*(local[first] - local[last]).T) <= tol) & (last > first)
+    # the closing vertex of a ring is implied by `closed`
+    drop = dup.copy()
+    drop[last[closed]] = True
+    _count(repairs, "duplicate or near-duplicate consecutive vertices merged", dup.sum() - (dup[last[closed]]).sum())
+    keep = ~drop
+    local, cidx = local[keep], cidx[keep]
+    nv = np.bincount(cidx, minlength=npart)
+    short = nv < np.where(closed, 3, 2)
+    if short.any():
+        for p in np.flatnonzero(short):
+            log.warning("skipped feature %s: fewer than two distinct vertices", fids[src[p]])
+        _count(repairs, "degenerate lines skipped", short.sum())
+        keepv = ~short[cidx]
+        local, cidx = local[keepv], cidx[keepv]
+        nv = nv[~short]
+        src, part_level, closed = src[~short], part_level[~short], closed[~short]
+    if len(nv) == 0:
+        raise InputError("no usable line features in the input")
+    offsets = np.r_[0, np.cumsum(nv)].astype(np.int64)
+    for k, v in repairs.items():
+        log.info("contours: %s: %d", k, v)
+    return ContourSet(coords=np.ascontiguousarray(local), offsets=offsets, levels=part_level.astype(np.float64),
+                      fids=np.asarray(fids)[src], closed=closed, origin=origin, crs=crs, repairs=repairs)
+
+
+def detect_interval(levels) -> float:
+    """The contour interval: the most common difference between adjacent levels.
+
+    Returns ``nan`` when there is only one level.
+    """
+    u = np.unique(np.asarray(levels, dtype=np.float64))
+    if len(u) < 2:
+        return float("nan")
+    d = np.round(np.diff(u), 9)
+    vals, counts = np.unique(d, return_counts=True)
+    return float(vals[np.argmax(counts)])
+
+
+@dataclass(frozen=True)
+class Samples:
+    """A dense sample of the contours (the paper's contour points).
+
+    Attributes
+    ----------
+    xy : ndarray (S, 2)
+        Sample coordinates (local). The first ``n_vertices`` rows are the input
+        vertices in their order; densification points follow.
+    line : ndarray (S,)
+        Contour line index of each sample.
+    seg : ndarray (K, 2)
+        Sample index pairs: the contour segments after densification.
+    n_vertices : int
+        Number of input vertices (they keep their index).
+    """
+
+    xy: np.ndarray
+    line: np.ndarray
+    seg: np.ndarray
+    n_vertices: int
+
+
+def sample_contours(contours: ContourSet, spacing: float) -> Samples:
+    """Densify the contours so that no segment is longer than ``spacing``.
+
+    Every input vertex is kept (with its index), and points are inserted evenly
+    on each longer segment. A dense sample is what lets the Voronoi vertices of
+    the contour points approximate the Medial Axis (section "The Medial Axis
+    Transformation").
+    """
+    seg = contours.segments()
+    p, q = contours.coords[seg[:, 0]], contours.coords[seg[:, 1]]
+    length = np.hypot(*(q - p).T)
+    npieces = np.maximum(1, np.ceil(length / spacing).astype(np.int64)) if spacing > 0 else np.ones(len(seg), np.int64)
+    nnew = npieces - 1
+    total_new = int(nnew.sum())
+    nv = contours.n_vertices
+    line_v = contours.line_of_vertex()
+    sid = np.repeat(np.arange(len(seg)), nnew)
+    k = np.arange(total_new) - np.repeat(np.cumsum(nnew) - nnew, nnew) + 1
+    t = k / npieces[sid]
+    new_xy = p[sid] + (q[sid] - p[sid]) * t[:, None]
+    xy = np.vstack([contours.coords, new_xy])
+    line = np.r_[line_v, line_v[seg[sid, 0]]]
+    # chain of each segment: a, new..., b
+    new_idx = nv + np.arange(total_new)
+    starts = np.cumsum(nnew) - nnew  # first new point of each segment in new_idx
+    chain_len = npieces + 1
+    cstart = np.r_[0, np.cumsum(chain_len)[:-1]]
+    chain = np.empty(int(chain_len.sum()), dtype=np.int64)
+    chain[cstart] = seg[:, 0]
+    chain[cstart + chain_len - 1] = seg[:, 1]
+    inner = np.ones(len(chain), bool)
+    inner[cstart] = False
+    inner[cstart + chain_len - 1] = False
+    chain[inner] = new_idx
+    pos = np.arange(len(chain))
+    is_last = np.zeros(len(chain), bool)
+    is_last[cstart + chain_len - 1] = True
+    a = pos[~is_last]
+    out_seg = np.column_stack([chain[a], chain[a + 1]])
+    del starts
+    return Samples(xy=xy, line=line.astype(np.int64), seg=out_seg, n_vertices=nv)
+
+
+def clip_contours(contours: ContourSet, bounds) -> ContourSet:
+    """Clip the contours to ``bounds`` (map coordinates), reporting what is cut.
+
+    Lines wholly inside are returned unchanged (same vertices, same order).
+    """
+    xmin, ymin, xmax, ymax = bounds
+    c = contours.coords + contours.origin
+    inside = (c[:, 0] >= xmin) & (c[:, 0] <= xmax) & (c[:, 1] >= ymin) & (c[:, 1] <= ymax)
+    if inside.all():
+        return contours
+    geoms = contours.geometries()
+    clipped = shapely.clip_by_rect(geoms, xmin, ymin, xmax, ymax)
+    n_out = int((~inside).sum())
+    log.warning("%d contour vertices lie outside the map frame and were clipped off", n_out)
+    keep = ~shapely.is_empty(clipped)
+    # merge the pieces of each clipped line, which clip_by_rect may return apart
+    clipped = np.array([shapely.line_merge(g) if g.geom_type == "MultiLineString" else g
+                        for g in clipped[keep]], dtype=object)
+    out = from_lines(clipped, contours.levels[keep], fids=contours.fids[keep], crs=contours.crs,
+                     origin=contours.origin)
+    rep = dict(contours.repairs)
+    rep["vertices outside the frame clipped"] = n_out
+    rep["lines wholly outside the frame dropped"] = int((~keep).sum())
+    return ContourSet(out.coords, out.offsets, out.levels, out.fids, out.closed, out.origin, out.crs, rep)

@@ -1,0 +1,533 @@
+"""Faces: the regions of the map bounded by contours and by the map frame.
+
+The paper triangulates "each of the areas enclosed by one or by two successive
+contours" separately (section "The Contour-to-Grid Proposed Solution"), and
+closes the contours that reach the map borders "beyond map borders" (its
+Fig. 8). Here the contour sample and the map frame are triangulated together
+by a *conforming* Delaunay triangulation: every contour segment and every
+frame segment is split until it is a Delaunay edge whose diametral circle holds
+no other sample (the Gabriel property). The faces are then the connected
+components of triangles that do not cross a contour or the frame. Along the
+frame the faces are closed by the frame itself, which is what closing the
+contours beyond the map border achieves.
+
+Two facts make this the right substrate for the medial axis:
+
+* the Delaunay triangles are exactly the paper's "Parallel Pairs" pointers: a
+  triangle's circumcentre is a Voronoi vertex, i.e. a point of the
+  (approximate) Medial Axis, and its three vertices are the nearest contour
+  points of that axis point;
+* with the Gabriel property, no circumcentre lies across a contour from its
+  triangle (Ruppert's lemma), so every axis point stays in its own face.
+
+Faces are independent: nothing computed for one face depends on another, and
+all later stages work face by face (vectorised over faces).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import Delaunay
+
+from .contours import ContourSet, Samples
+from .errors import InputError
+
+__all__ = ["Faces", "decompose", "close_beyond_frame", "frame_ring", "FRAME", "HELPER"]
+
+log = logging.getLogger(__name__)
+
+FRAME = -1  #: line label of frame samples
+HELPER = -2  #: line label of the helper points outside the frame
+
+
+@dataclass(frozen=True)
+class Faces:
+    """The conforming triangulation of contours and frame, split into faces.
+
+    Attributes
+    ----------
+    points : ndarray (P, 2)
+        All sample points (local coordinates): contour samples first (in the
+        order of :class:`~contourdtm.contours.Samples`, then any points added
+        by splitting), then frame points, then 4 helper points.
+    line : ndarray (P,)
+        Contour line of each point, or ``FRAME`` / ``HELPER``.
+    level : ndarray (P,)
+        Level of each contour point, NaN for frame and helper points.
+    simplices, neighbors : ndarray (T, 3)
+        Delaunay triangles and their neighbours (neighbour k is across the edge
+        opposite vertex k), as scipy gives them.
+    constrained : ndarray (T, 3) of bool
+        Whether edge k of a triangle is a contour or frame segment.
+    face : ndarray (T,)
+        Face of each triangle; -1 for triangles outside the frame.
+    face_lo, face_hi : ndarray (F,)
+        Lowest and highest level of the contours that bound each face (NaN for
+        a face bounded by the frame only).
+    face_frame : ndarray (F,) of bool
+        Whether the face touches the map frame.
+    frame : tuple
+        (xmin, ymin, xmax, ymax) of the frame, local coordinates.
+    n_split : int
+        How many segments were split to make the triangulation conforming.
+    seg : ndarray (K, 2)
+        The contour segments after splitting (point index pairs).
+    """
+
+    points: np.ndarray
+    line: np.ndarray
+    level: np.ndarray
+    simplices: np.ndarray
+    neighbors: np.ndarray
+    constrained: np.ndarray
+    face: np.ndarray
+    face_lo: np.ndarray
+    face_hi: np.ndarray
+    face_frame: np.ndarray
+    frame: tuple
+    n_split: int
+    seg: np.ndarray = None
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.face_lo)
+
+    def line_faces(self, n_lines: int) -> np.ndarray:
+        """(n_lines, 2) faces on either side of each contour line (-1: none).
+
+        A line inside one face only (a dangling line) has that face twice.
+        """
+        t, k = np.nonzero(self.constrained & (self.face[:, None] >= 0))
+        a = self.simplices[t, (k + 1) % 3]
+        ln = self.line[a]
+        ok = ln >= 0
+        pairs = np.unique(np.column_stack([ln[ok], self.face[t[ok]]]), axis=0)
+        out = np.full((n_lines, 2), -1, dtype=np.int64)
+        first = np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]
+        out[pairs[first, 0], 0] = pairs[first, 1]
+        second = ~first
+        out[pairs[second, 0], 1] = pairs[second, 1]
+        out[:, 1] = np.where(out[:, 1] < 0, out[:, 0], out[:, 1])
+        return out
+
+
+def frame_margin(contours: ContourSet, frame, spacing: float) -> float:
+    """How far beyond the frame the contours are continued (see
+    :func:`close_beyond_frame`).
+
+    The Medial Axis is bent within about one band width of the box that closes
+    the continued contours, so the box is put 1.5 times the widest gap between
+    successive contour ends along the frame away (at least 10 sample spacings,
+    at most the frame's size); with no contour reaching the frame, a tenth of
+    the frame's size.
+    """
+    xmin, ymin, xmax, ymax = frame
+    size = max(xmax - xmin, ymax - ymin)
+    tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
+    o = contours.offsets
+    op = ~contours.closed
+    e = np.vstack([contours.coords[o[:-1][op]], contours.coords[o[1:][op] - 1]])
+    on = ((np.abs(e[:, 0] - xmin) <= tol) | (np.abs(e[:, 0] - xmax) <= tol) |
+          (np.abs(e[:, 1] - ymin) <= tol) | (np.abs(e[:, 1] - ymax) <= tol))
+    if on.sum() < 2:
+        return max(0.1 * size, 10 * spacing)
+    par = np.sort(perimeter_param(e[on, 0], e[on, 1], frame, tol))
+    per = 2 * ((xmax - xmin) + (ymax - ymin))
+    gaps = np.diff(np.r_[par, par[0] + per])
+    return float(np.clip(1.5 * gaps.max(), 10 * spacing, size))
+
+
+def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: float, margin: float):
+    """Extend the contours that end on the map frame beyond it (Fig. 8).
+
+    The paper: contours "that reach the map borders must be turned into closed
+    lines ... such that the nested polygons would have the proper orientation
+    when crossing the map borders". Each end on the frame is continued straight
+    on, in the direction of the last stretch of the line (about two sample
+    spacings), out to a box ``margin`` outside the frame; the box then closes
+    the faces. Two continuations that would cross are both cut short of the
+    crossing, so continued contours never cross. The Medial Axis near the frame
+    is then the axis the map would have had if it went on, instead of an axis
+    bent towards the frame: a tilted plane is reproduced exactly up to the
+    frame, and the result inside the map does not depend on where the frame is.
+
+    Parameters
+    ----------
+    contours, samples
+        The contours (clipped to ``frame``) and their sample.
+    frame : (xmin, ymin, xmax, ymax)
+        The map frame, local coordinates.
+    spacing : float
+        Sample spacing along the continuations.
+    margin : float
+        Distance from the frame to the box.
+
+    Returns
+    -------
+    (Samples, box)
+        The sample with the continuation points appended (with the level of
+        their line), and the box (xmin, ymin, xmax, ymax).
+    """
+    import shapely
+
+    xmin, ymin, xmax, ymax = frame
+    box = (xmin - margin, ymin - margin, xmax + margin, ymax + margin)
+    tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
+    n = np.diff(contours.offsets)
+    open_ = np.flatnonzero(~contours.closed)
+    ends, dirs, lines = [], [], []
+    for li in open_:
+        c = contours.coords[contours.offsets[li]:contours.offsets[li + 1]]
+        for e, back in ((c[-1], c[::-1]), (c[0], c)):
+            outward = np.array([float(e[0] <= xmin + tol) * -1 + float(e[0] >= xmax - tol),
+                                float(e[1] <= ymin + tol) * -1 + float(e[1] >= ymax - tol)])
+            if not outward.any():
+                continue  # a dangling end inside the map
+            nrm = outward / np.hypot(*outward)
+            # direction of the last stretch of the line
+            dist = np.r_[0, np.cumsum(np.hypot(*np.diff(back, axis=0).T))]
+            j = min(int(np.searchsorted(dist, 2 * spacing)), len(back) - 1)
+            d = back[0] - back[j] if j > 0 else nrm
+            ln = np.hypot(*d)
+            d = d / ln if ln > 0 else nrm
+            # keep it pointing out of the map, at 15 degrees at least
+            along = d @ nrm
+            if along < 0.26:
+                tang = d - along * nrm
+                tl = np.hypot(*tang)
+                tang = tang / tl * 0.966 if tl > 0 else tang
+                d = tang + 0.26 * nrm
+                d /= np.hypot(*d)
+            ends.append(e)
+            dirs.append(d)
+            lines.append(li)
+    del n
+    if not ends:
+        return samples, box
+    ends, dirs, lines = np.array(ends), np.array(dirs), np.array(lines)
+    # distance along each ray to the box
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sx = np.where(dirs[:, 0] > 0, (box[2] - ends[:, 0]) / dirs[:, 0],
+                      np.where(dirs[:, 0] < 0, (box[0] - ends[:, 0]) / dirs[:, 0], np.inf))
+        sy = np.where(dirs[:, 1] > 0, (box[3] - ends[:, 1]) / dirs[:, 1],
+                      np.where(dirs[:, 1] < 0, (box[1] - ends[:, 1]) / dirs[:, 1], np.inf))
+    s = np.minimum(sx, sy)
+    # cut rays that would cross
+    for _ in range(3):
+        rays = shapely.linestrings(np.stack([ends, ends + dirs * s[:, None]], axis=1))
+        tree = shapely.STRtree(rays)
+        i, j = tree.query(rays, predicate="intersects")
+        keep = i < j
+        i, j = i[keep], j[keep]
+        if not len(i):
+            break
+        pts = shapely.get_coordinates(shapely.intersection(rays[i], rays[j]))
+        if len(pts) != len(i):  # collinear overlaps: cut both at their start
+            pts = np.array([shapely.get_coordinates(shapely.intersection(rays[a], rays[b]))[0]
+                            for a, b in zip(i, j)])
+        si = 0.9 * np.hypot(*(pts - ends[i]).T)
+        sj = 0.9 * np.hypot(*(pts - ends[j]).T)
+        np.minimum.at(s, i, si)
+        np.minimum.at(s, j, sj)
+    ok = s > spacing
+    ends, dirs, lines, s = ends[ok], dirs[ok], lines[ok], s[ok]
+    # the end vertex of each ray is the existing sample at `ends`
+    vidx = []
+    for e, li in zip(ends, lines):
+        a, b = contours.offsets[li], contours.offsets[li + 1]
+        c = contours.coords[a:b]
+        vidx.append(a if (c[0] == e).all() else b - 1)
+    vidx = np.array(vidx)
+    npts = np.maximum(1, np.ceil(s / spacing).astype(np.int64))
+    ray = np.repeat(np.arange(len(ends)), npts)
+    k = np.arange(npts.sum()) - np.repeat(np.cumsum(npts) - npts, npts) + 1
+    t = k / npts[ray] * s[ray]
+    new_xy = ends[ray] + dirs[ray] * t[:, None]
+    base = len(samples.xy)
+    new_idx = base + np.arange(len(new_xy))
+    prev = np.where(k == 1, vidx[ray], new_idx - 1)
+    seg = np.vstack([samples.seg, np.column_stack([prev, new_idx])])
+    out = Samples(xy=np.vstack([samples.xy, new_xy]), line=np.r_[samples.line, lines[ray]], seg=seg,
+                  n_vertices=samples.n_vertices)
+    return out, box
+
+
+def perimeter_param(px, py, frame, tol):
+    """Position along the frame, counter-clockwise from its lower left corner."""
+    xmin, ymin, xmax, ymax = frame
+    w, h = xmax - xmin, ymax - ymin
+    return np.select(
+        [np.isclose(py, ymin, atol=tol) & (px < xmax - tol), np.isclose(px, xmax, atol=tol) & (py < ymax - tol),
+         np.isclose(py, ymax, atol=tol) & (px > xmin + tol)],
+        [px - xmin, w + (py - ymin), w + h + (xmax - px)],
+        2 * w + h + (ymax - py))
+
+
+def frame_ring(faces: "Faces"):
+    """Points on the frame (frame points and contour ends), in order along it.
+
+    Returns (indices, perimeter positions).
+    """
+    xmin, ymin, xmax, ymax = faces.frame
+    tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
+    x, y = faces.points[:, 0], faces.points[:, 1]
+    on = (faces.line >= FRAME) & ((np.abs(x - xmin) <= tol) | (np.abs(x - xmax) <= tol) |
+                                   (np.abs(y - ymin) <= tol) | (np.abs(y - ymax) <= tol))
+    idx = np.flatnonzero(on)
+    par = perimeter_param(x[idx], y[idx], faces.frame, tol)
+    o = np.argsort(par, kind="stable")
+    return idx[o], par[o]
+
+
+def _edge_keys(simplices: np.ndarray, n: int) -> np.ndarray:
+    """Key of edge k (opposite vertex k) of every triangle, shape (T, 3)."""
+    a = simplices[:, [1, 2, 0]]
+    b = simplices[:, [2, 0, 1]]
+    return np.minimum(a, b).astype(np.int64) * n + np.maximum(a, b)
+
+
+def _frame_points(samples_xy, seg, frame, spacing):
+    """Frame samples, contour samples that lie on the frame, and frame segments.
+
+    Contour ends within a tiny tolerance of the frame are snapped onto it.
+    Returns (new_points, seg_frame_local) where indices >= len(samples_xy)
+    refer to new points.
+    """
+    xmin, ymin, xmax, ymax = frame
+    w, h = xmax - xmin, ymax - ymin
+    tol = 1e-7 * np.hypot(w, h)
+    x, y = samples_xy[:, 0], samples_xy[:, 1]
+    d = np.stack([x - xmin, xmax - x, y - ymin, ymax - y])
+    on = (np.abs(d) <= tol).any(axis=0)
+    on_idx = np.flatnonzero(on)
+    # snap onto the nearest side
+    side = np.argmin(np.abs(d[:, on_idx]), axis=0)
+    px, py = x[on_idx].copy(), y[on_idx].copy()
+    px[side == 0] = xmin
+    px[side == 1] = xmax
+    py[side == 2] = ymin
+    py[side == 3] = ymax
+    samples_xy[on_idx, 0] = px
+    samples_xy[on_idx, 1] = py
+
+    def param(px, py):
+        return perimeter_param(px, py, frame, tol)
+
+    per = 2 * (w + h)
+    nside = [max(1, int(np.ceil(s / spacing))) for s in (w, h, w, h)]
+    tx = [np.linspace(xmin, xmax, nside[0] + 1)[:-1], np.full(nside[1], xmax),
+          np.linspace(xmax, xmin, nside[2] + 1)[:-1], np.full(nside[3], xmin)]
+    ty = [np.full(nside[0], ymin), np.linspace(ymin, ymax, nside[1] + 1)[:-1],
+          np.full(nside[2], ymax), np.linspace(ymax, ymin, nside[3] + 1)[:-1]]
+    fx, fy = np.concatenate(tx), np.concatenate(ty)
+    fp = param(fx, fy)
+    cp = param(px, py)
+    # drop frame points that coincide with a contour point on the frame
+    if len(cp):
+        cs = np.sort(cp)
+        j = np.searchsorted(cs, fp)
+        near = np.zeros(len(fp), bool)
+        for jj in (j - 1, j):
+            jj = np.clip(jj, 0, len(cs) - 1)
+            dd = np.abs(cs[jj] - fp)
+            near |= np.minimum(dd, per - dd) <= max(tol, 1e-3 * spacing)
+        keep = ~near
+        fx, fy, fp = fx[keep], fy[keep], fp[keep]
+    n0 = len(samples_xy)
+    ids = np.r_[on_idx, n0 + np.arange(len(fx))]
+    allp = np.r_[cp, fp]
+    order = np.argsort(allp, kind="stable")
+    ring = ids[order]
+    fseg = np.column_stack([ring, np.roll(ring, -1)])
+    return np.column_stack([fx, fy]), fseg
+
+
+def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max_iter: int = 60) -> Faces:
+    """Triangulate the contour sample and the frame, and split it into faces.
+
+    Parameters
+    ----------
+    contours : ContourSet
+    samples : Samples
+        The contour sample (see :func:`~contourdtm.contours.sample_contours`).
+    frame : (xmin, ymin, xmax, ymax)
+        The map frame in local coordinates. Every sample must lie inside it.
+    spacing : float
+        Sample spacing along the frame.
+    max_iter : int
+        Bound on the segment-splitting rounds.
+
+    Returns
+    -------
+    Faces
+
+    Raises
+    ------
+    InputError
+        Contours that cross (a contour segment cannot be made an edge), or
+        samples that coincide.
+    """
+    xy = samples.xy.copy()
+    xmin, ymin, xmax, ymax = frame
+    if (xy[:, 0] < xmin - 1e-9).any() or (xy[:, 0] > xmax + 1e-9).any() or \
+            (xy[:, 1] < ymin - 1e-9).any() or (xy[:, 1] > ymax + 1e-9).any():
+        raise ValueError("contour samples outside the frame: clip the contours first")
+    fxy, fseg = _frame_points(xy, samples.seg, frame, spacing)
+    n_c = len(xy)
+    line = np.r_[samples.line, np.full(len(fxy), FRAME)]
+    w, h = xmax - xmin, ymax - ymin
+    m = 0.5 * max(w, h)
+    helper = np.array([[xmin - m, ymin - m], [xmax + m, ymin - m], [xmax + m, ymax + m], [xmin - m, ymax + m]])
+    pts = np.vstack([xy, fxy])
+    seg = np.vstack([samples.seg, fseg])
+    segframe = np.r_[np.zeros(len(samples.seg), bool), np.ones(len(fseg), bool)]
+    _check_duplicates(pts, line, contours)
+    n_split = 0
+    n_initial = len(pts)
+    min_len = 1e-9 * np.hypot(w, h)
+    for it in range(max_iter + 1):
+        allp = np.vstack([pts, helper])
+        tri = Delaunay(allp)
+        if len(tri.coplanar):
+            i = int(tri.coplanar[0, 0])
+            raise InputError("two contour points (almost) coincide", fid=_fid(contours, line, i),
+                             xy=pts[min(i, len(pts) - 1)] + contours.origin)
+        n = len(allp)
+        ek = _edge_keys(tri.simplices, n)
+        flat = ek.ravel()
+        order = np.argsort(flat, kind="stable")
+        sk = flat[order]
+        segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
+        pos = np.searchsorted(sk, segk)
+        pos = np.minimum(pos, len(sk) - 1)
+        present = sk[pos] == segk
+        bad = ~present
+        a, b = pts[seg[:, 0]], pts[seg[:, 1]]
+        for off in (0, 1):
+            p2 = np.minimum(pos + off, len(sk) - 1)
+            hit = present & (sk[p2] == segk)
+            e = order[p2[hit]]
+            t, k = e // 3, e % 3
+            c = allp[tri.simplices[t, k]]
+            aa, bb = a[hit], b[hit]
+            dot = ((aa - c) * (bb - c)).sum(axis=1)
+            enc = dot <= 1e-12 * ((aa - bb) ** 2).sum(axis=1)
+            bad[np.flatnonzero(hit)[enc]] = True
+        seglen = np.hypot(*(b - a).T)
+        can = bad & (seglen > min_len)
+        if not can.any() or it == max_iter:
+            break
+        idx = np.flatnonzero(can)
+        mid = _split_points(pts, seg[idx], n_initial)
+        new = len(pts) + np.arange(len(idx))
+        pts = np.vstack([pts, mid])
+        line = np.r_[line, np.where(segframe[idx], FRAME, line[seg[idx, 0]])]
+        tail = np.column_stack([new, seg[idx, 1]])
+        seg = seg.copy()
+        seg[idx, 1] = new
+        seg = np.vstack([seg, tail])
+        segframe = np.r_[segframe, segframe[idx]]
+        n_split += len(idx)
+    missing = ~present
+    if missing.any():
+        s = int(np.flatnonzero(missing)[0])
+        p = pts[seg[s, 0]]
+        raise InputError("contours cross or overlap (a contour segment cannot be kept as a triangle edge)",
+                         fid=_fid(contours, line, int(seg[s, 0])), xy=p + contours.origin)
+    if n_split:
+        log.info("faces: split %d segments to make the triangulation conforming (%d rounds)", n_split, it)
+    simplices = tri.simplices.astype(np.int64)
+    neighbors = tri.neighbors.astype(np.int64)
+    allseg = np.sort(segk)
+    constrained = np.isin(ek, allseg, assume_unique=False)
+    face = _label(simplices, neighbors, constrained, helper_start=len(pts))
+    level = np.full(len(allp), np.nan)
+    isc = line >= 0
+    level[:len(pts)][isc] = contours.levels[line[isc]]
+    line_all = np.r_[line, np.full(4, HELPER)]
+    nf = int(face.max()) + 1 if len(face) else 0
+    tin_t = face >= 0
+    lv = level[simplices[tin_t]]
+    ft = np.repeat(face[tin_t], 3)
+    lvf = lv.ravel()
+    ok = np.isfinite(lvf)
+    lo = np.full(nf, np.inf)
+    hi = np.full(nf, -np.inf)
+    np.minimum.at(lo, ft[ok], lvf[ok])
+    np.maximum.at(hi, ft[ok], lvf[ok])
+    lo[~np.isfinite(lo)] = np.nan
+    hi[~np.isfinite(hi)] = np.nan
+    fr = np.zeros(nf, bool)
+    isf = (line_all[simplices[tin_t]] == FRAME).any(axis=1)
+    fr[face[tin_t][isf]] = True
+    return Faces(points=allp, line=line_all, level=level, simplices=simplices, neighbors=neighbors,
+                 constrained=constrained, face=face, face_lo=lo, face_hi=hi, face_frame=fr,
+                 frame=tuple(frame), n_split=n_split, seg=seg[~segframe])
+
+
+def _split_points(pts, seg, n_initial):
+    """Where to split segments: the midpoint, except that a segment with one end
+    at an initial point and the other at a split point is split at a power of
+    two distance from the initial point ("concentric shells", as in Ruppert's
+    and Shewchuk's refinement), so that the splits of two segments meeting at a
+    sharp angle match and do not encroach on each other without end."""
+    a, b = pts[seg[:, 0]], pts[seg[:, 1]]
+    ia = seg[:, 0] < n_initial
+    ib = seg[:, 1] < n_initial
+    length = np.hypot(*(b - a).T)
+    d = 2.0 ** np.round(np.log2(np.maximum(length, 1e-300) / 2))
+    frac = np.full(len(seg), 0.5)
+    one_a = ia & ~ib
+    one_b = ib & ~ia
+    frac[one_a] = d[one_a] / length[one_a]
+    frac[one_b] = 1 - d[one_b] / length[one_b]
+    return a + (b - a) * frac[:, None]
+
+
+def _fid(contours, line, i):
+    if i < len(line) and line[i] >= 0:
+        return int(contours.fids[line[i]])
+    return None
+
+
+def _check_duplicates(pts, line, contours):
+    """Coinciding points: the same point on lines of different levels is an error."""
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    sp = pts[order]
+    same = (sp[1:] == sp[:-1]).all(axis=1)
+    if same.any():
+        j = int(np.flatnonzero(same)[0])
+        i1, i2 = order[j], order[j + 1]
+        l1, l2 = line[i1], line[i2]
+        what = "contours touch" if (l1 >= 0 and l2 >= 0) else "a contour touches the frame at a shared point"
+        if l1 >= 0 and l2 >= 0 and contours.levels[l1] != contours.levels[l2]:
+            what = (f"contours of different levels ({contours.levels[l1]:g} and {contours.levels[l2]:g}) "
+                    "touch or cross")
+        raise InputError(what, fid=_fid(contours, line, int(i1)), xy=pts[i1] + contours.origin)
+
+
+def _label(simplices, neighbors, constrained, helper_start):
+    """Connected components of triangles, not crossing constrained edges.
+
+    Components that contain a helper point (outside the frame) get -1; the
+    others are numbered 0.. in the order of their first triangle.
+    """
+    t = simplices.shape[0]
+    tt, kk = np.nonzero(~constrained & (neighbors >= 0))
+    nb = neighbors[tt, kk]
+    g = coo_matrix((np.ones(len(tt), np.int8), (tt, nb)), shape=(t, t))
+    _, lab = connected_components(g, directed=False)
+    outside = np.unique(lab[(simplices >= helper_start).any(axis=1)])
+    is_out = np.isin(lab, outside)
+    # renumber in order of first appearance
+    _, first = np.unique(np.where(is_out, -1, lab), return_index=True)
+    face = np.full(t, -1, dtype=np.int64)
+    inside_first = np.sort(first[~is_out[first]])
+    newid = np.full(lab.max() + 1, -1)
+    newid[lab[inside_first]] = np.arange(len(inside_first))
+    face[~is_out] = newid[lab[~is_out]]
+    return face

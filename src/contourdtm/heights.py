@@ -1,0 +1,279 @@
+"""Elevations of the Medial Axis and of the map frame.
+
+Section "Assigning elevations to the Medial Axis":
+
+* contour points "can only be given the corresponding contour elevation";
+* Main lines get "the mean of the elevations of the contours with which each
+  Main line is connected", so that "the triangles on both sides of the Axis
+  will have the same slope";
+* Branches get "elevations proportional to the distances measured along the
+  Branch from the non-dangling node. The proportionality is established between
+  the difference in elevation, mean minus contour, and the length of the Branch
+  plus the length of the shortest edge that connect the dangling end of the
+  Branch with the contour" (its Fig. 7). ``mode="constant"`` gives the Branches
+  the Main line's mean instead (its Fig. 6), for comparison.
+
+With ``t`` the distance along the axis from the node the branch hangs from,
+and ``reach`` the distance on from the vertex to the contour (see
+:class:`~contourdtm.axis.MedialAxis`), that rule is
+``z = L + (z_node - L) * reach / (t + reach)``: the node's height at the node,
+the contour's level ``L`` at the contour beyond the dangling end, linear in
+between.
+
+Faces bounded by one level only (section "Tops and Depressions"): a top or a
+depression is decided by the neighbouring faces (the next contour outside is
+lower: a top), and the slope of those neighbouring bands is "extracted and then
+applied" inside: ``z = L ± H * d / d_max`` with ``d`` the distance to the contour,
+``H = min(slope * d_max, cap * interval)`` so that the summit never reaches the
+next level (a summit that did would have had its own contour). With no
+evidence either way the face stays flat and a warning says where.
+
+The map frame has no elevation. Along the frame between the ends of two
+contours of different levels the height varies linearly (the ruled surface met
+by the frame); elsewhere a frame point takes the mean of the axis points it is
+joined to, and in a one-level face the extrapolation above.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
+from .contours import ContourSet
+from .faces import FRAME, Faces, frame_ring
+
+__all__ = ["Heights", "axis_heights", "TOP_CAP"]
+
+log = logging.getLogger(__name__)
+
+#: A summit (or the bottom of a depression) stays within this fraction of the
+#: interval from the level of its contour.
+TOP_CAP = 0.9
+
+
+@dataclass(frozen=True)
+class Heights:
+    """Elevations of the triangulation's points.
+
+    Attributes
+    ----------
+    points : ndarray (P,)
+        Elevation of every point of :class:`~contourdtm.faces.Faces`
+        (contour points: their level; frame points: extrapolated; helpers: NaN).
+    axis : ndarray (V,)
+        Elevation of every axis vertex.
+    kind : ndarray (V,)
+        Axis classes with tops, depressions and level faces set.
+    face_sign : ndarray (F,)
+        +1 top, -1 depression, 0 level or not a one-level face.
+    """
+
+    points: np.ndarray
+    axis: np.ndarray
+    kind: np.ndarray
+    face_sign: np.ndarray
+
+
+def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval: float,
+                 mode: str = "linear", cap: float = TOP_CAP) -> Heights:
+    """Give every axis vertex and every frame point an elevation.
+
+    Parameters
+    ----------
+    contours, faces, axis
+        The earlier stages.
+    interval : float
+        Contour interval (bounds tops and depressions).
+    mode : {"linear", "constant"}
+        Branch elevations: the paper's Fig. 7 rule, or its Fig. 6 variant.
+    cap : float
+        Fraction of the interval a top may rise above its contour.
+    """
+    if mode not in ("linear", "constant"):
+        raise ValueError(f"mode must be 'linear' or 'constant', not {mode!r}")
+    nf = faces.n_faces
+    lo_f, hi_f = faces.face_lo, faces.face_hi
+    one = np.isfinite(lo_f) & (lo_f == hi_f)
+    z = np.full(axis.n, np.nan)
+    main = axis.kind == MAIN
+    z[main] = _main_heights(faces, axis, main)
+    kind = axis.kind.copy()
+
+    # --- faces with two levels: branches hang from the main line
+    root = axis.root
+    two = ~one[axis.face]
+    z_root = np.where(main[root], z[root], 0.5 * (lo_f[axis.face] + hi_f[axis.face]))
+    br = two & ~main & np.isfinite(axis.lo)
+    L = axis.lo[br]
+    if mode == "linear":
+        den = axis.t[br] + axis.reach[br]
+        frac = np.where(den > 0, axis.reach[br] / np.where(den > 0, den, 1), 1.0)
+        z[br] = L + (z_root[br] - L) * frac
+    else:
+        z[br] = z_root[br]
+
+    # --- faces with one level: tops, depressions, level faces
+    contour_pts = np.flatnonzero(faces.line >= 0)
+    tree = cKDTree(faces.points[contour_pts])
+    pface = np.full(len(faces.points), -1, dtype=np.int64)
+    pface[axis.pointers.ravel()] = np.repeat(axis.face, 3)
+    sign, slope = _one_level_evidence(contours, faces, axis, one, interval)
+    in_one = one[axis.face]
+    fpts = np.flatnonzero((faces.line == FRAME) & (pface >= 0))
+    fpts_one = fpts[one[pface[fpts]]]
+    d_ax = tree.query(axis.xy[in_one])[0] if in_one.any() else np.zeros(0)
+    d_fr = tree.query(faces.points[fpts_one])[0] if len(fpts_one) else np.zeros(0)
+    dmax = np.zeros(nf)
+    np.maximum.at(dmax, axis.face[in_one], d_ax)
+    np.maximum.at(dmax, pface[fpts_one], d_fr)
+    with np.errstate(invalid="ignore"):
+        H = np.minimum(slope * dmax, cap * interval) if np.isfinite(interval) else np.zeros(nf)
+    H = np.where(np.isfinite(H), H, np.where(np.isfinite(interval), 0.5 * interval, 0.0))
+    safe = np.where(dmax > 0, dmax, 1.0)
+    f_ax = axis.face[in_one]
+    z[in_one] = lo_f[f_ax] + sign[f_ax] * H[f_ax] * d_ax / safe[f_ax]
+    zp = np.full(len(faces.points), np.nan)
+    isc = faces.line >= 0
+    zp[isc] = faces.level[isc]
+    f_fr = pface[fpts_one]
+    zp[fpts_one] = lo_f[f_fr] + sign[f_fr] * H[f_fr] * d_fr / safe[f_fr]
+    k_one = np.select([sign > 0, sign < 0], [TOP, DEPRESSION], LEVEL)
+    relabel = in_one & (kind != HAIR)
+    kind[relabel] = k_one[axis.face[relabel]]
+    for f in np.flatnonzero(one & (sign == 0)):
+        c = axis.xy[axis.face == f]
+        c = c[np.argmax(axis.radius[axis.face == f])] + contours.origin
+        log.warning("face at (%.1f, %.1f) is bounded by level %g only and its neighbours say neither top nor "
+                    "depression: left flat", c[0], c[1], lo_f[f])
+
+    # --- frame points of two-level faces
+    fpts_two = fpts[~one[pface[fpts]]]
+    if len(fpts_two):
+        zp[fpts_two] = _frame_profile(faces, fpts_two, zp, z, axis)
+    # --- axis vertices that see only the frame: mean of their pointers
+    fo = np.isnan(z)
+    if fo.any():
+        z[fo] = np.nanmean(zp[axis.pointers[fo]], axis=1)
+    still = np.isnan(z)
+    if still.any():  # a frame-only vertex next to frame points without height
+        z[still] = 0.5 * (lo_f[axis.face[still]] + hi_f[axis.face[still]])
+    return Heights(points=zp, axis=z, kind=kind, face_sign=sign.astype(np.int8))
+
+
+def _segment_distance(v, p, q):
+    d = q - p
+    l2 = (d ** 2).sum(axis=1)
+    t = np.clip(((v - p) * d).sum(axis=1) / np.where(l2 > 0, l2, 1), 0, 1)
+    return np.hypot(*(v - p - d * t[:, None]).T)
+
+
+def _main_heights(faces, axis, main):
+    """Main line heights: the mean of the two levels where the axis point is
+    equidistant from both contours, as the paper has it. An axis vertex of a
+    discrete sample is only nearly equidistant, so the height is the mean
+    weighted by the distances ``d_lo``, ``d_hi`` to the two contours
+    (``(lo * d_hi + hi * d_lo) / (d_lo + d_hi)``), which is the mean on the
+    exact axis and keeps a tilted plane exact."""
+    npt = len(faces.points)
+    seg = faces.seg
+    ends = np.r_[seg[:, 0], seg[:, 1]]
+    other = np.r_[seg[:, 1], seg[:, 0]]
+    o = np.argsort(ends, kind="stable")
+    ends, other = ends[o], other[o]
+    first = np.r_[True, ends[1:] != ends[:-1]]
+    nb1 = np.full(npt, -1, dtype=np.int64)
+    nb2 = np.full(npt, -1, dtype=np.int64)
+    nb1[ends[first]] = other[first]
+    sec = ~first
+    nb2[ends[sec]] = other[sec]
+    v = axis.xy[main]
+    ptr = axis.pointers[main]
+    lv = faces.level[ptr]
+    lo, hi = axis.lo[main], axis.hi[main]
+    dlo = np.full(len(v), np.inf)
+    dhi = np.full(len(v), np.inf)
+    for k in range(3):
+        p = ptr[:, k]
+        d = np.hypot(*(v - faces.points[p]).T)
+        for nb in (nb1, nb2):
+            q = nb[p]
+            has = q >= 0
+            d[has] = np.minimum(d[has], _segment_distance(v[has], faces.points[p[has]], faces.points[q[has]]))
+        dlo = np.where(lv[:, k] == lo, np.minimum(dlo, d), dlo)
+        dhi = np.where(lv[:, k] == hi, np.minimum(dhi, d), dhi)
+    den = dlo + dhi
+    return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi))
+
+
+def _one_level_evidence(contours, faces, axis, one, interval):
+    """Sign (+1 top, -1 depression, 0 unknown) and slope of the neighbours for
+    every face bounded by one level."""
+    nf = faces.n_faces
+    lf = faces.line_faces(contours.n_lines)
+    valid = (lf[:, 0] >= 0) & (lf[:, 0] != lf[:, 1])
+    lines = np.flatnonzero(valid)
+    F = np.r_[lf[lines, 0], lf[lines, 1]]
+    G = np.r_[lf[lines, 1], lf[lines, 0]]
+    L = np.r_[contours.levels[lines], contours.levels[lines]]
+    lo, hi = faces.face_lo, faces.face_hi
+    other = np.where(np.isclose(lo[G], L), hi[G], lo[G])
+    # slope of each two-level face: level difference over the band width
+    main = axis.kind == MAIN
+    rsum = np.bincount(axis.face[main], weights=axis.radius[main], minlength=nf)
+    rcnt = np.bincount(axis.face[main], minlength=nf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope_g = (hi - lo) / (2.0 * rsum / rcnt)
+    ev = one[F] & ~one[G] & np.isfinite(other)
+    lower = np.bincount(F[ev & (other < L)], minlength=nf)
+    higher = np.bincount(F[ev & (other > L)], minlength=nf)
+    s_ok = ev & np.isfinite(slope_g[G])
+    ssum = np.bincount(F[s_ok], weights=slope_g[G][s_ok], minlength=nf)
+    scnt = np.bincount(F[s_ok], minlength=nf)
+    sign = np.where((lower > 0) & (higher == 0), 1, np.where((higher > 0) & (lower == 0), -1, 0))
+    sign = np.where(one, sign, 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = ssum / scnt
+    return sign, slope
+
+
+def _frame_profile(faces, fpts, zp, z_axis, axis):
+    """Heights of frame points in two-level faces (see module docstring)."""
+    ring, par = frame_ring(faces)
+    known = faces.line[ring] >= 0
+    out = np.full(len(faces.points), np.nan)
+    # mean of the axis vertices each point is joined to
+    s = np.zeros(len(faces.points))
+    c = np.zeros(len(faces.points))
+    ok = np.isfinite(z_axis)
+    np.add.at(s, axis.pointers[ok].ravel(), np.repeat(z_axis[ok], 3))
+    np.add.at(c, axis.pointers[ok].ravel(), 1)
+    with np.errstate(invalid="ignore"):
+        mean_adj = s / c
+    if known.any():
+        m = len(ring)
+        per = 2 * ((faces.frame[2] - faces.frame[0]) + (faces.frame[3] - faces.frame[1]))
+        kpos = np.flatnonzero(known)
+        # previous and next known entry, cyclically
+        idx = np.arange(m)
+        prev = kpos[np.searchsorted(kpos, idx, side="right") - 1]
+        nxt_i = np.searchsorted(kpos, idx, side="left")
+        nxt = kpos[nxt_i % len(kpos)]
+        ppar = par[prev]
+        ppar = np.where(prev > idx, ppar - per, ppar)  # wrapped (searchsorted -1 -> last)
+        npar = par[nxt]
+        npar = np.where(nxt < idx, npar + per, npar)
+        zprev = zp[ring[prev]]
+        znext = zp[ring[nxt]]
+        span = npar - ppar
+        with np.errstate(invalid="ignore", divide="ignore"):
+            lin = zprev + (znext - zprev) * np.where(span > 0, (par - ppar) / span, 0.0)
+        use_lin = znext != zprev
+        val = np.where(use_lin, lin, mean_adj[ring])
+        out[ring] = val
+    res = out[fpts]
+    miss = np.isnan(res)
+    res[miss] = mean_adj[fpts[miss]]
+    return res

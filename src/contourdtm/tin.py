@@ -1,0 +1,155 @@
+"""Triangulation of contour points against Medial Axis points.
+
+Section "The Triangulation of a Polygon and its Medial Axis": "the base of a
+triangle is defined by two consecutive points, either from the contours or
+from the Axis. If from the contours, then the apex of the triangle is selected
+from the Axis, and vice-versa. The pointers in the Axis tell the process from
+which entity, contour or Axis, to select the next base."
+
+With the axis of :mod:`contourdtm.axis`, the pointers are the Delaunay
+triangles themselves, and the rule becomes, for every edge (a, b) of a Delaunay
+triangle with axis vertex v:
+
+* (a, b) is a contour (or frame) segment: the triangle (a, b, v), base on the
+  contour, apex on the axis;
+* otherwise, with v' the axis vertex across (a, b): the triangles (v, v', a)
+  and (v, v', b), base on the axis, apex on a contour. (v, v') is the Voronoi
+  edge between a and b, so these triangles tile the Voronoi cells of a and b
+  and never fold, even where a Delaunay triangle is obtuse.
+
+Hence every triangle has at least one axis vertex (no triangle has its three
+vertices on one contour: no flat bands), and no triangle leaves its face (no
+triangle crosses a contour: no false dams).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .axis import MedialAxis
+from .faces import HELPER, Faces
+from .heights import Heights
+
+__all__ = ["TIN", "assemble", "CONTOUR_VERTEX", "FRAME_VERTEX", "AXIS_VERTEX"]
+
+log = logging.getLogger(__name__)
+
+CONTOUR_VERTEX, FRAME_VERTEX, AXIS_VERTEX = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class TIN:
+    """A triangulated terrain model.
+
+    Attributes
+    ----------
+    xy : ndarray (n, 2)
+        Vertex coordinates relative to ``origin``. The first ``n_input``
+        vertices are the input contour vertices, in input order.
+    z : ndarray (n,)
+        Vertex elevations.
+    triangles : ndarray (m, 3)
+        Vertex indices, counter-clockwise.
+    vertex_kind : ndarray (n,) of int8
+        ``CONTOUR_VERTEX``, ``FRAME_VERTEX`` or ``AXIS_VERTEX``.
+    vertex_line : ndarray (n,)
+        Contour line of contour vertices, -1 otherwise.
+    origin : ndarray (2,)
+    crs : object
+    n_input : int
+        Number of input contour vertices.
+    axis : MedialAxis
+        The axis the triangles were built on.
+    axis_z : ndarray
+        Elevations of the axis vertices (``axis.xy``).
+    axis_kind : ndarray
+        Classes of the axis vertices (see :data:`contourdtm.axis.KINDS`).
+    faces : Faces
+        The face decomposition.
+    stats : dict
+        Counts of the stages (for logs and reports).
+    """
+
+    xy: np.ndarray
+    z: np.ndarray
+    triangles: np.ndarray
+    vertex_kind: np.ndarray
+    vertex_line: np.ndarray
+    origin: np.ndarray
+    crs: object
+    n_input: int
+    axis: MedialAxis
+    axis_z: np.ndarray
+    axis_kind: np.ndarray
+    faces: Faces
+    stats: dict
+
+    @property
+    def bounds(self):
+        lo = self.xy.min(axis=0) + self.origin
+        hi = self.xy.max(axis=0) + self.origin
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    def grid(self, like=None, *, transform=None, shape=None, crs=None, **kw):
+        """Grid the TIN; see :func:`contourdtm.grid.grid_tin`."""
+        from .grid import grid_tin
+        return grid_tin(self, like=like, transform=transform, shape=shape, crs=crs, **kw)
+
+
+def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, origin=None, n_input=0,
+             stats=None) -> TIN:
+    """Build the paper's triangles from the faces, the axis and the heights."""
+    npts = int((faces.line != HELPER).sum())  # helpers are the last 4 points
+    n_ax = axis.n
+    # axis vertices that coincide (co-circular samples) are merged
+    scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
+    q = np.round(axis.xy / (1e-9 * scale)).astype(np.int64)
+    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    # keep merged vertices in first-appearance order (deterministic)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    ax_id = npts + rank[inv]
+    rep = first[order]
+
+    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
+    vid[axis.tri] = np.arange(n_ax)
+    simp = faces.simplices[axis.tri]
+    con = faces.constrained[axis.tri]
+    nb = faces.neighbors[axis.tri]
+    out = []
+    for k in range(3):
+        a = simp[:, (k + 1) % 3]
+        b = simp[:, (k + 2) % 3]
+        v = ax_id
+        c = con[:, k]
+        out.append(np.column_stack([a[c], b[c], v[c]]))
+        j = vid[np.maximum(nb[:, k], 0)]
+        pair = ~c & (nb[:, k] >= 0) & (j > np.arange(n_ax))
+        vv = ax_id[j[pair]]
+        out.append(np.column_stack([a[pair], v[pair], vv]))
+        out.append(np.column_stack([b[pair], v[pair], vv]))
+    tri = np.vstack(out)
+    xy = np.vstack([faces.points[:npts], axis.xy[rep]])
+    z = np.r_[heights.points[:npts], heights.axis[rep]]
+    # drop degenerate triangles (merged vertices, zero area)
+    distinct = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+    tri = tri[distinct]
+    p = xy[tri]
+    area2 = (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])
+    keep = np.abs(area2) > 1e-14 * scale * scale
+    tri, area2 = tri[keep], area2[keep]
+    neg = area2 < 0
+    tri[neg] = tri[neg][:, [0, 2, 1]]
+    kind = np.r_[np.where(faces.line[:npts] >= 0, CONTOUR_VERTEX, FRAME_VERTEX),
+                 np.full(len(rep), AXIS_VERTEX)].astype(np.int8)
+    vline = np.r_[np.where(faces.line[:npts] >= 0, faces.line[:npts], -1), np.full(len(rep), -1)]
+    st = dict(stats or {})
+    st.update(n_triangles=int(len(tri)), n_vertices=int(len(xy)), n_axis_vertices=int(len(rep)),
+              n_faces=int(faces.n_faces), n_split=int(faces.n_split), n_clamped=int(axis.n_clamped))
+    return TIN(xy=xy, z=z, triangles=tri.astype(np.int64), vertex_kind=kind, vertex_line=vline,
+               origin=np.asarray(origin if origin is not None else np.zeros(2)), crs=crs, n_input=n_input,
+               axis=axis, axis_z=heights.axis, axis_kind=heights.kind, faces=faces, stats=st)
