@@ -156,7 +156,9 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     # --- axis vertices that see only the frame: mean of their pointers
     fo = np.isnan(z)
     if fo.any():
-        z[fo] = np.nanmean(zp[axis.pointers[fo]], axis=1)
+        pz = zp[axis.pointers[fo]]
+        cnt = np.isfinite(pz).sum(axis=1)
+        z[fo] = np.where(cnt > 0, np.nansum(pz, axis=1) / np.maximum(cnt, 1), np.nan)
     still = np.isnan(z)
     if still.any():  # a frame-only vertex next to frame points without height
         z[still] = 0.5 * (lo_f[axis.face[still]] + hi_f[axis.face[still]])

@@ -95,7 +95,8 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     stage("triangulation")
     tin = assemble(faces, axis, h, crs=contours.crs, origin=contours.origin, n_input=contours.n_vertices,
                    stats=dict(interval=interval, spacing=spacing, n_lines=contours.n_lines,
-                              n_input_vertices=contours.n_vertices, repairs=dict(contours.repairs)))
+                              n_input_vertices=contours.n_vertices, repairs=dict(contours.repairs)),
+                   frame=local_frame)
     stage(None)
     tin.stats["timings"] = timings
     log.info("TIN: %d triangles, %d vertices (%d axis), %d faces", tin.stats["n_triangles"],

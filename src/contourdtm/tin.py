@@ -70,6 +70,8 @@ class TIN:
         The face decomposition.
     stats : dict
         Counts of the stages (for logs and reports).
+    frame : tuple
+        The map frame (xmin, ymin, xmax, ymax), local coordinates.
     """
 
     xy: np.ndarray
@@ -85,6 +87,25 @@ class TIN:
     axis_kind: np.ndarray
     faces: Faces
     stats: dict
+    frame: tuple = None
+
+    def in_frame(self, xy) -> np.ndarray:
+        """Whether local points ``xy`` lie in the map frame."""
+        if self.frame is None:
+            return np.ones(len(xy), bool)
+        x0, y0, x1, y1 = self.frame
+        return (xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)
+
+    def triangles_in_frame(self) -> np.ndarray:
+        """The triangles that reach into the map frame (the TIN goes on beyond
+        it, where the contours are closed)."""
+        if self.frame is None:
+            return self.triangles
+        x0, y0, x1, y1 = self.frame
+        p = self.xy[self.triangles]
+        keep = ((p[:, :, 0].max(axis=1) > x0) & (p[:, :, 0].min(axis=1) < x1) &
+                (p[:, :, 1].max(axis=1) > y0) & (p[:, :, 1].min(axis=1) < y1))
+        return self.triangles[keep]
 
     @property
     def bounds(self):
@@ -99,7 +120,7 @@ class TIN:
 
 
 def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, origin=None, n_input=0,
-             stats=None) -> TIN:
+             stats=None, frame=None) -> TIN:
     """Build the paper's triangles from the faces, the axis and the heights."""
     npts = int((faces.line != HELPER).sum())  # helpers are the last 4 points
     n_ax = axis.n
@@ -152,4 +173,5 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
               n_faces=int(faces.n_faces), n_split=int(faces.n_split), n_clamped=int(axis.n_clamped))
     return TIN(xy=xy, z=z, triangles=tri.astype(np.int64), vertex_kind=kind, vertex_line=vline,
                origin=np.asarray(origin if origin is not None else np.zeros(2)), crs=crs, n_input=n_input,
-               axis=axis, axis_z=heights.axis, axis_kind=heights.kind, faces=faces, stats=st)
+               axis=axis, axis_z=heights.axis, axis_kind=heights.kind, faces=faces, stats=st,
+               frame=tuple(frame) if frame is not None else None)

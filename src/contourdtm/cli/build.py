@@ -1,0 +1,131 @@
+"""``contourdtm build``: contours -> DTM GeoTIFF (+ TIN and axis)."""
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from .options import field_opt, handle_errors, layer_opt, overwrite_opt, setup_logging, verbosity
+
+log = logging.getLogger("contourdtm")
+
+STAGES = ("contours", "faces", "axis", "heights", "triangulation")
+
+
+def run_build(contours_path, output, *, field=None, layer=None, like=None, resolution=None, extent=None,
+              tin_path=None, axis_path=None, jobs=None, overwrite=False, interval=None, spacing=None,
+              axis_heights="linear", nodata=None, progress=True):
+    """The build command's work, callable from Python (used by the demo)."""
+    import numba
+    import numpy as np
+
+    from .. import io
+    from ..errors import InputError
+    from ..grid import NODATA, grid_tin, spec_from_bounds
+    from ..pipeline import build_tin
+
+    outs = [p for p in (output, tin_path, axis_path) if p is not None]
+    if len(set(map(str, outs))) != len(outs):
+        raise InputError("the outputs must be different files")
+    for p in outs:
+        io.check_output(p, overwrite)
+    if jobs:
+        numba.set_num_threads(max(1, min(int(jobs), numba.config.NUMBA_NUM_THREADS)))
+    cs = io.read_contours(contours_path, field=field, layer=layer)
+    if like is not None:
+        spec = io.read_grid_spec(like)
+        if spec.crs is None:
+            spec = type(spec)(spec.transform, spec.shape, cs.crs)
+        elif cs.crs is not None and not _same_crs(spec.crs, cs.crs):
+            raise InputError(f"{like}: its CRS ({spec.crs}) differs from the contours' ({cs.crs.name}); "
+                             "reproject one of them")
+        elif spec.crs is not None and _is_geographic(spec.crs):
+            raise InputError(f"{like}: the raster's CRS is geographic (degrees); use a projected grid")
+    else:
+        if resolution is None:
+            raise InputError("give the output grid: --like REF.tif, or --resolution R [--extent ...]")
+        if not resolution > 0:
+            raise InputError(f"--resolution must be positive, not {resolution:g}")
+        bounds = extent if extent is not None else cs.bounds()
+        if extent is not None and not (extent[2] > extent[0] and extent[3] > extent[1]):
+            raise InputError(f"--extent {' '.join(f'{v:g}' for v in extent)} is empty (give XMIN YMIN XMAX YMAX)")
+        spec = spec_from_bounds(bounds, resolution, cs.crs)
+    res = min(spec.resolution)
+    bar = None
+    if progress and sys.stderr.isatty() and not log.isEnabledFor(logging.DEBUG):
+        bar = click.progressbar(length=len(STAGES) + 1, label="building", file=sys.stderr)
+        bar.__enter__()
+    try:
+        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, interval=interval,
+                        axis_heights_mode=axis_heights, progress=(lambda s: bar.update(1)) if bar else None)
+        grid = grid_tin(tin, like=spec)
+        if bar:
+            bar.update(1)
+    finally:
+        if bar:
+            bar.__exit__(None, None, None)
+    missing = int(np.isnan(grid.values).sum())
+    if missing:
+        log.warning("%d cells are not covered by the TIN and are nodata", missing)
+    io.write_geotiff(output, grid, nodata=NODATA if nodata is None else nodata, overwrite=overwrite)
+    written = [output]
+    if tin_path:
+        io.write_tin(tin_path, tin, overwrite=overwrite)
+        written.append(tin_path)
+    if axis_path:
+        io.write_axis(axis_path, tin, overwrite=overwrite)
+        written.append(axis_path)
+    for k, v in tin.stats.get("repairs", {}).items():
+        log.warning("repaired: %s: %d", k, v)
+    log.info("timings: %s", ", ".join(f"{k} {v:.2f}s" for k, v in tin.stats["timings"].items()))
+    return tin, grid, written
+
+
+def _same_crs(a, b):
+    from pyproj import CRS
+    try:
+        return CRS.from_user_input(a) == CRS.from_user_input(b) or \
+            CRS.from_user_input(a).equals(CRS.from_user_input(b), ignore_axis_order=True)
+    except Exception:  # noqa: BLE001
+        return False
+
+
+def _is_geographic(crs):
+    from pyproj import CRS
+    return CRS.from_user_input(crs).is_geographic
+
+
+@click.command()
+@click.argument("contours", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="DTM GeoTIFF to write.")
+@field_opt
+@layer_opt
+@click.option("--like", type=click.Path(dir_okay=False), default=None,
+              help="Take CRS, transform and shape of the grid from this raster.")
+@click.option("--resolution", type=float, default=None, help="Cell size, in CRS units.")
+@click.option("--extent", type=float, nargs=4, default=None, metavar="XMIN YMIN XMAX YMAX",
+              help="Grid extent (default: the contours' bounds), snapped outward to the resolution.")
+@click.option("--tin", "tin_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write the triangles (GeoPackage, PolygonZ).")
+@click.option("--axis", "axis_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write the medial axis (GeoPackage, LineStringZ with 'kind').")
+@click.option("--interval", type=float, default=None, help="Contour interval (default: detected).")
+@click.option("--spacing", type=float, default=None,
+              help="Densify contours to this spacing (default: the cell size).")
+@click.option("--axis-heights", type=click.Choice(["linear", "constant"]), default="linear", show_default=True,
+              help="Branch elevations: varying along the branch (paper Fig. 7) or constant (Fig. 6).")
+@click.option("--nodata", type=float, default=None, help="Nodata value (default -9999).")
+@click.option("-j", "--jobs", type=int, default=None, help="Threads (default: all cores).")
+@overwrite_opt
+@verbosity
+@handle_errors
+def build(contours, output, field, layer, like, resolution, extent, tin_path, axis_path, interval, spacing,
+          axis_heights, nodata, jobs, overwrite, verbose, quiet):
+    """Build a DTM (and optionally its TIN and medial axis) from CONTOURS."""
+    setup_logging(verbose, quiet)
+    if like is not None and (resolution is not None or extent):
+        raise click.UsageError("give either --like or --resolution/--extent, not both")
+    run_build(contours, output, field=field, layer=layer, like=like, resolution=resolution,
+              extent=tuple(extent) if extent else None, tin_path=tin_path, axis_path=axis_path, jobs=jobs,
+              overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata)

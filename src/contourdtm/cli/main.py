@@ -1,0 +1,23 @@
+"""The click group; subcommands live in their own modules."""
+from __future__ import annotations
+
+import click
+
+from .. import __version__
+from .build import build
+from .demo import demo
+
+
+@click.group(context_settings=dict(help_option_names=["-h", "--help"]))
+@click.version_option(__version__, prog_name="contourdtm")
+def cli():
+    """Contour lines to a medial-axis TIN and a gridded DTM.
+
+    The method of A. H. J. Christensen, "Fitting a Triangulation to Contour
+    Lines": no triangle crosses a contour, none has its three vertices on one
+    contour, and the DTM replicates the source contours.
+    """
+
+
+cli.add_command(build)
+cli.add_command(demo)

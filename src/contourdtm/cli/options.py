@@ -1,0 +1,62 @@
+"""Options shared by the subcommands, and the error handling they all use."""
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+
+import click
+
+from ..errors import ContourDTMError, InputError
+
+log = logging.getLogger("contourdtm")
+
+
+def verbosity(f):
+    """-v (repeatable) and -q, mapped to the logging level."""
+    f = click.option("-q", "--quiet", is_flag=True, help="Only errors.")(f)
+    f = click.option("-v", "--verbose", count=True, help="More messages (-vv: debugging).")(f)
+    return f
+
+
+def setup_logging(verbose: int, quiet: bool):
+    level = logging.ERROR if quiet else {0: logging.WARNING, 1: logging.INFO}.get(verbose, logging.DEBUG)
+    root = logging.getLogger("contourdtm")
+    root.handlers[:] = []
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(logging.Formatter("%(levelname)s: %(message)s"))
+    root.addHandler(h)
+    root.setLevel(level)
+    root.propagate = False
+
+
+field_opt = click.option("--field", "field", default=None, metavar="NAME",
+                         help="Elevation attribute (default: the one numeric field named like ELEV, elevation, Z, "
+                              "height, CONTOUR, propertyValue; else the Z of 3D lines).")
+layer_opt = click.option("--layer", default=None, metavar="NAME", help="Layer of a file with several layers.")
+overwrite_opt = click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+
+
+def handle_errors(f):
+    """Bad input: one line, exit status 2, no traceback; nothing half-written."""
+    @functools.wraps(f)
+    def wrapper(*args, **kwargs):
+        try:
+            return f(*args, **kwargs)
+        except InputError as e:
+            click.echo(f"Error: {e}", err=True)
+            sys.exit(2)
+        except ContourDTMError as e:
+            click.echo(f"Error: {e}", err=True)
+            sys.exit(1)
+        except MemoryError:
+            click.echo("Error: out of memory", err=True)
+            sys.exit(1)
+        except (click.exceptions.Exit, click.ClickException, SystemExit, KeyboardInterrupt):
+            raise
+        except Exception as e:  # noqa: BLE001
+            if log.isEnabledFor(logging.DEBUG):
+                raise
+            click.echo(f"Error: internal error: {type(e).__name__}: {e} (run with -vv for details)", err=True)
+            sys.exit(1)
+    return wrapper

@@ -1,0 +1,315 @@
+"""Reading contours and grids, writing DTMs, TINs and axes (the edges of the
+pipeline; nothing else in the package touches files).
+
+Every writer writes to a temporary file next to the target and renames it
+into place only when it is complete, so a failed run never leaves a partial
+or corrupt output behind.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import tempfile
+
+import numpy as np
+import shapely
+
+from .contours import ContourSet, from_lines
+from .errors import InputError
+from .grid import NODATA, Grid, GridSpec
+
+__all__ = ["read_contours", "read_points", "read_grid_spec", "write_geotiff", "write_tin", "write_axis",
+           "atomic_output", "check_output", "ELEVATION_NAMES"]
+
+log = logging.getLogger(__name__)
+
+#: Field names taken for the elevation when ``field`` is not given (case-insensitive).
+ELEVATION_NAMES = ("elev", "elevation", "z", "height", "contour", "propertyvalue", "level", "alt", "altitude",
+                   "hoehe", "elev_m", "height_m", "value")
+
+_LINE_TYPES = ("LineString", "MultiLineString", "LineString Z", "MultiLineString Z", "3D LineString",
+               "3D MultiLineString", "LinearRing", "Unknown", "Geometry", "LineStringZ", "MultiLineStringZ",
+               "LineString M", "LineString ZM", "MultiLineString M", "MultiLineString ZM")
+
+
+def _open_layer(path, layer, want):
+    """Pick the layer: the one given, or the only layer whose geometry is `want`."""
+    import pyogrio
+    from pyogrio.errors import DataSourceError
+
+    p = os.fspath(path)
+    if not os.path.exists(p) and "://" not in p and not p.startswith("/vsi"):
+        raise InputError(f"{p}: no such file")
+    try:
+        layers = pyogrio.list_layers(p)
+    except DataSourceError as e:
+        raise InputError(f"{p}: not a vector file GDAL can read ({str(e).splitlines()[0]})") from None
+    if len(layers) == 0:
+        raise InputError(f"{p}: the file has no layers")
+    names = [str(n) for n in layers[:, 0]]
+    if layer is not None:
+        if str(layer) not in names:
+            raise InputError(f"{p}: no layer {layer!r} (layers: {', '.join(names)})")
+        return p, str(layer)
+    if len(names) == 1:
+        return p, names[0]
+    fits = [n for n, t in layers if want(str(t))]
+    if len(fits) == 1:
+        return p, str(fits[0])
+    raise InputError(f"{p}: several layers ({', '.join(names)}); choose one with --layer")
+
+
+def _pick_field(info, field, path, layer):
+    fields = [str(f) for f in info["fields"]]
+    dtypes = [str(d) for d in info["dtypes"]]
+    numeric = [f for f, d in zip(fields, dtypes) if d.startswith(("int", "float", "uint"))]
+    if field is not None:
+        match = [f for f in fields if f == field] or [f for f in fields if f.lower() == str(field).lower()]
+        if not match:
+            raise InputError(f"{path}: layer {layer!r} has no field {field!r} (fields: {', '.join(fields) or 'none'})")
+        return match[0]
+    cands = [f for f in numeric if f.lower() in ELEVATION_NAMES]
+    if len(cands) == 1:
+        return cands[0]
+    if len(cands) > 1:
+        raise InputError(f"{path}: several elevation fields ({', '.join(cands)}); choose one with --field")
+    return None
+
+
+def read_contours(path, field=None, layer=None) -> ContourSet:
+    """Read contour lines from any vector file GDAL/OGR reads.
+
+    Parameters
+    ----------
+    path : str or Path
+        GeoPackage, Shapefile, GeoJSON, GML, DXF, FlatGeobuf, ...
+    field : str, optional
+        Elevation attribute. When omitted, the one numeric field named like an
+        elevation (:data:`ELEVATION_NAMES`) is used, or else the Z of 3D lines.
+    layer : str, optional
+        Layer name, for files with several layers (default: the only line layer).
+
+    Returns
+    -------
+    ContourSet
+        With the file's CRS.
+
+    Raises
+    ------
+    InputError
+        Missing, unreadable or empty file; no line features; no elevation field,
+        an ambiguous one, or a non-numeric one; a missing or NaN elevation; a
+        geographic CRS.
+    """
+    import pyogrio
+    import pyogrio.raw
+
+    p, lyr = _open_layer(path, layer, lambda t: "line" in t.lower())
+    info = pyogrio.read_info(p, layer=lyr)
+    if info["features"] == 0:
+        raise InputError(f"{p}: layer {lyr!r} has no features")
+    fname = _pick_field(info, field, p, lyr)
+    meta, fids, geoms, data = pyogrio.raw.read(p, layer=lyr, columns=[fname] if fname else [], return_fids=True)
+    crs = _check_crs(meta.get("crs"), p, geoms)
+    g = shapely.from_wkb(geoms)
+    if fids is None:
+        fids = np.arange(len(g))
+    types = shapely.get_type_id(g)
+    lines = np.isin(types, [1, 2, 5])
+    if not lines.any():
+        raise InputError(f"{p}: layer {lyr!r} has no line features")
+    if (~lines).any():
+        i = int(np.flatnonzero(~lines)[0])
+        raise InputError(f"{p}: not a line ({g[i].geom_type if g[i] is not None else 'no geometry'})",
+                         fid=int(fids[i]), xy=_first_xy(g[i]))
+    levels = None
+    if fname is not None:
+        col = data[0]
+        if col.dtype.kind not in "iuf":
+            try:
+                col = col.astype(np.float64)
+            except (TypeError, ValueError):
+                bad = next(i for i, v in enumerate(col) if not _is_number(v))
+                raise InputError(f"elevation field {fname!r} is not numeric ({col[bad]!r})",
+                                 fid=int(fids[bad]), xy=_first_xy(g[bad])) from None
+        levels = np.asarray(col, dtype=np.float64)
+    elif not shapely.has_z(g).all():
+        raise InputError(f"{p}: no elevation: no field named like an elevation "
+                         f"({', '.join(str(f) for f in info['fields']) or 'no fields'}) and the lines are 2D; "
+                         "give --field")
+    cs = from_lines(g, levels, fids=fids, crs=crs)
+    log.info("read %d contour lines (%d vertices) from %s layer %s, elevation %s", cs.n_lines, cs.n_vertices, p, lyr,
+             fname or "from Z")
+    return cs
+
+
+def read_points(path, field=None, layer=None):
+    """Read points (spot heights): (xy (n, 2), z (n,), fids, crs)."""
+    import pyogrio
+    import pyogrio.raw
+
+    p, lyr = _open_layer(path, layer, lambda t: "point" in t.lower())
+    info = pyogrio.read_info(p, layer=lyr)
+    fname = _pick_field(info, field, p, lyr)
+    meta, fids, geoms, data = pyogrio.raw.read(p, layer=lyr, columns=[fname] if fname else [], return_fids=True)
+    crs = _check_crs(meta.get("crs"), p, geoms)
+    g = shapely.from_wkb(geoms)
+    xyz = shapely.get_coordinates(g, include_z=fname is None)
+    z = np.asarray(data[0], dtype=np.float64) if fname else xyz[:, 2]
+    return xyz[:, :2], z, fids, crs
+
+
+def _is_number(v):
+    try:
+        float(v)
+        return True
+    except (TypeError, ValueError):
+        return False
+
+
+def _first_xy(geom):
+    try:
+        return shapely.get_coordinates(geom)[0]
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def _check_crs(crs, path, geoms):
+    """Refuse geographic CRSs (degrees), suggesting the UTM zone."""
+    if not crs:
+        log.warning("%s has no CRS: coordinates are taken as metres", path)
+        return None
+    from pyproj import CRS
+
+    c = CRS.from_user_input(crs)
+    if c.is_geographic:
+        sugg = ""
+        try:
+            g = shapely.from_wkb(geoms[:1000])
+            lon, lat = shapely.get_coordinates(g).mean(axis=0)
+            zone = int((lon + 180) // 6) + 1
+            sugg = f" such as EPSG:{(32600 if lat >= 0 else 32700) + zone} (UTM zone {zone})"
+        except Exception:  # noqa: BLE001
+            pass
+        raise InputError(f"{path}: the CRS ({c.name}) is geographic (degrees); reproject the contours to a "
+                         f"projected CRS{sugg}, e.g. with ogr2ogr -t_srs")
+    return c
+
+
+def read_grid_spec(path) -> GridSpec:
+    """CRS, transform and shape of a raster (for ``--like``)."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    p = os.fspath(path)
+    if not os.path.exists(p):
+        raise InputError(f"{p}: no such raster")
+    try:
+        with rasterio.open(p) as ds:
+            t, shape, crs = ds.transform, (ds.height, ds.width), ds.crs
+    except RasterioIOError as e:
+        raise InputError(f"{p}: not a raster GDAL can read ({str(e).splitlines()[0]})") from None
+    try:
+        return GridSpec(t, shape, crs)
+    except ValueError as e:
+        raise InputError(f"{p}: {e}") from None
+
+
+def check_output(path, overwrite=False):
+    """Refuse an output that exists (without ``overwrite``) or cannot be written."""
+    p = os.path.abspath(os.fspath(path))
+    if os.path.isdir(p):
+        raise InputError(f"{path}: is a directory")
+    if os.path.exists(p) and not overwrite:
+        raise InputError(f"{path}: exists; use --overwrite to replace it")
+    d = os.path.dirname(p)
+    if not os.path.isdir(d):
+        raise InputError(f"{path}: cannot write, no directory {d}")
+    if not os.access(d, os.W_OK):
+        raise InputError(f"{path}: cannot write to {d}")
+
+
+@contextlib.contextmanager
+def atomic_output(path, overwrite=False):
+    """Yield a temporary path beside ``path``; rename it to ``path`` on success,
+    remove it on failure."""
+    check_output(path, overwrite)
+    p = os.path.abspath(os.fspath(path))
+    base, ext = os.path.splitext(os.path.basename(p))
+    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".part{ext}", dir=os.path.dirname(p))
+    os.close(fd)
+    os.unlink(tmp)  # GDAL drivers want to create the file themselves
+    try:
+        yield tmp
+        os.replace(tmp, p)
+    finally:
+        for f in (tmp, tmp + "-journal", tmp + "-wal", tmp + "-shm"):
+            if os.path.exists(f):
+                os.unlink(f)
+
+
+def write_geotiff(path, grid: Grid, nodata: float = NODATA, overwrite: bool = False):
+    """Write a grid as a Float32 GeoTIFF: tiled 256 x 256, DEFLATE with the
+    floating point predictor, ``nodata`` set where the grid is NaN."""
+    import rasterio
+
+    rows, cols = grid.spec.shape
+    vals = np.where(np.isfinite(grid.values), grid.values, nodata).astype(np.float32)
+    profile = dict(driver="GTiff", height=rows, width=cols, count=1, dtype="float32", crs=grid.spec.crs,
+                   transform=grid.spec.transform, nodata=nodata, tiled=True, blockxsize=256, blockysize=256,
+                   compress="deflate", predictor=3)
+    with atomic_output(path, overwrite) as tmp:
+        with rasterio.open(tmp, "w", **profile) as ds:
+            ds.write(vals, 1)
+    log.info("wrote %s (%d x %d)", path, cols, rows)
+
+
+def _write_vector(path, geoms, fields, names, crs, geometry_type, overwrite):
+    import pyogrio.raw
+
+    wkb = shapely.to_wkb(geoms)
+    with atomic_output(path, overwrite) as tmp:
+        pyogrio.raw.write(tmp, wkb, fields, names, driver="GPKG", geometry_type=geometry_type,
+                          crs=crs.to_wkt() if hasattr(crs, "to_wkt") else crs, layer=os.path.splitext(
+                              os.path.basename(os.fspath(path)))[0])
+
+
+def write_tin(path, tin, overwrite: bool = False):
+    """Write the TIN's triangles as a GeoPackage layer of PolygonZ, one feature
+    per triangle, in the input's CRS. Only the triangles that reach into the
+    map frame are written (the TIN goes on beyond the frame, where the
+    contours are closed; see :func:`contourdtm.faces.close_beyond_frame`)."""
+    tri = tin.triangles_in_frame()
+    p = np.concatenate([tin.xy[tri] + tin.origin, tin.z[tri][:, :, None]], axis=2)
+    ring = np.concatenate([p, p[:, :1]], axis=1)
+    geoms = shapely.polygons(ring)
+    _write_vector(path, geoms, [], [], tin.crs, "Polygon Z", overwrite)
+    log.info("wrote %s (%d triangles)", path, len(tri))
+
+
+def write_axis(path, tin, overwrite: bool = False):
+    """Write the Medial Axis as LineStringZ features with a ``kind`` attribute
+    (main, branch, top, depression, level, frame); pruned hairs are left out."""
+    from .axis import HAIR, KINDS
+
+    ax = tin.axis
+    e = ax.edges
+    k = tin.axis_kind
+    ke = np.where(k[e[:, 0]] == k[e[:, 1]], k[e[:, 0]], np.maximum(k[e[:, 0]], k[e[:, 1]]))
+    drop = (k[e[:, 0]] == HAIR) | (k[e[:, 1]] == HAIR)
+    geoms, kinds = [], []
+    xyz = np.column_stack([ax.xy + tin.origin, tin.axis_z])
+    inside = tin.in_frame(ax.xy)
+    for code in np.unique(ke[~drop]):
+        sel = (ke == code) & ~drop & (inside[e[:, 0]] | inside[e[:, 1]])
+        if not sel.any():
+            continue
+        ml = shapely.multilinestrings(list(xyz[e[sel]]))
+        merged = shapely.line_merge(ml)
+        parts = shapely.get_parts(merged)
+        geoms.extend(parts)
+        kinds.extend([KINDS[code]] * len(parts))
+    _write_vector(path, np.array(geoms, dtype=object), [np.array(kinds, dtype=object)], ["kind"], tin.crs,
+                  "LineString Z", overwrite)
+    log.info("wrote %s (%d axis lines)", path, len(geoms))
