@@ -179,7 +179,7 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
     n = np.diff(contours.offsets)
     open_ = np.flatnonzero(~contours.closed)
-    ends, dirs, lines = [], [], []
+    ends, dirs, lines, norms = [], [], [], []
     for li in open_:
         c = contours.coords[contours.offsets[li]:contours.offsets[li + 1]]
         for e, back in ((c[-1], c[::-1]), (c[0], c)):
@@ -194,45 +194,52 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
             d = back[0] - back[j] if j > 0 else nrm
             ln = np.hypot(*d)
             d = d / ln if ln > 0 else nrm
-            # keep it pointing out of the map, at 15 degrees at least
-            along = d @ nrm
-            if along < 0.26:
-                tang = d - along * nrm
-                tl = np.hypot(*tang)
-                tang = tang / tl * 0.966 if tl > 0 else tang
-                d = tang + 0.26 * nrm
-                d /= np.hypot(*d)
             ends.append(e)
             dirs.append(d)
+            norms.append(nrm)
             lines.append(li)
     del n
     if not ends:
         return samples, box
-    ends, dirs, lines = np.array(ends), np.array(dirs), np.array(lines)
-    # distance along each ray to the box
-    with np.errstate(divide="ignore", invalid="ignore"):
-        sx = np.where(dirs[:, 0] > 0, (box[2] - ends[:, 0]) / dirs[:, 0],
-                      np.where(dirs[:, 0] < 0, (box[0] - ends[:, 0]) / dirs[:, 0], np.inf))
-        sy = np.where(dirs[:, 1] > 0, (box[3] - ends[:, 1]) / dirs[:, 1],
-                      np.where(dirs[:, 1] < 0, (box[1] - ends[:, 1]) / dirs[:, 1], np.inf))
-    s = np.minimum(sx, sy)
-    # cut rays that would cross
-    for _ in range(3):
+    ends, lines, norms = np.array(ends), np.array(lines), np.array(norms)
+    dirs = _outward(np.array(dirs), norms)
+    def to_box(dirs):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sx = np.where(dirs[:, 0] > 0, (box[2] - ends[:, 0]) / dirs[:, 0],
+                          np.where(dirs[:, 0] < 0, (box[0] - ends[:, 0]) / dirs[:, 0], np.inf))
+            sy = np.where(dirs[:, 1] > 0, (box[3] - ends[:, 1]) / dirs[:, 1],
+                          np.where(dirs[:, 1] < 0, (box[1] - ends[:, 1]) / dirs[:, 1], np.inf))
+        return np.minimum(sx, sy)
+
+    def crossings(s):
         rays = shapely.linestrings(np.stack([ends, ends + dirs * s[:, None]], axis=1))
-        tree = shapely.STRtree(rays)
-        i, j = tree.query(rays, predicate="intersects")
+        i, j = shapely.STRtree(rays).query(rays, predicate="intersects")
         keep = i < j
-        i, j = i[keep], j[keep]
+        return rays, i[keep], j[keep]
+
+    # rays that would cross are made parallel (the mean direction of the group
+    # of rays that cross one another), so they never meet
+    s = to_box(dirs)
+    for _ in range(8):
+        rays, i, j = crossings(s)
         if not len(i):
             break
-        pts = shapely.get_coordinates(shapely.intersection(rays[i], rays[j]))
-        if len(pts) != len(i):  # collinear overlaps: cut both at their start
-            pts = np.array([shapely.get_coordinates(shapely.intersection(rays[a], rays[b]))[0]
-                            for a, b in zip(i, j)])
-        si = 0.9 * np.hypot(*(pts - ends[i]).T)
-        sj = 0.9 * np.hypot(*(pts - ends[j]).T)
-        np.minimum.at(s, i, si)
-        np.minimum.at(s, j, sj)
+        from scipy.sparse.csgraph import connected_components as _cc
+        g = coo_matrix((np.ones(len(i)), (i, j)), shape=(len(ends), len(ends)))
+        _, lab = _cc(g, directed=False)
+        mean = np.zeros((lab.max() + 1, 2))
+        np.add.at(mean, lab, dirs)
+        grouped = np.bincount(lab)[lab] > 1
+        m = mean[lab[grouped]]
+        dirs[grouped] = m / np.hypot(*m.T)[:, None]
+        dirs = _outward(dirs, norms)
+        s = to_box(dirs)
+    # whatever still crosses is cut short of the crossing
+    rays, i, j = crossings(s)
+    if len(i):
+        pts = np.array([shapely.get_coordinates(shapely.intersection(rays[a], rays[b]))[0] for a, b in zip(i, j)])
+        np.minimum.at(s, i, 0.9 * np.hypot(*(pts - ends[i]).T))
+        np.minimum.at(s, j, 0.9 * np.hypot(*(pts - ends[j]).T))
     ok = s > spacing
     ends, dirs, lines, s = ends[ok], dirs[ok], lines[ok], s[ok]
     # the end vertex of each ray is the existing sample at `ends`
@@ -254,6 +261,21 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     out = Samples(xy=np.vstack([samples.xy, new_xy]), line=np.r_[samples.line, lines[ray]], seg=seg,
                   n_vertices=samples.n_vertices)
     return out, box
+
+
+def _outward(d, nrm, min_sin=0.26):
+    """Turn directions ``d`` so that they leave the map (outward normals
+    ``nrm``) at 15 degrees at least."""
+    along = (d * nrm).sum(axis=1)
+    low = along < min_sin
+    if low.any():
+        tang = d[low] - along[low, None] * nrm[low]
+        tl = np.hypot(*tang.T)
+        tang = np.where(tl[:, None] > 0, tang / np.where(tl > 0, tl, 1)[:, None] * np.sqrt(1 - min_sin ** 2), 0)
+        d = d.copy()
+        d[low] = tang + min_sin * nrm[low]
+        d[low] /= np.hypot(*d[low].T)[:, None]
+    return d
 
 
 def perimeter_param(px, py, frame, tol):

@@ -1,0 +1,194 @@
+"""Shared helpers: synthetic contour maps and the paper's invariants.
+
+``contour_surface`` turns an analytic surface into contour lines (with
+contourpy); ``check_invariants`` asserts what Christensen's method promises of
+the TIN fitted to them (no triangle edge crosses a contour, no triangle on one
+contour, every input vertex kept with its level, grid values between the
+levels of the face they fall in).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+import contourdtm
+from contourdtm.tin import CONTOUR_VERTEX
+
+
+def contour_surface(f, n, L, interval):
+    """Contour ``z = f(X, Y)`` sampled on an (n+1) x (n+1) grid over [0, L]^2.
+
+    Levels are the multiples of ``interval`` strictly between the sampled
+    minimum and maximum (so that no contour shrinks to a point). Lines with
+    fewer than two distinct vertices are dropped.
+
+    Returns
+    -------
+    (list of shapely LineStrings, ndarray of levels, frame (0, 0, L, L))
+    """
+    import contourpy
+
+    x = np.linspace(0.0, float(L), n + 1)
+    X, Y = np.meshgrid(x, x)
+    Z = np.asarray(f(X, Y), dtype=np.float64)
+    gen = contourpy.contour_generator(X, Y, Z)
+    k0 = int(np.floor(Z.min() / interval)) + 1
+    k1 = int(np.ceil(Z.max() / interval)) - 1
+    geoms, levels = [], []
+    for k in range(k0, k1 + 1):
+        level = k * interval
+        for line in gen.lines(level):
+            line = np.asarray(line, dtype=np.float64)
+            if len(np.unique(line, axis=0)) < 2:
+                continue
+            geoms.append(shapely.LineString(line))
+            levels.append(level)
+    return geoms, np.array(levels, dtype=np.float64), (0.0, 0.0, float(L), float(L))
+
+
+def cell_centres(grid):
+    """Map coordinates (X, Y) of the cell centres of a :class:`contourdtm.Grid`."""
+    xs, ys = grid.spec.centres()
+    return np.meshgrid(xs, ys)
+
+
+def tin_edges(tin):
+    """Unique undirected edges (E, 2) of the TIN's triangles."""
+    t = tin.triangles
+    e = np.vstack([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    return np.unique(np.sort(e, axis=1), axis=0)
+
+
+def proper_crossings(p, q, a, b, tol):
+    """Which segment pairs (p[i], q[i]) x (a[i], b[i]) cross properly.
+
+    A proper crossing has each segment's ends strictly on opposite sides of
+    the other segment's line, by more than ``tol`` (a distance): touching at a
+    vertex, or an edge lying along a contour, is not a crossing.
+    """
+    def side(o, d, r):
+        ln = np.hypot(d[:, 0], d[:, 1])
+        cr = d[:, 0] * (r[:, 1] - o[:, 1]) - d[:, 1] * (r[:, 0] - o[:, 0])
+        return cr / np.where(ln > 0, ln, 1.0)
+
+    d1 = b - a
+    sp, sq = side(a, d1, p), side(a, d1, q)
+    d2 = q - p
+    sa, sb = side(p, d2, a), side(p, d2, b)
+    return (((sp > tol) & (sq < -tol)) | ((sp < -tol) & (sq > tol))) & \
+        (((sa > tol) & (sb < -tol)) | ((sa < -tol) & (sb > tol)))
+
+
+def contour_polygons(geoms, levels, frame):
+    """The faces of a contour map, found independently of the package: the
+    contours and the frame noded and polygonized by shapely. Returns a list of
+    (polygon, sorted distinct levels of the contours on its boundary).
+    """
+    xmin, ymin, xmax, ymax = frame
+    ring = shapely.box(xmin, ymin, xmax, ymax).exterior
+    lines = [shapely.clip_by_rect(g, xmin, ymin, xmax, ymax) for g in geoms]
+    noded = shapely.unary_union(lines + [ring])
+    polys = shapely.get_parts(shapely.polygonize(shapely.get_parts(noded)))
+    tree = shapely.STRtree(np.asarray(geoms, dtype=object))
+    tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
+    out = []
+    for poly in polys:
+        hit = tree.query(poly, predicate="dwithin", distance=tol)
+        out.append((poly, np.unique(np.asarray(levels)[hit])))
+    return out
+
+
+def check_invariants(tin, geoms, levels, grid=None, resolution=None):
+    """Assert the paper's promises for a TIN fitted to ``geoms`` / ``levels``.
+
+    (a) no TIN edge crosses a contour segment;
+    (b) no triangle has its three vertices on one contour;
+    (c) the first ``tin.n_input`` TIN vertices are the input vertices (after
+        :func:`contourdtm.from_lines`' repairs), in order, each with its level,
+        and each is a vertex of some triangle;
+    (d) a grid cell whose centre lies in a face between levels a < b has a
+        value in [a, b]; in a face bounded by one level L (a top or a
+        depression, or a corner beyond the last contour) the value stays
+        within one interval of L, never reaching the next level. Every cell
+        centre in the frame has a value.
+
+    ``grid`` is computed (``resolution``: default a 1/80 of the frame) when
+    not given. Returns the grid.
+    """
+    levels = np.asarray(levels, dtype=np.float64)
+    cs = contourdtm.from_lines(geoms, levels)
+    origin = np.asarray(tin.origin, dtype=np.float64)
+    xy = tin.xy + origin
+    x0, y0, x1, y1 = tin.frame
+    frame = (x0 + origin[0], y0 + origin[1], x1 + origin[0], y1 + origin[1])
+    size = max(x1 - x0, y1 - y0)
+    tol = 1e-9 * size
+
+    # (c) input vertices first, in order, with their levels
+    n = cs.n_vertices
+    assert tin.n_input == n
+    np.testing.assert_allclose(xy[:n], cs.coords + cs.origin, rtol=0, atol=tol)
+    assert (tin.vertex_kind[:n] == CONTOUR_VERTEX).all()
+    line_v = cs.line_of_vertex()
+    np.testing.assert_array_equal(tin.vertex_line[:n], line_v)
+    np.testing.assert_array_equal(tin.z[:n], cs.levels[line_v])
+    used = np.zeros(len(tin.xy), bool)
+    used[tin.triangles.ravel()] = True
+    assert used[:n].all(), f"{(~used[:n]).sum()} input vertices are in no triangle"
+    # every contour vertex (sample, split or continuation) carries its level
+    isc = tin.vertex_kind == CONTOUR_VERTEX
+    np.testing.assert_array_equal(tin.z[isc], cs.levels[tin.vertex_line[isc]])
+    assert np.isfinite(tin.z[used]).all()
+
+    # (b) no triangle on one contour (no flat triangles along a contour)
+    k = tin.vertex_kind[tin.triangles]
+    ln = tin.vertex_line[tin.triangles]
+    flat = (k == CONTOUR_VERTEX).all(axis=1) & (ln[:, 0] == ln[:, 1]) & (ln[:, 1] == ln[:, 2])
+    assert not flat.any(), f"{flat.sum()} triangles have their three vertices on one contour"
+
+    # (a) no TIN edge crosses a contour segment
+    e = tin_edges(tin)
+    seg = cs.segments()
+    a, b = cs.coords[seg[:, 0]] + cs.origin, cs.coords[seg[:, 1]] + cs.origin
+    tree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
+    edges = shapely.linestrings(np.stack([xy[e[:, 0]], xy[e[:, 1]]], axis=1))
+    ie, isg = tree.query(edges, predicate="intersects")
+    cross = proper_crossings(xy[e[ie, 0]], xy[e[ie, 1]], a[isg], b[isg], tol)
+    assert not cross.any(), (f"{cross.sum()} TIN edges cross a contour, e.g. edge "
+                             f"{xy[e[ie[cross][0]]].tolist()} and contour segment {seg[isg[cross][0]].tolist()}")
+
+    # (d) grid values between the levels of their face
+    if grid is None:
+        grid = tin.grid(resolution=resolution or size / 80.0, bounds=frame)
+    X, Y = cell_centres(grid)
+    v = grid.values
+    in_frame = (X >= frame[0]) & (X <= frame[2]) & (Y >= frame[1]) & (Y <= frame[3])
+    assert np.isfinite(v[in_frame]).all(), "cells in the frame without a value"
+    interval = float(tin.stats["interval"])
+    ztol = 1e-9 * max(1.0, np.abs(levels).max())
+    for poly, lv in contour_polygons(geoms, levels, frame):
+        m = shapely.contains_xy(poly, X, Y)
+        if not m.any() or len(lv) == 0:
+            continue
+        vals = v[m]
+        if len(lv) >= 2:
+            lo, hi = lv[0], lv[-1]
+            assert ((vals >= lo - ztol) & (vals <= hi + ztol)).all(), (
+                f"face between {lo:g} and {hi:g}: values {vals.min():g}..{vals.max():g}")
+        else:
+            lvl = lv[0]
+            assert (np.abs(vals - lvl) < interval).all(), (
+                f"face bounded by level {lvl:g} only: values {vals.min():g}..{vals.max():g}")
+    return grid
+
+
+@pytest.fixture(scope="session")
+def plane_case():
+    """The tilted plane z = 100 + 0.05 x + 0.03 y over a 1000 m square,
+    contoured every 10 m, and its TIN (spacing 5)."""
+    def f(X, Y):
+        return 100.0 + 0.05 * X + 0.03 * Y
+    geoms, levels, frame = contour_surface(f, 20, 1000.0, 10.0)
+    tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=5.0)
+    return f, geoms, levels, frame, tin
