@@ -21,7 +21,10 @@ def contour_surface(f, n, L, interval):
 
     Levels are the multiples of ``interval`` strictly between the sampled
     minimum and maximum (so that no contour shrinks to a point). Lines with
-    fewer than two distinct vertices are dropped.
+    fewer than two distinct vertices are dropped. The lines are otherwise as
+    contourpy gives them: closed rings repeat their first vertex, a line
+    through a grid node repeats that vertex, and ends on the frame may be a
+    rounding error off it (from_lines and the frame snapping deal with that).
 
     Returns
     -------
@@ -87,11 +90,19 @@ def contour_polygons(geoms, levels, frame):
     """
     xmin, ymin, xmax, ymax = frame
     ring = shapely.box(xmin, ymin, xmax, ymax).exterior
-    lines = [shapely.clip_by_rect(g, xmin, ymin, xmax, ymax) for g in geoms]
+    tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
+
+    def snap(c):  # ends a rounding error off the frame are on it (as for the package)
+        c = c.copy()
+        for j, lo, hi in ((0, xmin, xmax), (1, ymin, ymax)):
+            c[np.abs(c[:, j] - lo) <= tol, j] = lo
+            c[np.abs(c[:, j] - hi) <= tol, j] = hi
+        return c
+
+    lines = [shapely.clip_by_rect(shapely.transform(g, snap), xmin, ymin, xmax, ymax) for g in geoms]
     noded = shapely.unary_union(lines + [ring])
     polys = shapely.get_parts(shapely.polygonize(shapely.get_parts(noded)))
     tree = shapely.STRtree(np.asarray(geoms, dtype=object))
-    tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
     out = []
     for poly in polys:
         hit = tree.query(poly, predicate="dwithin", distance=tol)
@@ -139,7 +150,9 @@ def check_invariants(tin, geoms, levels, grid=None, resolution=None):
     # every contour vertex (sample, split or continuation) carries its level
     isc = tin.vertex_kind == CONTOUR_VERTEX
     np.testing.assert_array_equal(tin.z[isc], cs.levels[tin.vertex_line[isc]])
-    assert np.isfinite(tin.z[used]).all()
+    inf = np.zeros(len(tin.xy), bool)
+    inf[tin.triangles_in_frame().ravel()] = True
+    assert np.isfinite(tin.z[inf]).all(), "vertices of triangles in the frame without elevation"
 
     # (b) no triangle on one contour (no flat triangles along a contour)
     k = tin.vertex_kind[tin.triangles]
@@ -183,12 +196,20 @@ def check_invariants(tin, geoms, levels, grid=None, resolution=None):
     return grid
 
 
-@pytest.fixture(scope="session")
-def plane_case():
-    """The tilted plane z = 100 + 0.05 x + 0.03 y over a 1000 m square,
-    contoured every 10 m, and its TIN (spacing 5)."""
-    def f(X, Y):
-        return 100.0 + 0.05 * X + 0.03 * Y
-    geoms, levels, frame = contour_surface(f, 20, 1000.0, 10.0)
-    tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=5.0)
-    return f, geoms, levels, frame, tin
+@pytest.fixture
+def pkg_log(caplog):
+    """``caplog`` for the package's logger at DEBUG, also when a CLI run has
+    set ``propagate = False`` or a high level on it."""
+    import logging
+
+    logger = logging.getLogger("contourdtm")
+    old = logger.level, logger.propagate
+    logger.addHandler(caplog.handler)
+    logger.setLevel(logging.DEBUG)
+    logger.propagate = False  # each record once
+    try:
+        yield caplog
+    finally:
+        logger.removeHandler(caplog.handler)
+        logger.setLevel(old[0])
+        logger.propagate = old[1]

@@ -21,7 +21,7 @@ import shapely
 
 from .errors import InputError
 
-__all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "clip_contours"]
+__all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours"]
 
 log = logging.getLogger(__name__)
 
@@ -195,28 +195,24 @@ def from_lines(geoms, levels=None, fids=None, crs=None, origin=None) -> ContourS
     origin = np.asarray(origin, dtype=np.float64)
     local = coords - origin
 
-    # drop consecutive duplicates within each part
-    same_part = np.r_[False, cidx[1:] == cidx[:-1]]
-    # vertices closer than this to their predecessor are merged: below it the
-    # geometric predicates of the triangulation cannot tell them apart
+    # rings: first vertex repeated at the end (within the merge tolerance)
     tol = MERGE_TOL * max(1.0, float(np.hypot(*np.ptp(local, axis=0)))) if len(local) else 0.0
-    step = np.r_[np.inf, np.hypot(*(local[1:] - local[:-1]).T)]
-    dup = same_part & (step <= tol)
     npart = len(parts)
     first = np.r_[0, np.flatnonzero(cidx[1:] != cidx[:-1]) + 1] if len(cidx) else np.zeros(0, int)
     last = np.r_[first[1:] - 1, len(cidx) - 1] if len(cidx) else np.zeros(0, int)
     closed = (np.hypot(*(local[first] - local[last]).T) <= tol) & (last > first)
-    # the closing vertex of a ring is implied by `closed`
-    drop = dup.copy()
+    drop = np.zeros(len(local), bool)
     drop[last[closed]] = True
-    _count(repairs, "duplicate or near-duplicate consecutive vertices merged", dup.sum() - (dup[last[closed]]).sum())
-    keep = ~drop
-    local, cidx = local[keep], cidx[keep]
+    local, cidx = local[~drop], cidx[~drop]
+    local, cidx, n_dup, n_spike = _clean(local, cidx, closed, tol)
+    _count(repairs, "duplicate or near-duplicate consecutive vertices merged", n_dup)
+    _count(repairs, "spike vertices removed (the line turned back on itself)", n_spike)
     nv = np.bincount(cidx, minlength=npart)
     short = nv < np.where(closed, 3, 2)
     if short.any():
-        for p in np.flatnonzero(short):
-            log.warning("skipped feature %s: fewer than two distinct vertices", fids[src[p]])
+        bad = [str(fids[src[p]]) for p in np.flatnonzero(short)]
+        log.warning("skipped %d lines with fewer than two distinct vertices (features %s%s)", len(bad),
+                    ", ".join(bad[:10]), ", ..." if len(bad) > 10 else "")
         _count(repairs, "degenerate lines skipped", short.sum())
         keepv = ~short[cidx]
         local, cidx = local[keepv], cidx[keepv]
@@ -229,6 +225,50 @@ def from_lines(geoms, levels=None, fids=None, crs=None, origin=None) -> ContourS
         log.info("contours: %s: %d", k, v)
     return ContourSet(coords=np.ascontiguousarray(local), offsets=offsets, levels=part_level.astype(np.float64),
                       fids=np.asarray(fids)[src], closed=closed, origin=origin, crs=crs, repairs=repairs)
+
+
+def _clean(local, cidx, closed, tol, max_rounds=10):
+    """Merge consecutive vertices closer than ``tol`` and remove spikes (a
+    vertex where the line turns back on itself), until none is left.
+
+    Returns (local, cidx, n_merged, n_spikes).
+    """
+    n_dup = n_spike = 0
+    for _ in range(max_rounds):
+        n = len(local)
+        if n == 0:
+            break
+        start = np.r_[True, cidx[1:] != cidx[:-1]]
+        end = np.r_[cidx[1:] != cidx[:-1], True]
+        first = np.flatnonzero(start)
+        last = np.flatnonzero(end)
+        pstart = np.repeat(first, last - first + 1)
+        pend = np.repeat(last, last - first + 1)
+        ring = closed[cidx]
+        i = np.arange(n)
+        prev = np.where(start, np.where(ring, pend, -1), i - 1)
+        nxt = np.where(end, np.where(ring, pstart, -1), i + 1)
+        has_prev = prev >= 0
+        step = np.full(n, np.inf)
+        step[has_prev] = np.hypot(*(local[has_prev] - local[prev[has_prev]]).T)
+        dup = has_prev & (step <= tol) & (prev != i)
+        inner = has_prev & (nxt >= 0) & (prev != nxt) & ~dup
+        u = local[i[inner]] - local[prev[inner]]
+        w = local[nxt[inner]] - local[i[inner]]
+        nu, nw = np.hypot(*u.T), np.hypot(*w.T)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cos = (u * w).sum(axis=1) / (nu * nw)
+        spike = np.zeros(n, bool)
+        spike[i[inner]] = cos < -0.99999
+        # of two adjacent spike vertices remove one per round
+        spike &= ~np.r_[False, spike[:-1] & ~start[1:]]
+        drop = dup | spike
+        if not drop.any():
+            break
+        n_dup += int(dup.sum())
+        n_spike += int(spike.sum())
+        local, cidx = local[~drop], cidx[~drop]
+    return local, cidx, n_dup, n_spike
 
 
 def detect_interval(levels) -> float:
@@ -267,47 +307,86 @@ class Samples:
     n_vertices: int
 
 
-def sample_contours(contours: ContourSet, spacing: float) -> Samples:
+def _feature_size(xy, line, seg, k=8):
+    """For each segment, the distance from its midpoint to the nearest sample
+    that is not one of its own ends or their next neighbours on the same line
+    (i.e. nearer the midpoint than 1.5 segment lengths)."""
+    from scipy.spatial import cKDTree
+
+    p, q = xy[seg[:, 0]], xy[seg[:, 1]]
+    mid = 0.5 * (p + q)
+    length = np.hypot(*(q - p).T)
+    k = min(k, len(xy))
+    d, j = cKDTree(xy).query(mid, k=k)
+    d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
+    own = (line[j] == line[seg[:, 0]][:, None]) & (d <= 1.5 * length[:, None])
+    d = np.where(own, np.inf, d)
+    return d.min(axis=1)
+
+
+def _subdivide(xy, line, seg, piece):
+    """Cut each segment into ceil(length / piece) equal pieces; new points are
+    appended. Returns (xy, line, seg)."""
+    p, q = xy[seg[:, 0]], xy[seg[:, 1]]
+    length = np.hypot(*(q - p).T)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        npieces = np.where(piece > 0, np.ceil(length / piece), 1)
+    npieces = np.clip(np.nan_to_num(npieces, nan=1, posinf=1), 1, 1e6).astype(np.int64)
+    nnew = npieces - 1
+    total_new = int(nnew.sum())
+    if total_new == 0:
+        return xy, line, seg
+    sid = np.repeat(np.arange(len(seg)), nnew)
+    k = np.arange(total_new) - np.repeat(np.cumsum(nnew) - nnew, nnew) + 1
+    t = k / npieces[sid]
+    new_xy = p[sid] + (q[sid] - p[sid]) * t[:, None]
+    new_idx = len(xy) + np.arange(total_new)
+    # chain of each segment: a, new..., b
+    chain_len = npieces + 1
+    cstart = np.r_[0, np.cumsum(chain_len)[:-1]]
+    chain = np.empty(int(chain_len.sum()), dtype=np.int64)
+    inner = np.ones(len(chain), bool)
+    inner[cstart] = False
+    inner[cstart + chain_len - 1] = False
+    chain[cstart] = seg[:, 0]
+    chain[cstart + chain_len - 1] = seg[:, 1]
+    chain[inner] = new_idx
+    is_last = np.zeros(len(chain), bool)
+    is_last[cstart + chain_len - 1] = True
+    a = np.flatnonzero(~is_last)
+    return np.vstack([xy, new_xy]), np.r_[line, line[seg[sid, 0]]], np.column_stack([chain[a], chain[a + 1]])
+
+
+def sample_contours(contours: ContourSet, spacing: float, adaptive: bool = True, passes: int = 4) -> Samples:
     """Densify the contours so that no segment is longer than ``spacing``.
 
     Every input vertex is kept (with its index), and points are inserted evenly
     on each longer segment. A dense sample is what lets the Voronoi vertices of
     the contour points approximate the Medial Axis (section "The Medial Axis
-    Transformation").
+    Transformation"). With ``adaptive``, segments are then cut further, in a
+    few vectorised passes, into pieces no longer than their distance to the
+    nearest sample of another stretch of contour, so that most segments are
+    already Gabriel edges of the triangulation (see :mod:`contourdtm.faces`).
     """
+    xy = contours.coords
+    line = contours.line_of_vertex()
     seg = contours.segments()
-    p, q = contours.coords[seg[:, 0]], contours.coords[seg[:, 1]]
-    length = np.hypot(*(q - p).T)
-    npieces = np.maximum(1, np.ceil(length / spacing).astype(np.int64)) if spacing > 0 else np.ones(len(seg), np.int64)
-    nnew = npieces - 1
-    total_new = int(nnew.sum())
-    nv = contours.n_vertices
-    line_v = contours.line_of_vertex()
-    sid = np.repeat(np.arange(len(seg)), nnew)
-    k = np.arange(total_new) - np.repeat(np.cumsum(nnew) - nnew, nnew) + 1
-    t = k / npieces[sid]
-    new_xy = p[sid] + (q[sid] - p[sid]) * t[:, None]
-    xy = np.vstack([contours.coords, new_xy])
-    line = np.r_[line_v, line_v[seg[sid, 0]]]
-    # chain of each segment: a, new..., b
-    new_idx = nv + np.arange(total_new)
-    starts = np.cumsum(nnew) - nnew  # first new point of each segment in new_idx
-    chain_len = npieces + 1
-    cstart = np.r_[0, np.cumsum(chain_len)[:-1]]
-    chain = np.empty(int(chain_len.sum()), dtype=np.int64)
-    chain[cstart] = seg[:, 0]
-    chain[cstart + chain_len - 1] = seg[:, 1]
-    inner = np.ones(len(chain), bool)
-    inner[cstart] = False
-    inner[cstart + chain_len - 1] = False
-    chain[inner] = new_idx
-    pos = np.arange(len(chain))
-    is_last = np.zeros(len(chain), bool)
-    is_last[cstart + chain_len - 1] = True
-    a = pos[~is_last]
-    out_seg = np.column_stack([chain[a], chain[a + 1]])
-    del starts
-    return Samples(xy=xy, line=line.astype(np.int64), seg=out_seg, n_vertices=nv)
+    xy, line, seg = _subdivide(xy, line, seg, np.full(len(seg), spacing if spacing > 0 else np.inf))
+    s = Samples(xy=xy, line=line.astype(np.int64), seg=seg, n_vertices=contours.n_vertices)
+    return refine_samples(s, passes) if adaptive else s
+
+
+def refine_samples(samples: Samples, passes: int = 4) -> Samples:
+    """Cut segments into pieces no longer than their distance to the nearest
+    sample of another stretch of contour (a few vectorised passes)."""
+    xy, line, seg = samples.xy, samples.line, samples.seg
+    for _ in range(passes):
+        fs = _feature_size(xy, line, seg)
+        n0 = len(xy)
+        xy, line, seg = _subdivide(xy, line, seg, 0.9 * fs)
+        if len(xy) == n0:
+            break
+    return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices)
 
 
 def clip_contours(contours: ContourSet, bounds) -> ContourSet:

@@ -441,6 +441,8 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
             bad[np.flatnonzero(hit)[enc]] = True
         seglen = np.hypot(*(b - a).T)
         can = bad & (seglen > min_len)
+        log.debug("faces: round %d, %d points, %d segments to split (%d missing)", it, len(pts), can.sum(),
+                  (~present).sum())
         if not can.any() or it == max_iter:
             break
         idx = np.flatnonzero(can)

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from .axis import medial_axis
-from .contours import ContourSet, clip_contours, detect_interval, from_lines, sample_contours
+from .contours import ContourSet, clip_contours, detect_interval, from_lines, refine_samples, sample_contours
 from .faces import close_beyond_frame, decompose, frame_margin
 from .heights import TOP_CAP, axis_heights
 from .tin import TIN, assemble
@@ -80,13 +80,14 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     if spacing is None:
         lens = np.hypot(*(contours.coords[seg[:, 1]] - contours.coords[seg[:, 0]]).T)
         spacing = float(np.median(lens)) if len(lens) else 1.0
-    samples = sample_contours(contours, spacing)
+    samples = sample_contours(contours, spacing, adaptive=False)
     ox, oy = contours.origin
     local_frame = (xmin - ox, ymin - oy, xmax - ox, ymax - oy)
     stage("faces")
     margin = frame_margin(contours, local_frame, spacing)
     far = max(spacing, margin / 50)
     samples, box = close_beyond_frame(contours, samples, local_frame, far, margin)
+    samples = refine_samples(samples)
     faces = decompose(contours, samples, box, far)
     stage("axis")
     axis = medial_axis(faces)

@@ -1,0 +1,240 @@
+"""The command line, end to end (click's CliRunner), and every bad-input case."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pyogrio
+import pyogrio.raw
+import pytest
+import rasterio
+import shapely
+from click.testing import CliRunner
+
+from contourdtm.cli.main import cli
+
+DATA = Path(__file__).parent / "data"
+CONE = DATA / "cone.gpkg"
+
+
+@pytest.fixture
+def runner():
+    return CliRunner()
+
+
+def run(runner, *args):
+    return runner.invoke(cli, [str(a) for a in args], catch_exceptions=False)
+
+
+def write_lines(path, geoms, fields=None, crs="EPSG:32633", layer="contour", geometry_type="LineString"):
+    fields = fields or {}
+    pyogrio.raw.write(str(path), shapely.to_wkb(np.array(geoms, dtype=object)), list(fields.values()),
+                      list(fields.keys()), layer=layer, driver="GPKG", crs=crs, geometry_type=geometry_type)
+    return path
+
+
+def rings(levels=(100.0, 110.0), x0=500000.0, y0=5200000.0):
+    """Nested squares around (x0 + 500, y0 + 500), the outermost largest."""
+    out = []
+    for i, _ in enumerate(levels):
+        h = 400 - 150 * i
+        out.append(shapely.linestrings([(x0 + 500 - h, y0 + 500 - h), (x0 + 500 + h, y0 + 500 - h),
+                                        (x0 + 500 + h, y0 + 500 + h), (x0 + 500 - h, y0 + 500 + h),
+                                        (x0 + 500 - h, y0 + 500 - h)]))
+    return out
+
+
+def assert_clean_error(res, *fragments, outputs=()):
+    """Exit 2, one line on stderr starting with 'Error:', no traceback, no output left."""
+    assert res.exit_code == 2, (res.exit_code, res.output)
+    text = res.output.strip()
+    assert "Traceback" not in text
+    err_lines = [ln for ln in text.splitlines() if ln.startswith("Error:")]
+    assert len(err_lines) == 1, text
+    for f in fragments:
+        assert f.lower() in err_lines[0].lower(), (f, err_lines[0])
+    for o in outputs:
+        assert not os.path.exists(o), o
+        d = os.path.dirname(str(o)) or "."
+        assert not [n for n in os.listdir(d) if ".part" in n], os.listdir(d)
+
+
+def test_build_end_to_end(runner, tmp_path):
+    out, tin, axis = tmp_path / "dtm.tif", tmp_path / "tin.gpkg", tmp_path / "axis.gpkg"
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--tin", tin, "--axis", axis)
+    assert res.exit_code == 0, res.output
+    with rasterio.open(out) as ds:
+        assert ds.dtypes[0] == "float32"
+        assert ds.nodata == -9999.0
+        assert ds.profile["tiled"] and ds.profile["compress"] == "deflate"
+        assert ds.crs.to_epsg() == 32633
+        a = ds.read(1, masked=True)
+        assert ds.res == (10.0, 10.0)
+    assert not a.mask.any()  # the TIN covers the whole frame
+    assert 149.0 < a.min() and a.max() < 200.0
+    info = pyogrio.read_info(tin)
+    assert info["geometry_type"] == "Polygon Z" and info["features"] > 1000
+    assert pyogrio.read_info(tin)["crs"] == "EPSG:32633"
+    _, _, g, f = pyogrio.raw.read(axis, columns=["kind"])
+    assert {"main", "branch"} <= set(f[0])
+    assert shapely.has_z(shapely.from_wkb(g)).all()
+
+
+def test_build_like(runner, tmp_path):
+    ref = tmp_path / "ref.tif"
+    with rasterio.open(ref, "w", driver="GTiff", width=37, height=23, count=1, dtype="float32", crs="EPSG:32633",
+                       transform=rasterio.transform.from_origin(500100.0, 5200900.0, 20.0, 25.0)) as ds:
+        ds.write(np.zeros((1, 23, 37), np.float32))
+    out = tmp_path / "dtm.tif"
+    res = run(runner, "build", CONE, "-o", out, "--like", ref)
+    assert res.exit_code == 0, res.output
+    with rasterio.open(out) as a, rasterio.open(ref) as b:
+        assert a.transform == b.transform and a.shape == b.shape and a.crs == b.crs
+        assert not a.read(1, masked=True).mask.any()
+
+
+def test_build_extent_and_jobs(runner, tmp_path):
+    o1, o2 = tmp_path / "a.tif", tmp_path / "b.tif"
+    ext = ("500200", "5200200", "500800", "5200700")
+    assert run(runner, "build", CONE, "-o", o1, "--resolution", 10, "--extent", *ext, "-j", 1).exit_code == 0
+    assert run(runner, "build", CONE, "-o", o2, "--resolution", 10, "--extent", *ext, "-j", 2).exit_code == 0
+    with rasterio.open(o1) as a, rasterio.open(o2) as b:
+        assert a.bounds == (500200.0, 5200200.0, 500800.0, 5200700.0)
+        np.testing.assert_array_equal(a.read(1), b.read(1))
+
+
+def test_overwrite(runner, tmp_path):
+    out = tmp_path / "dtm.tif"
+    out.write_bytes(b"keep me")
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 10)
+    assert_clean_error(res, "exists", "--overwrite")
+    assert out.read_bytes() == b"keep me"
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--overwrite")
+    assert res.exit_code == 0
+    with rasterio.open(out) as ds:
+        assert ds.width == 100
+
+
+def test_missing_file(runner, tmp_path):
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", tmp_path / "nope.gpkg", "-o", out, "--resolution", 10),
+                       "no such file", outputs=[out])
+
+
+def test_unreadable_file(runner, tmp_path):
+    bad = tmp_path / "bad.gpkg"
+    bad.write_text("this is not a geopackage")
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", bad, "-o", out, "--resolution", 10), "bad.gpkg", outputs=[out])
+
+
+def test_empty_layer(runner, tmp_path):
+    p = write_lines(tmp_path / "empty.gpkg", [], {"ELEV": np.zeros(0)})
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10), "no features", outputs=[out])
+
+
+def test_no_line_features(runner, tmp_path):
+    p = write_lines(tmp_path / "pts.gpkg", [shapely.Point(500000, 5200000), shapely.Point(500010, 5200000)],
+                    {"ELEV": np.array([1.0, 2.0])}, geometry_type="Point")
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10), "no line features", outputs=[out])
+
+
+def test_no_elevation_field(runner, tmp_path):
+    p = write_lines(tmp_path / "noz.gpkg", rings(), {"name": np.array(["a", "b"], dtype=object)})
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10), "no elevation", "name",
+                       outputs=[out])
+
+
+def test_ambiguous_field(runner, tmp_path):
+    p = write_lines(tmp_path / "amb.gpkg", rings(), {"ELEV": np.array([100.0, 110.0]), "Z": np.array([1.0, 2.0])})
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10), "ELEV", "Z", "--field",
+                       outputs=[out])
+    assert run(runner, "build", p, "-o", out, "--resolution", 10, "--field", "ELEV").exit_code == 0
+
+
+def test_unknown_field(runner, tmp_path):
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", CONE, "-o", out, "--resolution", 10, "--field", "HEIGHTX"),
+                       "no field", "ELEV", outputs=[out])
+
+
+def test_non_numeric_elevation(runner, tmp_path):
+    p = write_lines(tmp_path / "txt.gpkg", rings(), {"elevation": np.array(["100", "high"], dtype=object)})
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10, "--field", "elevation"),
+                       "not numeric", "feature 2", "at (", outputs=[out])
+
+
+def test_nan_elevation(runner, tmp_path):
+    p = write_lines(tmp_path / "nan.gpkg", rings(), {"ELEV": np.array([100.0, np.nan])})
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10), "feature 2", "at (650.000"[:4],
+                       outputs=[out])
+
+
+def test_geographic_crs(runner, tmp_path):
+    g = [shapely.linestrings([(-1.9, 52.6), (-1.8, 52.6), (-1.8, 52.7), (-1.9, 52.6)])]
+    p = write_lines(tmp_path / "geo.gpkg", g, {"ELEV": np.array([100.0])}, crs="EPSG:4326")
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10), "geographic", "EPSG:32630",
+                       outputs=[out])
+
+
+def test_unreadable_like(runner, tmp_path):
+    ref = tmp_path / "ref.tif"
+    ref.write_text("not a raster")
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", CONE, "-o", out, "--like", ref), "ref.tif", "raster", outputs=[out])
+
+
+def test_missing_like(runner, tmp_path):
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", CONE, "-o", out, "--like", tmp_path / "none.tif"), "no such raster",
+                       outputs=[out])
+
+
+def test_unwritable_output(runner, tmp_path):
+    out = tmp_path / "no" / "such" / "dir" / "o.tif"
+    assert_clean_error(run(runner, "build", CONE, "-o", out, "--resolution", 10), "cannot write")
+
+
+def test_no_grid_given(runner, tmp_path):
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", CONE, "-o", out), "--resolution", outputs=[out])
+
+
+def test_failure_leaves_no_partial_outputs(runner, tmp_path):
+    """A fatal problem found after reading (contours that cross) leaves nothing."""
+    a = shapely.linestrings([(500000, 5200000), (501000, 5201000)])
+    b = shapely.linestrings([(500000, 5201000), (501000, 5200000)])
+    p = write_lines(tmp_path / "x.gpkg", [a, b], {"ELEV": np.array([100.0, 110.0])})
+    out, tin = tmp_path / "o.tif", tmp_path / "t.gpkg"
+    res = run(runner, "build", p, "-o", out, "--tin", tin, "--resolution", 10)
+    assert_clean_error(res, "cross", "feature", outputs=[out, tin])
+
+
+def test_demo(runner, tmp_path):
+    res = run(runner, "demo", "-o", tmp_path / "demo")
+    assert res.exit_code == 0, res.output
+    for name in ("DTM.tif", "tin.gpkg", "axis.gpkg", "DTM.png"):
+        p = tmp_path / "demo" / name
+        assert p.exists() and p.stat().st_size > 1000, name
+        assert f"wrote {p}" in res.output
+    with rasterio.open(tmp_path / "demo" / "DTM.tif") as ds:
+        a = ds.read(1, masked=True)
+        assert ds.crs.to_epsg() == 27700 and ds.shape == (400, 400)
+        assert not a.mask.any()
+        assert 90 < a.min() and a.max() < 190  # levels 100..180, tops and pits within one interval
+    # a second run without --overwrite refuses
+    assert_clean_error(run(runner, "demo", "-o", tmp_path / "demo"), "exists")
+
+
+def test_help_and_version(runner):
+    assert run(runner, "--help").exit_code == 0
+    assert "build" in run(runner, "--help").output
+    assert run(runner, "--version").exit_code == 0

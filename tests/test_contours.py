@@ -1,0 +1,250 @@
+"""contours.py: from_lines (cleaning and refusing input), detect_interval,
+sample_contours, clip_contours."""
+import logging
+
+import numpy as np
+import pytest
+import shapely
+
+import contourdtm
+from contourdtm import InputError, detect_interval, from_lines
+from contourdtm.contours import clip_contours, sample_contours
+
+MERGED = "duplicate or near-duplicate consecutive vertices merged"
+
+
+def square(x0, y0, s, z=None):
+    c = [(x0, y0), (x0 + s, y0), (x0 + s, y0 + s), (x0, y0 + s), (x0, y0)]
+    if z is not None:
+        c = [(x, y, z) for x, y in c]
+    return shapely.LineString(c)
+
+
+# --------------------------------------------------------------- from_lines
+
+def test_flat_arrays_and_local_origin():
+    a = shapely.LineString([(500000.5, 5000000.25), (500010.0, 5000002.0), (500020.0, 5000001.0)])
+    b = shapely.LineString([(500001.0, 5000010.0), (500002.0, 5000011.0)])
+    cs = from_lines([a, b], [10.0, 20.0])
+    assert cs.n_lines == 2 and cs.n_vertices == 5
+    np.testing.assert_array_equal(cs.offsets, [0, 3, 5])
+    np.testing.assert_array_equal(cs.levels, [10.0, 20.0])
+    np.testing.assert_array_equal(cs.fids, [0, 1])
+    np.testing.assert_array_equal(cs.origin, [500000.0, 5000000.0])  # lower left, rounded down
+    np.testing.assert_array_equal(cs.coords[0], [0.5, 0.25])
+    np.testing.assert_array_equal(cs.line_of_vertex(), [0, 0, 0, 1, 1])
+    assert cs.bounds() == (500000.5, 5000000.25, 500020.0, 5000011.0)
+    back = cs.geometries()
+    assert shapely.equals_exact(back[0], a, 0) and shapely.equals_exact(back[1], b, 0)
+    assert cs.repairs == {}
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_level_is_refused_naming_the_feature(bad):
+    geoms = [shapely.LineString([(0, 0), (1, 0)]), shapely.LineString([(2, 3), (4, 5)])]
+    with pytest.raises(InputError, match=r"level is missing or not a finite number.*feature 8.*\(2\.000, 3\.000\)") as e:
+        from_lines(geoms, [1.0, bad], fids=[7, 8])
+    assert e.value.fid == 8
+    assert isinstance(e.value, ValueError) and isinstance(e.value, contourdtm.ContourDTMError)
+
+
+def test_nan_level_default_fid_is_the_index():
+    geoms = [shapely.LineString([(0, 0), (1, 0)])] * 3
+    with pytest.raises(InputError, match="feature 2"):
+        from_lines(geoms, [1.0, 2.0, float("nan")])
+
+
+def test_wrong_number_of_levels_and_no_lines_and_non_lines_are_refused():
+    line = shapely.LineString([(0, 0), (1, 0)])
+    with pytest.raises(InputError, match="2 levels for 1 lines"):
+        from_lines([line], [1.0, 2.0])
+    with pytest.raises(InputError, match="no line features"):
+        from_lines([], [])
+    with pytest.raises(InputError, match="not a line geometry.*feature 1"):
+        from_lines([line, shapely.Point(0, 0)], [1.0, 2.0])
+    with pytest.raises(InputError, match="no usable line"):
+        from_lines([shapely.LineString([(0, 0), (0, 0)])], [1.0])
+
+
+def test_duplicate_consecutive_vertices_are_merged_and_reported():
+    line = shapely.LineString([(0, 0), (1, 0), (1, 0), (2, 0), (2, 1), (2, 1), (2, 1)])
+    cs = from_lines([line], [5.0])
+    np.testing.assert_array_equal(cs.coords, [[0, 0], [1, 0], [2, 0], [2, 1]])
+    assert cs.repairs == {MERGED: 3}
+    assert not cs.closed[0]
+
+
+def test_near_duplicate_vertices_are_merged_but_close_ones_kept():
+    line = shapely.LineString([(0, 0), (1, 0), (1 + 1e-9, 0), (2, 0), (2 + 1e-4, 0)])
+    cs = from_lines([line], [5.0])
+    np.testing.assert_array_equal(cs.coords[:, 0], [0, 1, 2, 2 + 1e-4])
+    assert cs.repairs == {MERGED: 1}
+
+
+def test_closed_ring_detection():
+    ring = square(0, 0, 10)
+    open_line = shapely.LineString([(0, 20), (10, 20), (10, 30)])
+    cs = from_lines([ring, open_line, shapely.LinearRing([(20, 0), (30, 0), (30, 10)])], [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(cs.closed, [True, False, True])
+    # the closing vertex is not repeated: 4 + 3 + 3 vertices
+    np.testing.assert_array_equal(np.diff(cs.offsets), [4, 3, 3])
+    assert cs.repairs == {}
+    # segments wrap around the rings
+    seg = cs.segments()
+    assert len(seg) == 4 + 2 + 3
+    np.testing.assert_array_equal(seg[:4], [[0, 1], [1, 2], [2, 3], [3, 0]])
+    # and the geometries close them again
+    assert cs.geometries()[0].is_ring
+
+
+def same_ring(coords, expected):
+    """``coords`` is ``expected`` up to where the ring starts."""
+    expected = np.asarray(expected, dtype=float)
+    if len(coords) != len(expected):
+        return False
+    return any(np.array_equal(np.roll(coords, -k, axis=0), expected) for k in range(len(coords)))
+
+
+def test_ring_with_duplicate_first_vertex_is_repaired():
+    line = shapely.LineString([(0, 0), (0, 0), (1, 0), (1, 1), (0, 1), (0, 0)])
+    cs = from_lines([line], [1.0])
+    assert cs.closed[0]
+    assert same_ring(cs.coords, [[0, 0], [1, 0], [1, 1], [0, 1]]), cs.coords
+    assert cs.repairs == {MERGED: 1}
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="from_lines: a ring whose closing vertex is repeated (x0, ..., x0, x0) keeps "
+                                       "the closing vertex as a vertex of its own, so the ring has x0 twice, and "
+                                       "build_tin then refuses it ('contours touch'); contourpy writes such rings "
+                                       "when a contour passes through a grid node")
+def test_ring_with_duplicate_closing_vertex_is_repaired():
+    line = shapely.LineString([(0, 0), (1, 0), (1, 1), (0, 1), (0, 0), (0, 0)])
+    cs = from_lines([line], [1.0])
+    assert cs.closed[0]
+    assert same_ring(cs.coords, [[0, 0], [1, 0], [1, 1], [0, 1]]), cs.coords
+    assert cs.repairs.get(MERGED) == 1
+
+
+@pytest.mark.xfail(strict=True, raises=InputError, reason="same from_lines bug, end to end: build_tin raises InputError "
+                                       "'contours touch' for a single valid ring with a repeated closing vertex")
+def test_build_tin_accepts_ring_with_duplicate_closing_vertex():
+    line = shapely.LineString([(2, 2), (8, 2), (8, 8), (2, 8), (2, 2), (2, 2)])
+    contourdtm.build_tin([line], [1.0], frame=(0, 0, 10, 10), spacing=1.0)
+
+
+def test_multilinestring_parts_become_lines_of_one_feature():
+    m = shapely.MultiLineString([[(0, 0), (1, 0)], [(0, 1), (1, 1), (1, 2)]])
+    other = shapely.LineString([(5, 5), (6, 6)])
+    cs = from_lines([m, other], [3.0, 4.0], fids=[10, 20])
+    assert cs.n_lines == 3
+    np.testing.assert_array_equal(cs.offsets, [0, 2, 5, 7])
+    np.testing.assert_array_equal(cs.levels, [3.0, 3.0, 4.0])
+    np.testing.assert_array_equal(cs.fids, [10, 10, 20])
+
+
+def test_3d_lines_without_levels_use_z():
+    cs = from_lines([shapely.LineString([(0, 0, 5), (1, 0, 5), (1, 1, 5)]), square(3, 3, 1, z=7.5)])
+    np.testing.assert_array_equal(cs.levels, [5.0, 7.5])
+    np.testing.assert_array_equal(cs.closed, [False, True])
+    assert cs.coords.shape == (3 + 4, 2)
+    # explicit levels win over Z
+    cs = from_lines([shapely.LineString([(0, 0, 5), (1, 0, 5)])], [9.0])
+    np.testing.assert_array_equal(cs.levels, [9.0])
+
+
+def test_3d_line_with_varying_z_or_2d_line_without_levels_is_refused():
+    with pytest.raises(InputError, match="not one finite level.*feature 1"):
+        from_lines([shapely.LineString([(0, 0, 5), (1, 0, 5)]), shapely.LineString([(0, 1, 5), (1, 1, 6)])])
+    with pytest.raises(InputError, match="no elevation.*feature 0"):
+        from_lines([shapely.LineString([(0, 0), (1, 0)])])
+
+
+def test_empty_and_degenerate_lines_are_skipped_and_reported(pkg_log):
+    geoms = [None, shapely.LineString(), shapely.LineString([(0, 0), (1, 0)]), shapely.LineString([(3, 3), (3, 3)])]
+    cs = from_lines(geoms, [1.0, 2.0, 3.0, 4.0])
+    assert cs.n_lines == 1
+    np.testing.assert_array_equal(cs.fids, [2])
+    np.testing.assert_array_equal(cs.levels, [3.0])
+    assert cs.repairs == {"empty geometries skipped": 2, "degenerate lines skipped": 1}
+    warned = [r.getMessage() for r in pkg_log.records if r.levelno == logging.WARNING]
+    assert any("fewer than two distinct vertices" in m and "3" in m for m in warned), warned
+
+
+# ----------------------------------------------------------- detect_interval
+
+@pytest.mark.parametrize("levels, expected", [
+    ([100, 110, 120, 130, 135, 100, 120], 10.0),
+    ([130, 100, 110, 120], 10.0),  # order does not matter
+    ([0.1, 0.2, 0.3, 0.4], 0.1),
+    ([-20, -10, 0, 10, 15], 10.0),
+])
+def test_detect_interval(levels, expected):
+    assert detect_interval(levels) == pytest.approx(expected, abs=1e-12)
+
+
+def test_detect_interval_single_level_is_nan():
+    assert np.isnan(detect_interval([5.0, 5.0, 5.0]))
+
+
+# ----------------------------------------------------------- sample_contours
+
+def _sample_case():
+    geoms = [shapely.LineString([(0, 0), (10, 0), (10, 3.5), (10.2, 3.6)]), square(20, 0, 7),
+             shapely.LineString([(0, 20), (0.5, 20)])]
+    return from_lines(geoms, [1.0, 2.0, 3.0])
+
+
+@pytest.mark.parametrize("spacing", [0.3, 1.0, 2.5, 100.0])
+def test_sample_keeps_input_vertices_first_and_bounds_segment_length(spacing):
+    cs = _sample_case()
+    s = sample_contours(cs, spacing)
+    assert s.n_vertices == cs.n_vertices
+    np.testing.assert_array_equal(s.xy[:cs.n_vertices], cs.coords)
+    np.testing.assert_array_equal(s.line[:cs.n_vertices], cs.line_of_vertex())
+    length = np.hypot(*(s.xy[s.seg[:, 1]] - s.xy[s.seg[:, 0]]).T)
+    assert length.max() <= spacing * (1 + 1e-12)
+    assert length.min() > 0
+    # segments stay on their line, and the sample of a line is one chain
+    # (a ring: one cycle) through all its points
+    np.testing.assert_array_equal(s.line[s.seg[:, 0]], s.line[s.seg[:, 1]])
+    for li in range(cs.n_lines):
+        pts = np.flatnonzero(s.line == li)
+        segs = s.seg[s.line[s.seg[:, 0]] == li]
+        assert len(segs) == len(pts) - (0 if cs.closed[li] else 1)
+        deg = np.bincount(segs.ravel(), minlength=len(s.xy))[pts]
+        assert (deg == 2).sum() == len(pts) - (0 if cs.closed[li] else 2)
+    # densification points lie on the input segments, evenly
+    total_in = sum(shapely.length(g) for g in cs.geometries())
+    assert length.sum() == pytest.approx(total_in, rel=1e-12)
+
+
+def test_sample_points_follow_each_segment_in_order():
+    cs = from_lines([shapely.LineString([(0, 0), (10, 0)])], [1.0])
+    s = sample_contours(cs, 3.0)  # 10 / 3 -> 4 pieces of 2.5
+    np.testing.assert_allclose(s.xy[:, 0], [0, 10, 2.5, 5, 7.5])
+    np.testing.assert_array_equal(s.seg, [[0, 2], [2, 3], [3, 4], [4, 1]])
+
+
+# ------------------------------------------------------------ clip_contours
+
+def test_clip_keeps_lines_inside_unchanged_and_reports_the_cut(pkg_log):
+    ring = square(3, 3, 4)
+    inner = square(4, 4, 2)
+    across = shapely.LineString([(-1, 1), (5, 1.5), (11, 1)])
+    outside = shapely.LineString([(20, 20), (30, 30)])
+    cs = from_lines([ring, across, inner, outside], [2.0, 1.0, 3.0, 4.0])
+    out = clip_contours(cs, (0, 0, 10, 10))
+    assert "clipped" in pkg_log.text
+    np.testing.assert_array_equal(out.levels, [2.0, 1.0, 3.0])
+    np.testing.assert_array_equal(out.closed, [True, False, True])
+    np.testing.assert_array_equal(out.coords[:4] + out.origin, cs.coords[:4] + cs.origin)
+    np.testing.assert_array_equal(out.coords[7:] + out.origin, cs.coords[7:11] + cs.origin)
+    c = out.coords[4:7] + out.origin
+    assert c[0, 0] == 0 and c[-1, 0] == 10 and c[1].tolist() == [5, 1.5]
+    assert out.repairs["vertices outside the frame clipped"] == 4
+    assert out.repairs["lines wholly outside the frame dropped"] == 1
+
+
+def test_clip_is_identity_when_all_inside():
+    cs = _sample_case()
+    assert clip_contours(cs, (-1, -1, 100, 100)) is cs

@@ -1,0 +1,202 @@
+"""faces.py: the conforming Delaunay triangulation of contours and frame, and
+its split into faces (the regions between successive contours)."""
+import numpy as np
+import pytest
+import shapely
+from scipy.spatial import cKDTree
+
+import contourdtm
+from contourdtm import InputError, from_lines
+from contourdtm.contours import sample_contours
+from contourdtm.faces import FRAME, HELPER, close_beyond_frame, decompose, frame_margin
+
+
+def local_frame(cs, frame):
+    ox, oy = cs.origin
+    return (frame[0] - ox, frame[1] - oy, frame[2] - ox, frame[3] - oy)
+
+
+def make_faces(geoms, levels, frame, spacing, beyond=False):
+    """The pipeline up to the faces (optionally with the contours continued
+    beyond the frame, as build_tin does)."""
+    cs = from_lines(geoms, levels)
+    s = sample_contours(cs, spacing)
+    fr = local_frame(cs, frame)
+    if beyond:
+        margin = frame_margin(cs, fr, spacing)
+        far = max(spacing, margin / 50)
+        s, fr = close_beyond_frame(cs, s, fr, far, margin)
+        spacing = far
+    return cs, s, decompose(cs, s, fr, spacing)
+
+
+def ring(cx, cy, r, n):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.1
+    c = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+    return shapely.LineString(np.vstack([c, c[:1]]))
+
+
+@pytest.fixture(scope="module")
+def nested():
+    geoms = [ring(5, 5, 3.7, 40), ring(5.2, 4.9, 1.6, 17)]
+    return geoms, make_faces(geoms, [1.0, 2.0], (0, 0, 10, 10), 0.5)
+
+
+def edge_set(simplices):
+    e = np.vstack([simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [2, 0]]])
+    return set(map(tuple, np.sort(e, axis=1).tolist()))
+
+
+def test_nested_rings_in_a_frame_make_three_faces(nested):
+    geoms, (cs, s, f) = nested
+    assert f.n_faces == 3
+    lohi = sorted(zip(f.face_lo.tolist(), f.face_hi.tolist()))
+    assert lohi == [(1.0, 1.0), (1.0, 2.0), (2.0, 2.0)]
+    outer = int(np.flatnonzero(f.face_frame)[0])
+    assert f.face_frame.sum() == 1 and f.face_lo[outer] == f.face_hi[outer] == 1.0
+    annulus = int(np.flatnonzero(f.face_lo < f.face_hi)[0])
+    inner = ({0, 1, 2} - {outer, annulus}).pop()
+    np.testing.assert_array_equal(f.line_faces(2), [sorted([outer, annulus]), sorted([annulus, inner])])
+    # every triangle is labelled with the region its centroid lies in
+    c = f.points[f.simplices].mean(axis=1) + cs.origin
+    p1, p2 = shapely.Polygon(geoms[0]), shapely.Polygon(geoms[1])
+    in1, in2 = shapely.contains_xy(p1, c[:, 0], c[:, 1]), shapely.contains_xy(p2, c[:, 0], c[:, 1])
+    in_frame = (c >= 0).all(axis=1) & (c <= 10).all(axis=1)
+    np.testing.assert_array_equal(f.face[in2], inner)
+    np.testing.assert_array_equal(f.face[in1 & ~in2], annulus)
+    np.testing.assert_array_equal(f.face[in_frame & ~in1], outer)
+    assert (f.face[~in_frame] == -1).all()
+
+
+def test_points_layout(nested):
+    _, (cs, s, f) = nested
+    n = len(s.xy)
+    np.testing.assert_array_equal(f.points[:n], s.xy)  # contour samples first, unchanged
+    np.testing.assert_array_equal(f.line[:n], s.line)
+    assert (f.line[-4:] == HELPER).all() and (f.line[n:-4] >= FRAME).all()
+    np.testing.assert_array_equal(f.level[:n], cs.levels[s.line])
+    assert np.isnan(f.level[f.line < 0]).all()
+    fr = f.points[f.line == FRAME]
+    x0, y0, x1, y1 = f.frame
+    on = np.isclose(fr[:, 0], x0) | np.isclose(fr[:, 0], x1) | np.isclose(fr[:, 1], y0) | np.isclose(fr[:, 1], y1)
+    assert on.all()
+
+
+def check_conforming(f, s):
+    """Every contour segment is an edge of the triangulation (after splitting),
+    marked constrained, and has the Gabriel property."""
+    edges = edge_set(f.simplices[f.face >= 0])
+    seg = np.sort(f.seg, axis=1)
+    missing = [tuple(e) for e in seg.tolist() if tuple(e) not in edges]
+    assert not missing, f"{len(missing)} contour segments are not triangle edges"
+    # the constrained flags mark them (and the frame segments) and nothing else
+    t, k = np.nonzero(f.constrained)
+    a, b = f.simplices[t, (k + 1) % 3], f.simplices[t, (k + 2) % 3]
+    con = set(map(tuple, np.sort(np.column_stack([a, b]), axis=1).tolist()))
+    assert set(map(tuple, seg.tolist())) <= con
+    extra = [e for e in con if not (f.line[e[0]] == FRAME or f.line[e[1]] == FRAME)]
+    assert set(extra) == set(map(tuple, seg.tolist()))
+    # the split segments cover the sample's segments exactly
+    p, q = f.points[f.seg[:, 0]], f.points[f.seg[:, 1]]
+    ps, qs = s.xy[s.seg[:, 0]], s.xy[s.seg[:, 1]]
+    assert np.hypot(*(q - p).T).sum() == pytest.approx(np.hypot(*(qs - ps).T).sum(), rel=1e-12)
+    np.testing.assert_array_equal(f.line[f.seg[:, 0]], f.line[f.seg[:, 1]])
+    # Gabriel: no point strictly inside the diametral circle of a contour segment
+    tree = cKDTree(f.points)
+    mid, rad = (p + q) / 2, np.hypot(*(q - p).T) / 2
+    for i, near in enumerate(tree.query_ball_point(mid, rad * (1 - 1e-9))):
+        others = set(near) - {f.seg[i, 0], f.seg[i, 1]}
+        assert not others, f"segment {f.seg[i].tolist()} has points in its diametral circle"
+
+
+def test_nested_rings_conforming(nested):
+    _, (cs, s, f) = nested
+    check_conforming(f, s)
+
+
+def test_sharp_angles_are_made_conforming():
+    # a narrow V (about 8 degrees) and a ring squeezed against it: long
+    # segments that must be split, near each other
+    v = shapely.LineString([(1, 1), (9, 1.6), (1, 2.2)])
+    r = shapely.LineString([(1, 2.6), (9, 2.0), (9.2, 2.6), (1, 3.4), (1, 2.6)])
+    cs, s, f = make_faces([v, r], [1.0, 2.0], (0, 0, 10, 10), 3.0)
+    assert f.n_split > 0
+    check_conforming(f, s)
+    # the V dangles inside the outer face (it does not split it); the ring
+    # has a face of its own
+    assert f.n_faces == 2
+    np.testing.assert_array_equal(f.line_faces(2)[0, 0], f.line_faces(2)[0, 1])
+
+
+def test_open_lines_reaching_the_frame_split_it():
+    # three parallel lines across the map: 4 faces, all on the frame
+    geoms = [shapely.LineString([(0, y), (10, y + 1)]) for y in (2, 5, 8)]
+    cs, s, f = make_faces(geoms, [1.0, 2.0, 3.0], (0, 0, 10, 10), 0.5)
+    assert f.n_faces == 4 and f.face_frame.all()
+    assert sorted(zip(f.face_lo.tolist(), f.face_hi.tolist())) == [(1, 1), (1, 2), (2, 3), (3, 3)]
+    check_conforming(f, s)
+
+
+def test_continued_beyond_frame():
+    geoms = [shapely.LineString([(0, 3), (10, 3)]), shapely.LineString([(0, 7), (4, 6), (10, 7)])]
+    cs = from_lines(geoms, [1.0, 2.0])
+    s = sample_contours(cs, 0.5)
+    fr = local_frame(cs, (0, 0, 10, 10))
+    margin = frame_margin(cs, fr, 0.5)
+    s2, box = close_beyond_frame(cs, s, fr, 0.5, margin)
+    assert box == pytest.approx((fr[0] - margin, fr[1] - margin, fr[2] + margin, fr[3] + margin))
+    n = len(s.xy)
+    np.testing.assert_array_equal(s2.xy[:n], s.xy)
+    np.testing.assert_array_equal(s2.seg[:len(s.seg)], s.seg)
+    new = s2.xy[n:]
+    assert len(new) > 0 and not ((new >= fr[:2]) & (new <= fr[2:])).all(axis=1).any()  # all outside the frame
+    # the straight line goes straight on, to the box, with its own label
+    mine = new[s2.line[n:] == 0]
+    np.testing.assert_allclose(mine[:, 1], fr[1] + 3)
+    assert mine[:, 0].min() == pytest.approx(box[0]) and mine[:, 0].max() == pytest.approx(box[2])
+    f = decompose(cs, s2, box, 0.5)
+    check_conforming(f, s2)
+    assert f.n_faces == 3
+
+
+@pytest.mark.xfail(strict=True, raises=IndexError, reason="close_beyond_frame: when no continuation is longer than the spacing "
+                                       "(e.g. the default spacing of long straight contours), the empty list of "
+                                       "ray ends becomes a float array, the sample's segments turn float64 and "
+                                       "decompose fails with IndexError instead of building the TIN")
+def test_build_tin_default_spacing_two_vertex_lines():
+    geoms = [shapely.LineString([(0, 5), (10, 5)]), shapely.LineString([(0, 8), (10, 8)])]
+    tin = contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10))
+    assert tin.faces.n_faces == 3
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="close_beyond_frame returns float64 segment indices when every ray is "
+                                       "dropped as shorter than the spacing")
+def test_close_beyond_frame_keeps_integer_segments_when_rays_are_dropped():
+    cs = from_lines([shapely.LineString([(0, 5), (10, 5)])], [1.0])
+    s = sample_contours(cs, 10.0)
+    fr = local_frame(cs, (0, 0, 10, 10))
+    s2, _ = close_beyond_frame(cs, s, fr, 10.0, 10.0)  # rays 10 long, spacing 10: all dropped
+    assert s2.seg.dtype.kind == "i"
+
+
+def test_crossing_contours_are_refused_where_they_cross():
+    a = shapely.LineString([(0, 0.3), (10, 9.8)])
+    b = shapely.LineString([(0, 9.3), (10, 0.7)])
+    with pytest.raises(InputError) as e:
+        contourdtm.build_tin([a, b], [1.0, 2.0], frame=(0, 0, 10, 10), spacing=1.0)
+    x = 9.0 / 1.81
+    assert e.value.xy == pytest.approx((x, 0.3 + 0.95 * x), abs=1e-3)
+    assert e.value.fid in (0, 1)
+
+
+def test_contours_of_different_levels_touching_are_refused():
+    a = shapely.LineString([(0, 0), (5, 5), (10, 0)])
+    b = shapely.LineString([(0, 10), (5, 5), (10, 10)])
+    with pytest.raises(InputError, match=r"different levels \(1 and 2\) touch or cross.*\(5\.000, 5\.000\)"):
+        contourdtm.build_tin([a, b], [1.0, 2.0], frame=(0, 0, 10, 10), spacing=1.0)
+
+
+def test_samples_outside_the_frame_are_refused():
+    cs = from_lines([shapely.LineString([(0, 0), (10, 0)])], [1.0])
+    with pytest.raises(ValueError, match="outside the frame"):
+        decompose(cs, sample_contours(cs, 1.0), (0, 0, 5, 5), 1.0)

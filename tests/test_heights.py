@@ -1,0 +1,235 @@
+"""heights.py: elevations of the Medial Axis (main lines, branches, tops and
+depressions) and of the frame."""
+import logging
+
+import numpy as np
+import pytest
+import shapely
+from scipy.spatial import cKDTree
+
+import contourdtm
+from contourdtm import from_lines
+from contourdtm.axis import BRANCH, DEPRESSION, HAIR, LEVEL, MAIN, TOP, medial_axis
+from contourdtm.contours import sample_contours
+from contourdtm.faces import FRAME, decompose
+from contourdtm.heights import TOP_CAP, axis_heights
+from contourdtm.tin import FRAME_VERTEX
+
+
+def ring(cx, cy, r, n):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.1
+    c = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+    return shapely.LineString(np.vstack([c, c[:1]]))
+
+
+FRAME100 = (0, 0, 100, 100)
+OUTER, INNER = ring(50, 50, 40, 80), ring(52, 48, 15, 40)
+
+
+def build(geoms, levels, **kw):
+    kw.setdefault("spacing", 1.0)
+    return contourdtm.build_tin(geoms, levels, frame=FRAME100, **kw)
+
+
+def face_of(tin, level_lo, level_hi):
+    f = tin.faces
+    hit = np.flatnonzero((f.face_lo == level_lo) & (f.face_hi == level_hi))
+    return hit
+
+
+def contour_distance(tin, xy):
+    pts = tin.faces.points[tin.faces.line >= 0]
+    return cKDTree(pts).query(xy)[0]
+
+
+@pytest.fixture(scope="module")
+def top():
+    """Ring 100 around ring 110: the inside of 110 is a top."""
+    return build([OUTER, INNER], [100.0, 110.0])
+
+
+@pytest.fixture(scope="module")
+def lobe():
+    a = shapely.LineString([(0, 2), (10, 2)])
+    b = shapely.LineString([(0, 6), (4, 6), (4, 9.5), (4.6, 9.5), (4.6, 6), (10, 6)])
+    return [a, b], [1.0, 2.0]
+
+
+# ------------------------------------------------------------------ main lines
+
+def test_main_line_gets_the_mean_of_its_two_contours(top):
+    tin = top
+    main = tin.axis_kind == MAIN
+    assert main.sum() > 100
+    np.testing.assert_allclose(tin.axis_z[main], 105.0, atol=0.01)
+
+
+def test_parallel_band_main_line_exact_and_frame_linear():
+    geoms = [shapely.LineString([(0, 3), (10, 3)]), shapely.LineString([(0, 7), (10, 7)])]
+    tin = contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10), spacing=0.5)
+    main = tin.axis_kind == MAIN
+    np.testing.assert_allclose(tin.axis_z[main], 1.5, atol=1e-12)
+    # along the frame (closed beyond the map) the height is linear between the
+    # ends of the two contours: the ruled surface met by the frame
+    fr = np.flatnonzero(tin.vertex_kind == FRAME_VERTEX)
+    xy = tin.xy[fr] + tin.origin
+    between = (xy[:, 1] > 3) & (xy[:, 1] < 7)
+    assert between.sum() >= 10
+    np.testing.assert_allclose(tin.z[fr][between], 1 + (xy[between, 1] - 3) / 4, atol=1e-12)
+    # beyond the last contours the frame follows the one-level faces, capped
+    z = tin.z[fr][~between]
+    below = xy[~between, 1] < 3
+    assert (z[below] < 1).all() and (z[below] >= 1 - TOP_CAP - 1e-9).all()
+    assert (z[~below] > 2).all() and (z[~below] <= 2 + TOP_CAP + 1e-9).all()
+
+
+# --------------------------------------------------------------------- branches
+
+@pytest.mark.parametrize("mode", ["linear", "constant"])
+def test_branch_heights(lobe, mode):
+    geoms, levels = lobe
+    tin = contourdtm.build_tin(geoms, levels, frame=(0, 0, 10, 10), spacing=0.1, axis_heights_mode=mode)
+    ax, z = tin.axis, tin.axis_z
+    xy = ax.xy + tin.origin
+    br = (tin.axis_kind == BRANCH) & tin.in_frame(ax.xy) & (xy[:, 1] > 6.3)
+    assert br.sum() > 10
+    z_root = z[ax.root[br]]
+    assert (tin.axis_kind[ax.root[br]] == MAIN).all()
+    if mode == "constant":
+        # Fig. 6: the branch keeps the main line's height
+        np.testing.assert_array_equal(z[br], z_root)
+    else:
+        # Fig. 7: linear in the distance along the branch, from the main
+        # line's height at the node to the contour's level beyond the end
+        L = ax.lo[br]
+        t, reach = ax.t[br], ax.reach[br]
+        np.testing.assert_allclose(z[br], L + (z_root - L) * reach / (t + reach), rtol=1e-12)
+        lo, hi = np.minimum(L, z_root), np.maximum(L, z_root)
+        assert ((z[br] > lo) & (z[br] < hi)).all()
+        # here the lobe is of the upper contour: the branch climbs from the
+        # main line's 1.5 towards 2 at the far end of the lobe
+        k = np.flatnonzero(br)
+        o = np.argsort(xy[k, 1])
+        assert (np.diff(z[k[o]]) > -1e-9).all()
+        assert z[k[o[0]]] < 1.75 < 1.95 < z[k[o[-1]]] < 2.0
+
+
+def test_mode_is_checked():
+    geoms = [shapely.LineString([(0, 3), (10, 3)]), shapely.LineString([(0, 7), (10, 7)])]
+    with pytest.raises(ValueError, match="mode"):
+        contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10), spacing=1.0, axis_heights_mode="cubic")
+
+
+# ------------------------------------------------------ tops and depressions
+
+def test_top_summit_strictly_between_level_and_next(top):
+    tin = top
+    f = face_of(tin, 110, 110)
+    assert len(f) == 1
+    inside = tin.axis.face == f[0]
+    kinds = set(np.unique(tin.axis_kind[inside]).tolist())
+    assert TOP in kinds and kinds <= {TOP, HAIR}
+    z = tin.axis_z[inside]
+    summit = z.max()
+    assert 110 < summit < 120
+    assert summit <= 110 + TOP_CAP * 10 + 1e-9
+    # the slope of the band outside (10 m over about 25 m) is carried on
+    # inside: about 0.4 * 15 = 6 m above the contour at the centre
+    assert summit == pytest.approx(116.0, abs=0.6)
+    # z rises linearly with the distance to the contour (a cone-like top)
+    d = contour_distance(tin, tin.axis.xy[inside])
+    np.testing.assert_allclose(z - 110, (summit - 110) * d / d.max(), atol=1e-9)
+    # the grid inside the ring: above 110, below 120
+    g = tin.grid(resolution=1.0, bounds=FRAME100)
+    xs, ys = g.spec.centres()
+    X, Y = np.meshgrid(xs, ys)
+    m = shapely.contains_xy(shapely.Polygon(INNER), X, Y)
+    assert ((g.values[m] >= 110) & (g.values[m] < 120)).all()
+
+
+def test_outside_lower_gives_depression_outside(top):
+    tin = top
+    # the face outside ring 100 (up to the frame): its neighbour is higher
+    f = face_of(tin, 100, 100)
+    assert len(f) == 1
+    sel = (tin.axis.face == f[0]) & (tin.axis_kind != HAIR)
+    assert (tin.axis_kind[sel] == DEPRESSION).all()
+    assert (tin.axis_z[sel] < 100).all() and (tin.axis_z[sel] > 90).all()
+
+
+def test_depression():
+    tin = build([OUTER, INNER], [110.0, 100.0])
+    f = face_of(tin, 100, 100)
+    inside = (tin.axis.face == f[0]) & (tin.axis_kind != HAIR)
+    assert (tin.axis_kind[inside] == DEPRESSION).all()
+    bottom = tin.axis_z[inside].min()
+    assert 90 < bottom < 100
+    assert bottom == pytest.approx(100 - 6.0, abs=0.6)
+    out = (tin.axis.face == face_of(tin, 110, 110)[0]) & (tin.axis_kind != HAIR)
+    assert (tin.axis_kind[out] == TOP).all()
+
+
+@pytest.mark.parametrize("cap", [0.5, TOP_CAP])
+def test_top_cap(cap):
+    # a steep band (10 m over 3 m) would carry the top 50 m up: the cap holds it
+    tin = build([ring(50, 50, 18, 80), INNER], [100.0, 110.0], top_cap=cap)
+    f = face_of(tin, 110, 110)[0]
+    summit = tin.axis_z[tin.axis.face == f].max()
+    assert summit == pytest.approx(110 + cap * 10, abs=1e-9)
+
+
+def test_single_ring_without_evidence_is_left_flat(pkg_log):
+    """A lone ring: nothing says whether it is a top or a depression. The
+    documented behaviour: both faces stay flat at the ring's level, with a
+    warning saying where."""
+    tin = build([ring(50, 50, 30, 80)], [100.0])
+    assert np.isnan(tin.stats["interval"])
+    assert set(np.unique(tin.axis_kind).tolist()) <= {LEVEL, HAIR}
+    np.testing.assert_array_equal(tin.axis_z, 100.0)
+    np.testing.assert_array_equal(tin.z[np.isfinite(tin.z)], 100.0)
+    warned = [r.getMessage() for r in pkg_log.records if r.levelno == logging.WARNING]
+    assert sum("neither top nor depression: left flat" in m for m in warned) == 2
+    assert any("(50.0, 50.0)" in m for m in warned)
+    g = tin.grid(resolution=2.0, bounds=FRAME100)
+    np.testing.assert_allclose(g.values, 100.0, rtol=0, atol=1e-12)
+
+
+def test_single_ring_with_interval_is_still_flat(pkg_log):
+    tin = build([ring(50, 50, 30, 80)], [100.0], interval=10.0)
+    np.testing.assert_array_equal(tin.axis_z, 100.0)
+    assert "left flat" in pkg_log.text
+
+
+def test_axis_heights_direct(top):
+    """The stage on its own gives the same heights as the pipeline, and the
+    face signs: +1 top, -1 depression, 0 for two-level faces."""
+    cs = from_lines([OUTER, INNER], [100.0, 110.0])
+    s = sample_contours(cs, 1.0)
+    ox, oy = cs.origin
+    faces = decompose(cs, s, (-ox, -oy, 100 - ox, 100 - oy), 1.0)
+    ax = medial_axis(faces)
+    h = axis_heights(cs, faces, ax, 10.0)
+    one = faces.face_lo == faces.face_hi
+    sign = dict(zip(faces.face_lo[one].tolist(), h.face_sign[one].tolist()))
+    assert sign == {110.0: 1, 100.0: -1}
+    assert (h.face_sign[~one] == 0).all()
+    assert np.isfinite(h.axis).all()
+    isc = faces.line >= 0
+    np.testing.assert_array_equal(h.points[isc], faces.level[isc])
+    assert np.isfinite(h.points[faces.line == FRAME]).all()
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="heights: frame points of a two-level face whose stretch of frame lies between two ends "
+                          "of the same level, and whose axis vertices see only the frame, get NaN (mean of axis "
+                          "heights not yet set); the TIN then has used vertices with z = NaN beyond the map frame")
+def test_every_frame_point_gets_a_height():
+    # an L-shaped contour cuts off the lower left corner; a hill (ring 2)
+    # stands in the corner: the corner face is bounded by 1 and 2, and its
+    # stretch of frame runs between the two ends of contour 1
+    geoms = [shapely.LineString([(0, 60), (60, 60), (60, 0)]), shapely.Point(30, 30).buffer(10, quad_segs=8).exterior]
+    tin = contourdtm.build_tin(geoms, [1.0, 2.0], frame=FRAME100, spacing=2.0)
+    used = np.zeros(len(tin.xy), bool)
+    used[tin.triangles.ravel()] = True
+    bad = used & ~np.isfinite(tin.z)
+    assert not bad.any(), f"{bad.sum()} TIN vertices without elevation, e.g. {tin.xy[bad][:3].tolist()}"
