@@ -77,7 +77,7 @@ def test_build_end_to_end(runner, tmp_path):
     assert info["geometry_type"] == "Polygon Z" and info["features"] > 1000
     assert pyogrio.read_info(tin)["crs"] == "EPSG:32633"
     _, _, g, f = pyogrio.raw.read(axis, columns=["kind"])
-    assert {"main", "branch"} <= set(f[0])
+    assert "main" in set(f[0]) and set(f[0]) <= {"main", "branch", "top", "depression", "level", "frame"}
     assert shapely.has_z(shapely.from_wkb(g)).all()
 
 

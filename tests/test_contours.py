@@ -113,10 +113,6 @@ def test_ring_with_duplicate_first_vertex_is_repaired():
     assert cs.repairs == {MERGED: 1}
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="from_lines: a ring whose closing vertex is repeated (x0, ..., x0, x0) keeps "
-                                       "the closing vertex as a vertex of its own, so the ring has x0 twice, and "
-                                       "build_tin then refuses it ('contours touch'); contourpy writes such rings "
-                                       "when a contour passes through a grid node")
 def test_ring_with_duplicate_closing_vertex_is_repaired():
     line = shapely.LineString([(0, 0), (1, 0), (1, 1), (0, 1), (0, 0), (0, 0)])
     cs = from_lines([line], [1.0])
@@ -125,8 +121,6 @@ def test_ring_with_duplicate_closing_vertex_is_repaired():
     assert cs.repairs.get(MERGED) == 1
 
 
-@pytest.mark.xfail(strict=True, raises=InputError, reason="same from_lines bug, end to end: build_tin raises InputError "
-                                       "'contours touch' for a single valid ring with a repeated closing vertex")
 def test_build_tin_accepts_ring_with_duplicate_closing_vertex():
     line = shapely.LineString([(2, 2), (8, 2), (8, 8), (2, 8), (2, 2), (2, 2)])
     contourdtm.build_tin([line], [1.0], frame=(0, 0, 10, 10), spacing=1.0)

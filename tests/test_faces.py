@@ -8,7 +8,7 @@ from scipy.spatial import cKDTree
 import contourdtm
 from contourdtm import InputError, from_lines
 from contourdtm.contours import sample_contours
-from contourdtm.faces import FRAME, HELPER, close_beyond_frame, decompose, frame_margin
+from contourdtm.faces import FRAME, close_beyond_frame, decompose
 
 
 def local_frame(cs, frame):
@@ -23,10 +23,7 @@ def make_faces(geoms, levels, frame, spacing, beyond=False):
     s = sample_contours(cs, spacing)
     fr = local_frame(cs, frame)
     if beyond:
-        margin = frame_margin(cs, fr, spacing)
-        far = max(spacing, margin / 50)
-        s, fr = close_beyond_frame(cs, s, fr, far, margin)
-        spacing = far
+        s, fr, spacing = close_beyond_frame(cs, s, fr, spacing)
     return cs, s, decompose(cs, s, fr, spacing)
 
 
@@ -65,7 +62,7 @@ def test_nested_rings_in_a_frame_make_three_faces(nested):
     np.testing.assert_array_equal(f.face[in2], inner)
     np.testing.assert_array_equal(f.face[in1 & ~in2], annulus)
     np.testing.assert_array_equal(f.face[in_frame & ~in1], outer)
-    assert (f.face[~in_frame] == -1).all()
+    assert (f.face >= 0).all()  # the triangulation covers exactly the frame
 
 
 def test_points_layout(nested):
@@ -73,7 +70,7 @@ def test_points_layout(nested):
     n = len(s.xy)
     np.testing.assert_array_equal(f.points[:n], s.xy)  # contour samples first, unchanged
     np.testing.assert_array_equal(f.line[:n], s.line)
-    assert (f.line[-4:] == HELPER).all() and (f.line[n:-4] >= FRAME).all()
+    assert (f.line[n:] >= FRAME).all()
     np.testing.assert_array_equal(f.level[:n], cs.levels[s.line])
     assert np.isnan(f.level[f.line < 0]).all()
     fr = f.points[f.line == FRAME]
@@ -142,41 +139,51 @@ def test_continued_beyond_frame():
     cs = from_lines(geoms, [1.0, 2.0])
     s = sample_contours(cs, 0.5)
     fr = local_frame(cs, (0, 0, 10, 10))
-    margin = frame_margin(cs, fr, 0.5)
-    s2, box = close_beyond_frame(cs, s, fr, 0.5, margin)
-    assert box == pytest.approx((fr[0] - margin, fr[1] - margin, fr[2] + margin, fr[3] + margin))
+    s2, box, box_spacing = close_beyond_frame(cs, s, fr, 0.5)
+    assert box[0] < fr[0] and box[1] < fr[1] and box[2] > fr[2] and box[3] > fr[3]
+    assert box_spacing >= 0.5
     n = len(s.xy)
     np.testing.assert_array_equal(s2.xy[:n], s.xy)
     np.testing.assert_array_equal(s2.seg[:len(s.seg)], s.seg)
+    assert s2.seg.dtype.kind == "i"
     new = s2.xy[n:]
     assert len(new) > 0 and not ((new >= fr[:2]) & (new <= fr[2:])).all(axis=1).any()  # all outside the frame
-    # the straight line goes straight on, to the box, with its own label
+    # the straight line goes straight on (first leg: 1.5 times the larger gap
+    # between its end and the neighbouring ends along the frame, 16, capped at
+    # the frame's size, 10), then radially out to the box
     mine = new[s2.line[n:] == 0]
-    np.testing.assert_allclose(mine[:, 1], fr[1] + 3)
-    assert mine[:, 0].min() == pytest.approx(box[0]) and mine[:, 0].max() == pytest.approx(box[2])
-    f = decompose(cs, s2, box, 0.5)
+    first = np.abs(mine[:, 1] - (fr[1] + 3)) < 1e-9
+    left, right = first & (mine[:, 0] < fr[0]), first & (mine[:, 0] > fr[2])
+    assert fr[0] - mine[left, 0].min() == pytest.approx(10.0)
+    assert mine[right, 0].max() - fr[2] == pytest.approx(10.0)
+    assert (~first).sum() > 0  # the radial legs
+    assert np.isclose(mine[:, 0], box[0]).any() and np.isclose(mine[:, 0], box[2]).any()
+    f = decompose(cs, s2, box, box_spacing)
     check_conforming(f, s2)
     assert f.n_faces == 3
 
 
-@pytest.mark.xfail(strict=True, raises=IndexError, reason="close_beyond_frame: when no continuation is longer than the spacing "
-                                       "(e.g. the default spacing of long straight contours), the empty list of "
-                                       "ray ends becomes a float array, the sample's segments turn float64 and "
-                                       "decompose fails with IndexError instead of building the TIN")
+def test_continuations_do_not_cross():
+    # two lines converging towards the frame: their straight continuations
+    # would cross just outside it
+    geoms = [shapely.LineString([(0, 2), (10, 4.6)]), shapely.LineString([(0, 8), (10, 5.4)])]
+    cs = from_lines(geoms, [1.0, 2.0])
+    s = sample_contours(cs, 0.5)
+    fr = local_frame(cs, (0, 0, 10, 10))
+    s2, box, bs = close_beyond_frame(cs, s, fr, 0.5)
+    n = len(s.xy)
+    lines = [shapely.LineString(s2.xy[np.r_[s2.seg[s2.line[s2.seg[:, 0]] == i][:, 0]]]) for i in (0, 1)]
+    segs = [shapely.linestrings(s2.xy[s2.seg[s2.line[s2.seg[:, 0]] == i]]) for i in (0, 1)]
+    assert not shapely.intersects(shapely.union_all(segs[0]), shapely.union_all(segs[1]))
+    del lines, n
+    f = decompose(cs, s2, box, bs)
+    assert f.n_faces == 3
+
+
 def test_build_tin_default_spacing_two_vertex_lines():
     geoms = [shapely.LineString([(0, 5), (10, 5)]), shapely.LineString([(0, 8), (10, 8)])]
     tin = contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10))
     assert tin.faces.n_faces == 3
-
-
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="close_beyond_frame returns float64 segment indices when every ray is "
-                                       "dropped as shorter than the spacing")
-def test_close_beyond_frame_keeps_integer_segments_when_rays_are_dropped():
-    cs = from_lines([shapely.LineString([(0, 5), (10, 5)])], [1.0])
-    s = sample_contours(cs, 10.0)
-    fr = local_frame(cs, (0, 0, 10, 10))
-    s2, _ = close_beyond_frame(cs, s, fr, 10.0, 10.0)  # rays 10 long, spacing 10: all dropped
-    assert s2.seg.dtype.kind == "i"
 
 
 def test_crossing_contours_are_refused_where_they_cross():

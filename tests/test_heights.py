@@ -69,13 +69,19 @@ def test_parallel_band_main_line_exact_and_frame_linear():
     tin = contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10), spacing=0.5)
     main = tin.axis_kind == MAIN
     np.testing.assert_allclose(tin.axis_z[main], 1.5, atol=1e-12)
-    # along the frame (closed beyond the map) the height is linear between the
-    # ends of the two contours: the ruled surface met by the frame
+    # along the box that closes the continued contours, between the ends of the
+    # two contours, the height is linear along the box (the ruled surface met
+    # by the box): on the left and right sides it rises with y from 1 to 2
     fr = np.flatnonzero(tin.vertex_kind == FRAME_VERTEX)
     xy = tin.xy[fr] + tin.origin
-    between = (xy[:, 1] > 3) & (xy[:, 1] < 7)
-    assert between.sum() >= 10
-    np.testing.assert_allclose(tin.z[fr][between], 1 + (xy[between, 1] - 3) / 4, atol=1e-12)
+    ends = tin.xy[(tin.vertex_kind == 0)] + tin.origin
+    x0, x1 = ends[:, 0].min(), ends[:, 0].max()  # the tips of the continuations
+    lo_tip = ends[np.isclose(ends[:, 0], x0)][:, 1].min()
+    hi_tip = ends[np.isclose(ends[:, 0], x0)][:, 1].max()
+    left = np.isclose(xy[:, 0], x0) & (xy[:, 1] > lo_tip) & (xy[:, 1] < hi_tip)
+    assert left.sum() >= 3
+    np.testing.assert_allclose(tin.z[fr][left], 1 + (xy[left, 1] - lo_tip) / (hi_tip - lo_tip), atol=1e-9)
+    between = (xy[:, 1] > lo_tip) & (xy[:, 1] < hi_tip)
     # beyond the last contours the frame follows the one-level faces, capped
     z = tin.z[fr][~between]
     below = xy[~between, 1] < 3
@@ -219,10 +225,6 @@ def test_axis_heights_direct(top):
     assert np.isfinite(h.points[faces.line == FRAME]).all()
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="heights: frame points of a two-level face whose stretch of frame lies between two ends "
-                          "of the same level, and whose axis vertices see only the frame, get NaN (mean of axis "
-                          "heights not yet set); the TIN then has used vertices with z = NaN beyond the map frame")
 def test_every_frame_point_gets_a_height():
     # an L-shaped contour cuts off the lower left corner; a hill (ring 2)
     # stands in the corner: the corner face is bounded by 1 and 2, and its

@@ -88,9 +88,9 @@ class MedialAxis:
         shortest edge that connect the dangling end of the Branch with the
         contour", measured from this vertex (the longest such way when the
         branch forks).
-    n_clamped : int
-        Triangles whose circumcentre fell across a contour or the frame and was
-        replaced by the triangle's centroid.
+    clamped : ndarray (V,) of bool
+        Vertices that are the centroid of their triangle, not its circumcentre
+        (see :func:`medial_axis`).
     """
 
     tri: np.ndarray
@@ -106,7 +106,11 @@ class MedialAxis:
     t: np.ndarray
     parent: np.ndarray
     reach: np.ndarray
-    n_clamped: int
+    clamped: np.ndarray
+
+    @property
+    def n_clamped(self) -> int:
+        return int(self.clamped.sum())
 
     @property
     def n(self) -> int:
@@ -167,22 +171,36 @@ def medial_axis(faces: Faces) -> MedialAxis:
     simp = faces.simplices[inside]
     p = faces.points[simp]
     xy, r = circumcentres(p)
-    # a circumcentre across one of its own contour/frame edges (possible only
-    # where splitting could not make a segment Gabriel) is replaced by the
-    # centroid, which is inside the triangle
-    bad = ~np.isfinite(xy).all(axis=1)
-    con = faces.constrained[inside]
+    # Where splitting could not make a segment Gabriel (contours closer than
+    # the smallest split), a circumcentre can fall across a contour or the
+    # frame. Such a triangle ("clamped") takes its centroid instead, and its
+    # edges are triangulated from each side separately (see
+    # contourdtm.tin.assemble); a neighbour across an ordinary edge whose own
+    # circumcentre is not strictly on its side of that edge is clamped too,
+    # until none is left, so that no triangle folds over another.
+    side_ok = np.empty((len(simp), 3), bool)
     for k in range(3):
         o, a, b = p[:, k], p[:, (k + 1) % 3], p[:, (k + 2) % 3]
-        s_o = _cross(a, b, o)
-        s_c = _cross(a, b, xy)
-        bad |= con[:, k] & (s_o * s_c <= 0)
+        side_ok[:, k] = _cross(a, b, o) * _cross(a, b, xy) > 0
+    con = faces.constrained[inside]
+    bad = ~np.isfinite(xy).all(axis=1) | (con & ~side_ok).any(axis=1)
+    nb_all = faces.neighbors[inside]
+    tt, kk = np.nonzero(~con & (nb_all >= 0))
+    nn = nb_all[tt, kk]
+    kn = (faces.neighbors[nn] == inside[tt][:, None]).argmax(axis=1)
+    weak = ~side_ok[nn, kn]
+    for _ in range(1000):
+        spread = bad[tt] & ~bad[nn] & weak
+        if not spread.any():
+            break
+        bad[nn[spread]] = True
     n_clamped = int(bad.sum())
     if n_clamped:
         cen = p[bad].mean(axis=1)
         xy[bad] = cen
         r[bad] = np.min(np.hypot(*(p[bad] - cen[:, None, :]).transpose(2, 0, 1)), axis=1)
-        log.info("axis: %d circumcentres across a contour replaced by centroids", n_clamped)
+        log.info("axis: %d triangles clamped (circumcentre across a contour) and centred on their centroid",
+                 n_clamped)
     lv = faces.level[simp]
     with np.errstate(all="ignore"):
         lo = np.where(np.isnan(lv).all(axis=1), np.nan, np.nanmin(np.where(np.isnan(lv), np.inf, lv), axis=1))
@@ -212,7 +230,7 @@ def medial_axis(faces: Faces) -> MedialAxis:
     if n == 0:
         empty = np.zeros(0, np.int64)
         return MedialAxis(inside, xy, r, simp, face, np.zeros(0, np.int8), lo, hi, np.zeros((0, 2), np.int64),
-                          empty, np.zeros(0), empty, np.zeros(0), 0)
+                          empty, np.zeros(0), empty, np.zeros(0), np.zeros(0, bool))
     t, pred, src = dijkstra(g, directed=False, indices=roots, min_only=True, return_predecessors=True)
     pred = pred.astype(np.int64)
     pred[pred < 0] = -1
@@ -231,4 +249,4 @@ def medial_axis(faces: Faces) -> MedialAxis:
     kind[~keep] = HAIR
     kind[np.isnan(lo)] = FRAMEK
     return MedialAxis(tri=inside, xy=xy, radius=r, pointers=simp, face=face, kind=kind, lo=lo, hi=hi, edges=e,
-                      root=src, t=t, parent=pred, reach=reach, n_clamped=n_clamped)
+                      root=src, t=t, parent=pred, reach=reach, clamped=bad)

@@ -376,12 +376,13 @@ def sample_contours(contours: ContourSet, spacing: float, adaptive: bool = True,
     return refine_samples(s, passes) if adaptive else s
 
 
-def refine_samples(samples: Samples, passes: int = 4) -> Samples:
+def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0) -> Samples:
     """Cut segments into pieces no longer than their distance to the nearest
-    sample of another stretch of contour (a few vectorised passes)."""
+    sample of another stretch of contour (a few vectorised passes), but not
+    shorter than ``min_piece``."""
     xy, line, seg = samples.xy, samples.line, samples.seg
     for _ in range(passes):
-        fs = _feature_size(xy, line, seg)
+        fs = np.maximum(_feature_size(xy, line, seg), min_piece / 0.9)
         n0 = len(xy)
         xy, line, seg = _subdivide(xy, line, seg, 0.9 * fs)
         if len(xy) == n0:

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import Delaunay
 
 from .contours import ContourSet, Samples
 from .errors import InputError
@@ -115,45 +114,26 @@ class Faces:
         return out
 
 
-def frame_margin(contours: ContourSet, frame, spacing: float) -> float:
-    """How far beyond the frame the contours are continued (see
-    :func:`close_beyond_frame`).
-
-    The Medial Axis is bent within about one band width of the box that closes
-    the continued contours, so the box is put 1.5 times the widest gap between
-    successive contour ends along the frame away (at least 10 sample spacings,
-    at most the frame's size); with no contour reaching the frame, a tenth of
-    the frame's size.
-    """
-    xmin, ymin, xmax, ymax = frame
-    size = max(xmax - xmin, ymax - ymin)
-    tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
-    o = contours.offsets
-    op = ~contours.closed
-    e = np.vstack([contours.coords[o[:-1][op]], contours.coords[o[1:][op] - 1]])
-    on = ((np.abs(e[:, 0] - xmin) <= tol) | (np.abs(e[:, 0] - xmax) <= tol) |
-          (np.abs(e[:, 1] - ymin) <= tol) | (np.abs(e[:, 1] - ymax) <= tol))
-    if on.sum() < 2:
-        return max(0.1 * size, 10 * spacing)
-    par = np.sort(perimeter_param(e[on, 0], e[on, 1], frame, tol))
-    per = 2 * ((xmax - xmin) + (ymax - ymin))
-    gaps = np.diff(np.r_[par, par[0] + per])
-    return float(np.clip(1.5 * gaps.max(), 10 * spacing, size))
-
-
-def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: float, margin: float):
-    """Extend the contours that end on the map frame beyond it (Fig. 8).
+def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: float):
+    """Continue the contours that end on the map frame beyond it (Fig. 8).
 
     The paper: contours "that reach the map borders must be turned into closed
     lines ... such that the nested polygons would have the proper orientation
-    when crossing the map borders". Each end on the frame is continued straight
-    on, in the direction of the last stretch of the line (about two sample
-    spacings), out to a box ``margin`` outside the frame; the box then closes
-    the faces. Two continuations that would cross are both cut short of the
-    crossing, so continued contours never cross. The Medial Axis near the frame
-    is then the axis the map would have had if it went on, instead of an axis
-    bent towards the frame: a tilted plane is reproduced exactly up to the
-    frame, and the result inside the map does not depend on where the frame is.
+    when crossing the map borders". Each end on the frame is continued in two
+    legs:
+
+    1. straight on, in the direction of the last stretch of the line, for 1.5
+       times the larger of its gaps to the neighbouring ends along the frame
+       (the local band width): there the Medial Axis is the one the map would
+       have had if it went on, so a tilted plane is reproduced exactly up to
+       the frame, and the result inside the map does not depend on where the
+       frame is;
+    2. then radially, away from the frame's centre, out to a box around the
+       map, which closes the faces. Radial legs never cross, and they diverge,
+       so they cost few samples.
+
+    First legs that would cross are turned parallel (each group of crossing
+    legs takes its mean direction); whatever still crosses is cut short.
 
     Parameters
     ----------
@@ -162,69 +142,68 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     frame : (xmin, ymin, xmax, ymax)
         The map frame, local coordinates.
     spacing : float
-        Sample spacing along the continuations.
-    margin : float
-        Distance from the frame to the box.
+        Sample spacing.
 
     Returns
     -------
-    (Samples, box)
+    (Samples, box, box_spacing)
         The sample with the continuation points appended (with the level of
-        their line), and the box (xmin, ymin, xmax, ymax).
+        their line), the box (xmin, ymin, xmax, ymax) and the spacing of
+        frame points along it.
     """
     import shapely
+    from scipy.sparse.csgraph import connected_components as _cc
 
     xmin, ymin, xmax, ymax = frame
-    box = (xmin - margin, ymin - margin, xmax + margin, ymax + margin)
+    size = max(xmax - xmin, ymax - ymin)
     tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
-    n = np.diff(contours.offsets)
-    open_ = np.flatnonzero(~contours.closed)
-    ends, dirs, lines, norms = [], [], [], []
-    for li in open_:
-        c = contours.coords[contours.offsets[li]:contours.offsets[li + 1]]
-        for e, back in ((c[-1], c[::-1]), (c[0], c)):
+    centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
+    ends, dirs, lines, norms, vidx = [], [], [], [], []
+    for li in np.flatnonzero(~contours.closed):
+        a, b = contours.offsets[li], contours.offsets[li + 1]
+        c = contours.coords[a:b]
+        for e, back, vi in ((c[-1], c[::-1], b - 1), (c[0], c, a)):
             outward = np.array([float(e[0] <= xmin + tol) * -1 + float(e[0] >= xmax - tol),
                                 float(e[1] <= ymin + tol) * -1 + float(e[1] >= ymax - tol)])
             if not outward.any():
                 continue  # a dangling end inside the map
             nrm = outward / np.hypot(*outward)
-            # direction of the last stretch of the line
             dist = np.r_[0, np.cumsum(np.hypot(*np.diff(back, axis=0).T))]
-            j = min(int(np.searchsorted(dist, 2 * spacing)), len(back) - 1)
+            # the direction over a stretch long enough not to follow digitising
+            # noise: 5 % of the line, at least 2 spacings
+            j = min(int(np.searchsorted(dist, max(2 * spacing, 0.05 * dist[-1]))), len(back) - 1)
             d = back[0] - back[j] if j > 0 else nrm
             ln = np.hypot(*d)
-            d = d / ln if ln > 0 else nrm
             ends.append(e)
-            dirs.append(d)
+            dirs.append(d / ln if ln > 0 else nrm)
             norms.append(nrm)
             lines.append(li)
-    del n
+            vidx.append(vi)
     if not ends:
-        return samples, box
-    ends, lines, norms = np.array(ends), np.array(lines), np.array(norms)
+        m = max(0.1 * size, 10 * spacing)
+        return samples, (xmin - m, ymin - m, xmax + m, ymax + m), max(spacing, m / 10)
+    ends, lines, norms, vidx = np.array(ends), np.array(lines), np.array(norms), np.array(vidx)
     dirs = _outward(np.array(dirs), norms)
-    def to_box(dirs):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sx = np.where(dirs[:, 0] > 0, (box[2] - ends[:, 0]) / dirs[:, 0],
-                          np.where(dirs[:, 0] < 0, (box[0] - ends[:, 0]) / dirs[:, 0], np.inf))
-            sy = np.where(dirs[:, 1] > 0, (box[3] - ends[:, 1]) / dirs[:, 1],
-                          np.where(dirs[:, 1] < 0, (box[1] - ends[:, 1]) / dirs[:, 1], np.inf))
-        return np.minimum(sx, sy)
+    # first legs: 1.5 times the larger gap to the neighbouring ends
+    par = perimeter_param(ends[:, 0], ends[:, 1], frame, tol)
+    o = np.argsort(par, kind="stable")
+    per = 2 * ((xmax - xmin) + (ymax - ymin))
+    ps = par[o]
+    gap_next = np.diff(np.r_[ps, ps[0] + per]) if len(ps) > 1 else np.array([per])
+    gap = np.empty(len(ps))
+    gap[o] = np.maximum(gap_next, np.roll(gap_next, 1))
+    s = np.clip(1.5 * gap, 3 * spacing, size)
 
     def crossings(s):
-        rays = shapely.linestrings(np.stack([ends, ends + dirs * s[:, None]], axis=1))
-        i, j = shapely.STRtree(rays).query(rays, predicate="intersects")
+        legs = shapely.linestrings(np.stack([ends, ends + dirs * s[:, None]], axis=1))
+        i, j = shapely.STRtree(legs).query(legs, predicate="intersects")
         keep = i < j
-        return rays, i[keep], j[keep]
+        return legs, i[keep], j[keep]
 
-    # rays that would cross are made parallel (the mean direction of the group
-    # of rays that cross one another), so they never meet
-    s = to_box(dirs)
     for _ in range(8):
-        rays, i, j = crossings(s)
+        legs, i, j = crossings(s)
         if not len(i):
             break
-        from scipy.sparse.csgraph import connected_components as _cc
         g = coo_matrix((np.ones(len(i)), (i, j)), shape=(len(ends), len(ends)))
         _, lab = _cc(g, directed=False)
         mean = np.zeros((lab.max() + 1, 2))
@@ -233,34 +212,57 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
         m = mean[lab[grouped]]
         dirs[grouped] = m / np.hypot(*m.T)[:, None]
         dirs = _outward(dirs, norms)
-        s = to_box(dirs)
-    # whatever still crosses is cut short of the crossing
-    rays, i, j = crossings(s)
+    legs, i, j = crossings(s)
     if len(i):
-        pts = np.array([shapely.get_coordinates(shapely.intersection(rays[a], rays[b]))[0] for a, b in zip(i, j)])
+        pts = np.array([shapely.get_coordinates(shapely.intersection(legs[a], legs[b]))[0] for a, b in zip(i, j)])
         np.minimum.at(s, i, 0.9 * np.hypot(*(pts - ends[i]).T))
         np.minimum.at(s, j, 0.9 * np.hypot(*(pts - ends[j]).T))
-    ok = s > spacing
-    ends, dirs, lines, s = ends[ok], dirs[ok], lines[ok], s[ok]
-    # the end vertex of each ray is the existing sample at `ends`
-    vidx = []
-    for e, li in zip(ends, lines):
-        a, b = contours.offsets[li], contours.offsets[li + 1]
-        c = contours.coords[a:b]
-        vidx.append(a if (c[0] == e).all() else b - 1)
-    vidx = np.array(vidx)
-    npts = np.maximum(1, np.ceil(s / spacing).astype(np.int64))
-    ray = np.repeat(np.arange(len(ends)), npts)
-    k = np.arange(npts.sum()) - np.repeat(np.cumsum(npts) - npts, npts) + 1
-    t = k / npts[ray] * s[ray]
-    new_xy = ends[ray] + dirs[ray] * t[:, None]
+    knee = ends + dirs * s[:, None]
+    # second legs: radial from the frame's centre, out to the box
+    margin = max(2.0 * float(s.max()), 0.1 * size)
+    box = (xmin - margin, ymin - margin, xmax + margin, ymax + margin)
+    rad = knee - centre
+    rad /= np.hypot(*rad.T)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(rad[:, 0] > 0, (box[2] - knee[:, 0]) / rad[:, 0],
+                      np.where(rad[:, 0] < 0, (box[0] - knee[:, 0]) / rad[:, 0], np.inf))
+        ty = np.where(rad[:, 1] > 0, (box[3] - knee[:, 1]) / rad[:, 1],
+                      np.where(rad[:, 1] < 0, (box[1] - knee[:, 1]) / rad[:, 1], np.inf))
+    t_out = np.maximum(np.minimum(tx, ty), 0)
+    # a radial leg that would cross another ray's first leg stops short of it
+    far = shapely.linestrings(np.stack([knee, knee + rad * t_out[:, None]], axis=1))
+    legs = shapely.linestrings(np.stack([ends, knee], axis=1))
+    fi, lj = shapely.STRtree(legs).query(far, predicate="intersects")
+    hit = fi != lj
+    if hit.any():
+        for a, b in zip(fi[hit], lj[hit]):
+            p = shapely.get_coordinates(shapely.intersection(far[a], legs[b]))
+            if len(p):
+                t_out[a] = min(t_out[a], 0.9 * float(np.hypot(*(p[0] - knee[a]))))
+    # sample: first legs evenly, radial legs at geometrically growing steps
+    pts, line_of, seg = [], [], []
     base = len(samples.xy)
-    new_idx = base + np.arange(len(new_xy))
-    prev = np.where(k == 1, vidx[ray], new_idx - 1)
-    seg = np.vstack([samples.seg, np.column_stack([prev, new_idx])])
-    out = Samples(xy=np.vstack([samples.xy, new_xy]), line=np.r_[samples.line, lines[ray]], seg=seg,
-                  n_vertices=samples.n_vertices)
-    return out, box
+    for r in range(len(ends)):
+        n1 = max(1, int(np.ceil(s[r] / spacing)))
+        t1 = np.arange(1, n1 + 1) / n1 * s[r]
+        p1 = ends[r] + dirs[r] * t1[:, None]
+        steps, t, step = [], 0.0, max(spacing, s[r] / n1)
+        while t_out[r] - t > 1e-9 * size:
+            step *= 1.25
+            t = min(t + step, t_out[r])
+            steps.append(t)
+        p2 = knee[r] + rad[r] * np.array(steps)[:, None] if steps else np.zeros((0, 2))
+        p = np.vstack([p1, p2])
+        idx = base + np.arange(len(p))
+        prev = np.r_[vidx[r], idx[:-1]]
+        pts.append(p)
+        line_of.append(np.full(len(p), lines[r]))
+        seg.append(np.column_stack([prev, idx]))
+        base += len(p)
+    new_xy = np.vstack(pts)
+    out = Samples(xy=np.vstack([samples.xy, new_xy]), line=np.r_[samples.line, np.concatenate(line_of)],
+                  seg=np.vstack([samples.seg] + seg).astype(np.int64), n_vertices=samples.n_vertices)
+    return out, box, max(spacing, margin / 20)
 
 
 def _outward(d, nrm, min_sin=0.26):
@@ -368,7 +370,8 @@ def _frame_points(samples_xy, seg, frame, spacing):
     return np.column_stack([fx, fy]), fseg
 
 
-def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max_iter: int = 60) -> Faces:
+def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max_iter: int = 8,
+              min_split: float = 0.0) -> Faces:
     """Triangulate the contour sample and the frame, and split it into faces.
 
     Parameters
@@ -380,8 +383,14 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         The map frame in local coordinates. Every sample must lie inside it.
     spacing : float
         Sample spacing along the frame.
+    min_split : float
+        Segments shorter than this are not split further (where two contours
+        come closer than that, no grid of that resolution can tell them apart).
     max_iter : int
-        Bound on the segment-splitting rounds.
+        Bound on the segment-splitting rounds. The few segments that are
+        still encroached after it (near very sharp angles) are kept; the
+        circumcentres that fall across them are moved into their triangles by
+        :func:`contourdtm.axis.medial_axis`.
 
     Returns
     -------
@@ -399,50 +408,35 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
             (xy[:, 1] < ymin - 1e-9).any() or (xy[:, 1] > ymax + 1e-9).any():
         raise ValueError("contour samples outside the frame: clip the contours first")
     fxy, fseg = _frame_points(xy, samples.seg, frame, spacing)
-    n_c = len(xy)
     line = np.r_[samples.line, np.full(len(fxy), FRAME)]
-    w, h = xmax - xmin, ymax - ymin
-    m = 0.5 * max(w, h)
-    helper = np.array([[xmin - m, ymin - m], [xmax + m, ymin - m], [xmax + m, ymax + m], [xmin - m, ymax + m]])
     pts = np.vstack([xy, fxy])
     seg = np.vstack([samples.seg, fseg])
     segframe = np.r_[np.zeros(len(samples.seg), bool), np.ones(len(fseg), bool)]
     _check_duplicates(pts, line, contours)
     n_split = 0
     n_initial = len(pts)
-    min_len = 1e-9 * np.hypot(w, h)
+    w, h = xmax - xmin, ymax - ymin
+    min_len = max(1e-9 * np.hypot(w, h), min_split)
     for it in range(max_iter + 1):
-        allp = np.vstack([pts, helper])
-        tri = Delaunay(allp)
-        if len(tri.coplanar):
-            i = int(tri.coplanar[0, 0])
-            raise InputError("two contour points (almost) coincide", fid=_fid(contours, line, i),
-                             xy=pts[min(i, len(pts) - 1)] + contours.origin)
-        n = len(allp)
-        ek = _edge_keys(tri.simplices, n)
-        flat = ek.ravel()
-        order = np.argsort(flat, kind="stable")
-        sk = flat[order]
+        simplices, neighbors = _cdt(pts, seg, contours, line)
+        n = len(pts)
+        ek = _edge_keys(simplices, n)
         segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
-        pos = np.searchsorted(sk, segk)
-        pos = np.minimum(pos, len(sk) - 1)
-        present = sk[pos] == segk
-        bad = ~present
-        a, b = pts[seg[:, 0]], pts[seg[:, 1]]
-        for off in (0, 1):
-            p2 = np.minimum(pos + off, len(sk) - 1)
-            hit = present & (sk[p2] == segk)
-            e = order[p2[hit]]
-            t, k = e // 3, e % 3
-            c = allp[tri.simplices[t, k]]
-            aa, bb = a[hit], b[hit]
-            dot = ((aa - c) * (bb - c)).sum(axis=1)
-            enc = dot <= 1e-12 * ((aa - bb) ** 2).sum(axis=1)
-            bad[np.flatnonzero(hit)[enc]] = True
-        seglen = np.hypot(*(b - a).T)
+        constrained = np.isin(ek, segk)
+        # encroached segments: a triangle on either side has an angle >= 90
+        # degrees opposite the segment (its vertex is in the diametral circle)
+        t, k = np.nonzero(constrained)
+        o = pts[simplices[t, k]]
+        p = pts[simplices[t, (k + 1) % 3]]
+        q = pts[simplices[t, (k + 2) % 3]]
+        dot = ((p - o) * (q - o)).sum(axis=1)
+        enc = dot <= 1e-12 * ((p - q) ** 2).sum(axis=1)
+        bad_keys = np.unique(ek[t[enc], k[enc]])
+        bad = np.isin(segk, bad_keys)
+        seglen = np.hypot(*(pts[seg[:, 1]] - pts[seg[:, 0]]).T)
         can = bad & (seglen > min_len)
-        log.debug("faces: round %d, %d points, %d segments to split (%d missing)", it, len(pts), can.sum(),
-                  (~present).sum())
+        log.debug("faces: round %d, %d points, %d encroached segments (%d too short to split)", it, len(pts),
+                  can.sum(), (bad & ~can).sum())
         if not can.any() or it == max_iter:
             break
         idx = np.flatnonzero(can)
@@ -456,28 +450,15 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         seg = np.vstack([seg, tail])
         segframe = np.r_[segframe, segframe[idx]]
         n_split += len(idx)
-    missing = ~present
-    if missing.any():
-        s = int(np.flatnonzero(missing)[0])
-        p = pts[seg[s, 0]]
-        raise InputError("contours cross or overlap (a contour segment cannot be kept as a triangle edge)",
-                         fid=_fid(contours, line, int(seg[s, 0])), xy=p + contours.origin)
     if n_split:
         log.info("faces: split %d segments to make the triangulation conforming (%d rounds)", n_split, it)
-    simplices = tri.simplices.astype(np.int64)
-    neighbors = tri.neighbors.astype(np.int64)
-    allseg = np.sort(segk)
-    constrained = np.isin(ek, allseg, assume_unique=False)
-    face = _label(simplices, neighbors, constrained, helper_start=len(pts))
-    level = np.full(len(allp), np.nan)
+    face = _label(simplices, neighbors, constrained)
+    level = np.full(len(pts), np.nan)
     isc = line >= 0
-    level[:len(pts)][isc] = contours.levels[line[isc]]
-    line_all = np.r_[line, np.full(4, HELPER)]
+    level[isc] = contours.levels[line[isc]]
     nf = int(face.max()) + 1 if len(face) else 0
-    tin_t = face >= 0
-    lv = level[simplices[tin_t]]
-    ft = np.repeat(face[tin_t], 3)
-    lvf = lv.ravel()
+    lvf = level[simplices].ravel()
+    ft = np.repeat(face, 3)
     ok = np.isfinite(lvf)
     lo = np.full(nf, np.inf)
     hi = np.full(nf, -np.inf)
@@ -486,11 +467,52 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     lo[~np.isfinite(lo)] = np.nan
     hi[~np.isfinite(hi)] = np.nan
     fr = np.zeros(nf, bool)
-    isf = (line_all[simplices[tin_t]] == FRAME).any(axis=1)
-    fr[face[tin_t][isf]] = True
-    return Faces(points=allp, line=line_all, level=level, simplices=simplices, neighbors=neighbors,
+    fr[face[(line[simplices] == FRAME).any(axis=1)]] = True
+    return Faces(points=pts, line=line, level=level, simplices=simplices, neighbors=neighbors,
                  constrained=constrained, face=face, face_lo=lo, face_hi=hi, face_frame=fr,
                  frame=tuple(frame), n_split=n_split, seg=seg[~segframe])
+
+
+def _cdt(pts, seg, contours, line):
+    """Constrained Delaunay triangulation (pythoncdt, exact predicates) of the
+    points with the segments as fixed edges, outside of the frame removed.
+
+    Returns (simplices, neighbors) with neighbour k across the edge opposite
+    vertex k (-1: none)."""
+    import re
+
+    import pythoncdt
+
+    t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
+                                pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
+    t.insert_vertices(np.ascontiguousarray(pts, dtype=np.float64))
+    try:
+        t.insert_edges(np.ascontiguousarray(seg, dtype=np.uint32))
+    except RuntimeError as e:
+        m = re.search(r"\((\d+), (\d+)\) intersects \((\d+), (\d+)\)", str(e))
+        if not m:
+            raise InputError(f"contours cross or overlap ({e})") from None
+        a, b, c, d = (int(x) for x in m.groups())
+        l1, l2 = line[a], line[c]
+        # where the two segments cross
+        p, r = pts[a], pts[b] - pts[a]
+        q, u = pts[c], pts[d] - pts[c]
+        den = r[0] * u[1] - r[1] * u[0]
+        tpar = ((q - p)[0] * u[1] - (q - p)[1] * u[0]) / den if den != 0 else 0.0
+        where = p + np.clip(tpar, 0, 1) * r + contours.origin
+        if l1 >= 0 and l2 >= 0:
+            what = (f"contours cross (levels {contours.levels[l1]:g} and {contours.levels[l2]:g}, "
+                    f"features {contours.fids[l1]} and {contours.fids[l2]})")
+            raise InputError(what, fid=int(contours.fids[l1]), xy=where) from None
+        raise InputError("a contour crosses the map frame", fid=_fid(contours, line, a if l1 >= 0 else c),
+                         xy=where) from None
+    t.erase_super_triangle()  # the box is convex: what is left is inside it
+    tr = t.triangles_array()
+    simplices = tr["vertices"].astype(np.int64)
+    nb = tr["neighbors"].astype(np.int64)
+    nb[nb == pythoncdt.NO_NEIGHBOR] = -1
+    # pythoncdt: neighbour i is across (v_i, v_i+1), i.e. opposite v_i+2
+    return simplices, nb[:, [1, 2, 0]]
 
 
 def _split_points(pts, seg, n_initial):
@@ -534,24 +556,16 @@ def _check_duplicates(pts, line, contours):
         raise InputError(what, fid=_fid(contours, line, int(i1)), xy=pts[i1] + contours.origin)
 
 
-def _label(simplices, neighbors, constrained, helper_start):
-    """Connected components of triangles, not crossing constrained edges.
-
-    Components that contain a helper point (outside the frame) get -1; the
-    others are numbered 0.. in the order of their first triangle.
-    """
+def _label(simplices, neighbors, constrained):
+    """Connected components of triangles, not crossing constrained edges,
+    numbered 0.. in the order of their first triangle."""
     t = simplices.shape[0]
     tt, kk = np.nonzero(~constrained & (neighbors >= 0))
     nb = neighbors[tt, kk]
     g = coo_matrix((np.ones(len(tt), np.int8), (tt, nb)), shape=(t, t))
     _, lab = connected_components(g, directed=False)
-    outside = np.unique(lab[(simplices >= helper_start).any(axis=1)])
-    is_out = np.isin(lab, outside)
-    # renumber in order of first appearance
-    _, first = np.unique(np.where(is_out, -1, lab), return_index=True)
-    face = np.full(t, -1, dtype=np.int64)
-    inside_first = np.sort(first[~is_out[first]])
-    newid = np.full(lab.max() + 1, -1)
-    newid[lab[inside_first]] = np.arange(len(inside_first))
-    face[~is_out] = newid[lab[~is_out]]
-    return face
+    _, first = np.unique(lab, return_index=True)
+    order = np.argsort(first)
+    newid = np.empty(len(first), dtype=np.int64)
+    newid[lab[first[order]]] = np.arange(len(first))
+    return newid[lab]

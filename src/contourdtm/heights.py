@@ -153,15 +153,24 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     fpts_two = fpts[~one[pface[fpts]]]
     if len(fpts_two):
         zp[fpts_two] = _frame_profile(faces, fpts_two, zp, z, axis)
-    # --- axis vertices that see only the frame: mean of their pointers
-    fo = np.isnan(z)
-    if fo.any():
-        pz = zp[axis.pointers[fo]]
-        cnt = np.isfinite(pz).sum(axis=1)
-        z[fo] = np.where(cnt > 0, np.nansum(pz, axis=1) / np.maximum(cnt, 1), np.nan)
+    # --- axis vertices that see only the frame take the mean of their pointers,
+    # frame points still without height the mean of their axis vertices; a few
+    # rounds reach into frame corners, then the face's mid level
+    for _ in range(4):
+        fo = np.isnan(z)
+        if fo.any():
+            pz = zp[axis.pointers[fo]]
+            cnt = np.isfinite(pz).sum(axis=1)
+            z[fo] = np.where(cnt > 0, np.nansum(np.nan_to_num(pz), axis=1) / np.maximum(cnt, 1), np.nan)
+        fp = fpts[np.isnan(zp[fpts])]
+        if not len(fp) and not np.isnan(z).any():
+            break
+        if len(fp):
+            zp[fp] = _mean_of_axis(faces, axis, z)[fp]
     still = np.isnan(z)
-    if still.any():  # a frame-only vertex next to frame points without height
-        z[still] = 0.5 * (lo_f[axis.face[still]] + hi_f[axis.face[still]])
+    z[still] = 0.5 * (lo_f[axis.face[still]] + hi_f[axis.face[still]])
+    fp = fpts[np.isnan(zp[fpts])]
+    zp[fp] = 0.5 * (lo_f[pface[fp]] + hi_f[pface[fp]])
     return Heights(points=zp, axis=z, kind=kind, face_sign=sign.astype(np.int8))
 
 
@@ -241,19 +250,23 @@ def _one_level_evidence(contours, faces, axis, one, interval):
     return sign, slope
 
 
-def _frame_profile(faces, fpts, zp, z_axis, axis):
-    """Heights of frame points in two-level faces (see module docstring)."""
-    ring, par = frame_ring(faces)
-    known = faces.line[ring] >= 0
-    out = np.full(len(faces.points), np.nan)
-    # mean of the axis vertices each point is joined to
+def _mean_of_axis(faces, axis, z_axis):
+    """For every point, the mean height of the axis vertices it is a pointer of."""
     s = np.zeros(len(faces.points))
     c = np.zeros(len(faces.points))
     ok = np.isfinite(z_axis)
     np.add.at(s, axis.pointers[ok].ravel(), np.repeat(z_axis[ok], 3))
     np.add.at(c, axis.pointers[ok].ravel(), 1)
-    with np.errstate(invalid="ignore"):
-        mean_adj = s / c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return s / c
+
+
+def _frame_profile(faces, fpts, zp, z_axis, axis):
+    """Heights of frame points in two-level faces (see module docstring)."""
+    ring, par = frame_ring(faces)
+    known = faces.line[ring] >= 0
+    out = np.full(len(faces.points), np.nan)
+    mean_adj = _mean_of_axis(faces, axis, z_axis)
     if known.any():
         m = len(ring)
         per = 2 * ((faces.frame[2] - faces.frame[0]) + (faces.frame[3] - faces.frame[1]))

@@ -8,7 +8,7 @@ import numpy as np
 
 from .axis import medial_axis
 from .contours import ContourSet, clip_contours, detect_interval, from_lines, refine_samples, sample_contours
-from .faces import close_beyond_frame, decompose, frame_margin
+from .faces import close_beyond_frame, decompose
 from .heights import TOP_CAP, axis_heights
 from .tin import TIN, assemble
 
@@ -84,11 +84,10 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     ox, oy = contours.origin
     local_frame = (xmin - ox, ymin - oy, xmax - ox, ymax - oy)
     stage("faces")
-    margin = frame_margin(contours, local_frame, spacing)
-    far = max(spacing, margin / 50)
-    samples, box = close_beyond_frame(contours, samples, local_frame, far, margin)
-    samples = refine_samples(samples)
-    faces = decompose(contours, samples, box, far)
+    samples, box, box_spacing = close_beyond_frame(contours, samples, local_frame, spacing)
+    min_split = spacing / 8
+    samples = refine_samples(samples, min_piece=min_split)
+    faces = decompose(contours, samples, box, box_spacing, min_split=min_split)
     stage("axis")
     axis = medial_axis(faces)
     stage("heights")

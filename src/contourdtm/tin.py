@@ -141,15 +141,19 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     simp = faces.simplices[axis.tri]
     con = faces.constrained[axis.tri]
     nb = faces.neighbors[axis.tri]
+    clamped = axis.clamped
     out = []
     for k in range(3):
         a = simp[:, (k + 1) % 3]
         b = simp[:, (k + 2) % 3]
         v = ax_id
-        c = con[:, k]
-        out.append(np.column_stack([a[c], b[c], v[c]]))
+        has = nb[:, k] >= 0
         j = vid[np.maximum(nb[:, k], 0)]
-        pair = ~c & (nb[:, k] >= 0) & (j > np.arange(n_ax))
+        # base on the contour (or, next to a clamped triangle, on the edge), apex on the axis
+        own = con[:, k] | ~has | clamped | (has & clamped[j])
+        out.append(np.column_stack([a[own], b[own], v[own]]))
+        # base on the axis (the Voronoi edge v v'), apex on a contour point
+        pair = ~own & (j > np.arange(n_ax))
         vv = ax_id[j[pair]]
         out.append(np.column_stack([a[pair], v[pair], vv]))
         out.append(np.column_stack([b[pair], v[pair], vv]))
