@@ -23,10 +23,13 @@ between.
 Faces bounded by one level only (section "Tops and Depressions"): a top or a
 depression is decided by the neighbouring faces (the next contour outside is
 lower: a top), and the slope of those neighbouring bands is "extracted and then
-applied" inside: ``z = L ± H * d / d_max`` with ``d`` the distance to the contour,
-``H = min(slope * d_max, cap * interval)`` so that the summit never reaches the
-next level (a summit that did would have had its own contour). With no
-evidence either way the face stays flat and a warning says where.
+applied" inside: inside the map ``z = L ± H * d / d_max`` with ``d`` the
+distance to the contour, ``H = min(slope * d_max, cap * interval)``, so that the
+summit never reaches the next level (a summit that did would have had its own
+contour); a one-level face that reaches the frame carries the slope on,
+``z = L ± min(slope * d, cap * interval)``, which does not depend on where the
+frame is. With no evidence either way the face stays flat and a warning says
+where.
 
 The map frame has no elevation. Along the frame between the ends of two
 contours of different levels the height varies linearly (the ruled surface met
@@ -129,17 +132,27 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     dmax = np.zeros(nf)
     np.maximum.at(dmax, axis.face[in_one], d_ax)
     np.maximum.at(dmax, pface[fpts_one], d_fr)
-    with np.errstate(invalid="ignore"):
-        H = np.minimum(slope * dmax, cap * interval) if np.isfinite(interval) else np.zeros(nf)
-    H = np.where(np.isfinite(H), H, np.where(np.isfinite(interval), 0.5 * interval, 0.0))
-    safe = np.where(dmax > 0, dmax, 1.0)
+    cap_z = cap * interval if np.isfinite(interval) else 0.0
+    if np.isnan(slope).any():  # no neighbouring band to take a slope from: the map's typical one
+        typical = np.nanmedian(slope) if np.isfinite(slope).any() else (
+            interval / max(float(np.median(dmax[one])) if one.any() else 1.0, 1e-9) if np.isfinite(interval) else 0.0)
+        slope = np.where(np.isfinite(slope), slope, typical)
+    # a face inside the map (a top, a depression) is a cone on its axis whose
+    # summit is the slope carried to the face's centre, capped; a face that
+    # reaches the frame carries the slope on, capped, whatever its extent
+    H = np.minimum(slope * dmax, cap_z)
+    inner = ~faces.face_frame
+
+    def extrapolate(f, d):
+        safe = np.where(dmax[f] > 0, dmax[f], 1.0)
+        return lo_f[f] + sign[f] * np.where(inner[f], H[f] * d / safe, np.minimum(slope[f] * d, cap_z))
+
     f_ax = axis.face[in_one]
-    z[in_one] = lo_f[f_ax] + sign[f_ax] * H[f_ax] * d_ax / safe[f_ax]
+    z[in_one] = extrapolate(f_ax, d_ax)
     zp = np.full(len(faces.points), np.nan)
     isc = faces.line >= 0
     zp[isc] = faces.level[isc]
-    f_fr = pface[fpts_one]
-    zp[fpts_one] = lo_f[f_fr] + sign[f_fr] * H[f_fr] * d_fr / safe[f_fr]
+    zp[fpts_one] = extrapolate(pface[fpts_one], d_fr)
     k_one = np.select([sign > 0, sign < 0], [TOP, DEPRESSION], LEVEL)
     relabel = in_one & (kind != HAIR)
     kind[relabel] = k_one[axis.face[relabel]]
@@ -221,7 +234,15 @@ def _main_heights(faces, axis, main):
 
 def _one_level_evidence(contours, faces, axis, one, interval):
     """Sign (+1 top, -1 depression, 0 unknown) and slope of the neighbours for
-    every face bounded by one level."""
+    every face bounded by one level.
+
+    A contour at level L has the terrain above L on one side and below it on
+    the other. A face between two levels lo < hi is above lo and below hi; so a
+    one-level face across a contour from it is on the other side of that
+    level (next contour outside lower: a top). The evidence is carried on
+    through chains of one-level faces (a 320 ring inside a 320 top is a
+    depression). Contradicting evidence (a saddle) leaves the sign 0.
+    """
     nf = faces.n_faces
     lf = faces.line_faces(contours.n_lines)
     valid = (lf[:, 0] >= 0) & (lf[:, 0] != lf[:, 1])
@@ -230,25 +251,32 @@ def _one_level_evidence(contours, faces, axis, one, interval):
     G = np.r_[lf[lines, 1], lf[lines, 0]]
     L = np.r_[contours.levels[lines], contours.levels[lines]]
     lo, hi = faces.face_lo, faces.face_hi
-    other = np.where(np.isclose(lo[G], L), hi[G], lo[G])
+    # side of each two-level face G relative to the contour: above lo, below hi
+    side_two = np.where(np.isclose(lo[G], L) & ~one[G], 1, np.where(np.isclose(hi[G], L) & ~one[G], -1, 0))
     # slope of each two-level face: level difference over the band width
     main = axis.kind == MAIN
     rsum = np.bincount(axis.face[main], weights=axis.radius[main], minlength=nf)
     rcnt = np.bincount(axis.face[main], minlength=nf)
     with np.errstate(invalid="ignore", divide="ignore"):
-        slope_g = (hi - lo) / (2.0 * rsum / rcnt)
-    ev = one[F] & ~one[G] & np.isfinite(other)
-    lower = np.bincount(F[ev & (other < L)], minlength=nf)
-    higher = np.bincount(F[ev & (other > L)], minlength=nf)
-    s_ok = ev & np.isfinite(slope_g[G])
-    ssum = np.bincount(F[s_ok], weights=slope_g[G][s_ok], minlength=nf)
-    scnt = np.bincount(F[s_ok], minlength=nf)
-    sign = np.where((lower > 0) & (higher == 0), 1, np.where((higher > 0) & (lower == 0), -1, 0))
-    sign = np.where(one, sign, 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        slope = ssum / scnt
-    return sign, slope
-
+        slope = np.where(one, np.nan, (hi - lo) / (2.0 * rsum / rcnt))
+    sign = np.zeros(nf, dtype=np.int64)
+    todo = one[F]
+    for _ in range(nf + 1):
+        side = np.where(one[G], sign[G], side_two)
+        vote = todo & (side != 0)
+        pos = np.bincount(F[vote & (side < 0)], minlength=nf)
+        neg = np.bincount(F[vote & (side > 0)], minlength=nf)
+        new = np.where((pos > 0) & (neg == 0), 1, np.where((neg > 0) & (pos == 0), -1, 0))
+        new = np.where(one, new, 0)
+        s_ok = vote & np.isfinite(slope[G])
+        ssum = np.bincount(F[s_ok], weights=slope[G][s_ok], minlength=nf)
+        scnt = np.bincount(F[s_ok], minlength=nf)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            new_slope = np.where(one & (scnt > 0), ssum / np.maximum(scnt, 1), slope)
+        if (new == sign).all() and np.array_equal(np.isfinite(new_slope), np.isfinite(slope)):
+            break
+        sign, slope = new, np.where(one & np.isnan(slope), new_slope, slope)
+    return sign, np.where(one, slope, np.nan)
 
 def _mean_of_axis(faces, axis, z_axis):
     """For every point, the mean height of the axis vertices it is a pointer of."""
