@@ -23,7 +23,7 @@ def make_faces(geoms, levels, frame, spacing, beyond=False):
     s = sample_contours(cs, spacing)
     fr = local_frame(cs, frame)
     if beyond:
-        s, fr, spacing = close_beyond_frame(cs, s, fr, spacing)
+        s, fr, spacing, _ = close_beyond_frame(cs, s, fr, spacing)
     return cs, s, decompose(cs, s, fr, spacing)
 
 
@@ -139,7 +139,8 @@ def test_continued_beyond_frame():
     cs = from_lines(geoms, [1.0, 2.0])
     s = sample_contours(cs, 0.5)
     fr = local_frame(cs, (0, 0, 10, 10))
-    s2, box, box_spacing = close_beyond_frame(cs, s, fr, 0.5)
+    s2, box, box_spacing, near = close_beyond_frame(cs, s, fr, 0.5)
+    assert len(near) == len(s2.seg) and near[:len(s.seg)].all() and not near.all()
     assert box[0] < fr[0] and box[1] < fr[1] and box[2] > fr[2] and box[3] > fr[3]
     assert box_spacing >= 0.5
     n = len(s.xy)
@@ -148,16 +149,14 @@ def test_continued_beyond_frame():
     assert s2.seg.dtype.kind == "i"
     new = s2.xy[n:]
     assert len(new) > 0 and not ((new >= fr[:2]) & (new <= fr[2:])).all(axis=1).any()  # all outside the frame
-    # the straight line goes straight on (first leg: 1.5 times the larger gap
-    # between its end and the neighbouring ends along the frame, 16, capped at
-    # the frame's size, 10), then radially out to the box
+    # the straight line goes straight on, out to the box, sampled as densely as
+    # the contours near the map and more and more sparsely beyond
     mine = new[s2.line[n:] == 0]
-    first = np.abs(mine[:, 1] - (fr[1] + 3)) < 1e-9
-    left, right = first & (mine[:, 0] < fr[0]), first & (mine[:, 0] > fr[2])
-    assert fr[0] - mine[left, 0].min() == pytest.approx(10.0)
-    assert mine[right, 0].max() - fr[2] == pytest.approx(10.0)
-    assert (~first).sum() > 0  # the radial legs
+    np.testing.assert_allclose(mine[:, 1], fr[1] + 3, atol=1e-9)
     assert np.isclose(mine[:, 0], box[0]).any() and np.isclose(mine[:, 0], box[2]).any()
+    right = np.sort(mine[mine[:, 0] > fr[2], 0])
+    steps = np.diff(np.r_[fr[2], right])
+    assert steps[0] == pytest.approx(0.5) and steps.max() > 2 * steps[0]
     f = decompose(cs, s2, box, box_spacing)
     check_conforming(f, s2)
     assert f.n_faces == 3
@@ -170,7 +169,7 @@ def test_continuations_do_not_cross():
     cs = from_lines(geoms, [1.0, 2.0])
     s = sample_contours(cs, 0.5)
     fr = local_frame(cs, (0, 0, 10, 10))
-    s2, box, bs = close_beyond_frame(cs, s, fr, 0.5)
+    s2, box, bs, _ = close_beyond_frame(cs, s, fr, 0.5)
     n = len(s.xy)
     lines = [shapely.LineString(s2.xy[np.r_[s2.seg[s2.line[s2.seg[:, 0]] == i][:, 0]]]) for i in (0, 1)]
     segs = [shapely.linestrings(s2.xy[s2.seg[s2.line[s2.seg[:, 0]] == i]]) for i in (0, 1)]

@@ -82,11 +82,15 @@ def test_parallel_band_main_line_exact_and_frame_linear():
     assert left.sum() >= 3
     np.testing.assert_allclose(tin.z[fr][left], 1 + (xy[left, 1] - lo_tip) / (hi_tip - lo_tip), atol=1e-9)
     between = (xy[:, 1] > lo_tip) & (xy[:, 1] < hi_tip)
-    # beyond the last contours the frame follows the one-level faces, capped
+    # beyond the last contours the box follows the one-level faces: the slope
+    # carried on, lowered so that the map itself stays within the cap
     z = tin.z[fr][~between]
     below = xy[~between, 1] < 3
-    assert (z[below] < 1).all() and (z[below] >= 1 - TOP_CAP - 1e-9).all()
-    assert (z[~below] > 2).all() and (z[~below] <= 2 + TOP_CAP + 1e-9).all()
+    assert (z[below] < 1).all() and (z[~below] > 2).all()
+    g = tin.grid(resolution=0.1, bounds=(0, 0, 10, 10)).values
+    assert np.nanmin(g) >= 1 - TOP_CAP - 1e-9 and np.nanmax(g) <= 2 + TOP_CAP + 1e-9
+    # the band's slope (1 per 4) carried on: the top row, 2.95 beyond the 2-contour
+    np.testing.assert_allclose(g[0], 2 + 2.95 / 4, atol=1e-6)
 
 
 # --------------------------------------------------------------------- branches
@@ -160,7 +164,10 @@ def test_outside_lower_gives_depression_outside(top):
     assert len(f) == 1
     sel = (tin.axis.face == f[0]) & (tin.axis_kind != HAIR)
     assert (tin.axis_kind[sel] == DEPRESSION).all()
-    assert (tin.axis_z[sel] < 100).all() and (tin.axis_z[sel] > 90).all()
+    assert (tin.axis_z[sel] < 100).all()
+    # inside the map it stays above the next level down
+    inmap = sel & tin.in_frame(tin.axis.xy)
+    assert inmap.any() and (tin.axis_z[inmap] > 90).all()
 
 
 def test_depression():

@@ -324,9 +324,10 @@ def _feature_size(xy, line, seg, k=8):
     return d.min(axis=1)
 
 
-def _subdivide(xy, line, seg, piece):
+def _subdivide(xy, line, seg, piece, with_parent=False):
     """Cut each segment into ceil(length / piece) equal pieces; new points are
-    appended. Returns (xy, line, seg)."""
+    appended. Returns (xy, line, seg), and with ``with_parent`` the index of
+    the old segment each new one is a piece of."""
     p, q = xy[seg[:, 0]], xy[seg[:, 1]]
     length = np.hypot(*(q - p).T)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -335,7 +336,7 @@ def _subdivide(xy, line, seg, piece):
     nnew = npieces - 1
     total_new = int(nnew.sum())
     if total_new == 0:
-        return xy, line, seg
+        return (xy, line, seg, np.arange(len(seg))) if with_parent else (xy, line, seg)
     sid = np.repeat(np.arange(len(seg)), nnew)
     k = np.arange(total_new) - np.repeat(np.cumsum(nnew) - nnew, nnew) + 1
     t = k / npieces[sid]
@@ -354,7 +355,8 @@ def _subdivide(xy, line, seg, piece):
     is_last = np.zeros(len(chain), bool)
     is_last[cstart + chain_len - 1] = True
     a = np.flatnonzero(~is_last)
-    return np.vstack([xy, new_xy]), np.r_[line, line[seg[sid, 0]]], np.column_stack([chain[a], chain[a + 1]])
+    out = np.vstack([xy, new_xy]), np.r_[line, line[seg[sid, 0]]], np.column_stack([chain[a], chain[a + 1]])
+    return out + (np.repeat(np.arange(len(seg)), npieces),) if with_parent else out
 
 
 def sample_contours(contours: ContourSet, spacing: float, adaptive: bool = True, passes: int = 4) -> Samples:
@@ -373,21 +375,25 @@ def sample_contours(contours: ContourSet, spacing: float, adaptive: bool = True,
     seg = contours.segments()
     xy, line, seg = _subdivide(xy, line, seg, np.full(len(seg), spacing if spacing > 0 else np.inf))
     s = Samples(xy=xy, line=line.astype(np.int64), seg=seg, n_vertices=contours.n_vertices)
-    return refine_samples(s, passes) if adaptive else s
+    return refine_samples(s, passes)[0] if adaptive else s
 
 
-def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0) -> Samples:
+def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0, near=None):
     """Cut segments into pieces no longer than their distance to the nearest
     sample of another stretch of contour (a few vectorised passes), but not
-    shorter than ``min_piece``."""
+    shorter than ``min_piece``; only the segments flagged ``near`` (default:
+    all). Returns the new sample and the ``near`` flags of its segments."""
     xy, line, seg = samples.xy, samples.line, samples.seg
+    near = np.ones(len(seg), bool) if near is None else np.asarray(near, bool)
     for _ in range(passes):
         fs = np.maximum(_feature_size(xy, line, seg), min_piece / 0.9)
-        n0 = len(xy)
-        xy, line, seg = _subdivide(xy, line, seg, 0.9 * fs)
+        fs[~near] = np.inf
+        n0, ns = len(xy), len(seg)
+        xy, line, seg, parent = _subdivide(xy, line, seg, 0.9 * fs, with_parent=True)
+        near = near[parent]
         if len(xy) == n0:
             break
-    return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices)
+    return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices), near
 
 
 def clip_contours(contours: ContourSet, bounds) -> ContourSet:

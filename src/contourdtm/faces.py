@@ -119,21 +119,20 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
 
     The paper: contours "that reach the map borders must be turned into closed
     lines ... such that the nested polygons would have the proper orientation
-    when crossing the map borders". Each end on the frame is continued in two
-    legs:
+    when crossing the map borders". Each end on the frame is continued straight
+    on, in the direction of the last stretch of the line, out to a box around
+    the map, which closes the faces. Near the frame (1.5 times the larger gap
+    from the end to its neighbours along the frame: the local band width) the
+    continuation is sampled as densely as the contours, so there the Medial
+    Axis is the one the map would have had if it went on: a tilted plane is
+    reproduced exactly up to the frame, and the result inside the map does not
+    depend on where the frame is. Farther out the sample thins out
+    geometrically (nothing there reaches the map).
 
-    1. straight on, in the direction of the last stretch of the line, for 1.5
-       times the larger of its gaps to the neighbouring ends along the frame
-       (the local band width): there the Medial Axis is the one the map would
-       have had if it went on, so a tilted plane is reproduced exactly up to
-       the frame, and the result inside the map does not depend on where the
-       frame is;
-    2. then radially, away from the frame's centre, out to a box around the
-       map, which closes the faces. Radial legs never cross, and they diverge,
-       so they cost few samples.
-
-    First legs that would cross are turned parallel (each group of crossing
-    legs takes its mean direction); whatever still crosses is cut short.
+    The two continuations of one line that would cross meet at the crossing
+    (the line is closed there). Continuations of different lines that would
+    cross are turned parallel (each group takes its mean direction); any that
+    still cross are cut short.
 
     Parameters
     ----------
@@ -146,10 +145,11 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
 
     Returns
     -------
-    (Samples, box, box_spacing)
+    (Samples, box, box_spacing, near)
         The sample with the continuation points appended (with the level of
-        their line), the box (xmin, ymin, xmax, ymax) and the spacing of
-        frame points along it.
+        their line); the box (xmin, ymin, xmax, ymax); the spacing of frame
+        points along it; and, per segment of the new sample, whether it is
+        near the map (only those need the triangulation's refinement).
     """
     import shapely
     from scipy.sparse.csgraph import connected_components as _cc
@@ -157,7 +157,6 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     xmin, ymin, xmax, ymax = frame
     size = max(xmax - xmin, ymax - ymin)
     tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
-    centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
     ends, dirs, lines, norms, vidx = [], [], [], [], []
     for li in np.flatnonzero(~contours.closed):
         a, b = contours.offsets[li], contours.offsets[li + 1]
@@ -179,12 +178,13 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
             norms.append(nrm)
             lines.append(li)
             vidx.append(vi)
+    near_all = np.ones(len(samples.seg), bool)
     if not ends:
         m = max(0.1 * size, 10 * spacing)
-        return samples, (xmin - m, ymin - m, xmax + m, ymax + m), max(spacing, m / 10)
+        return samples, (xmin - m, ymin - m, xmax + m, ymax + m), max(spacing, m / 10), near_all
     ends, lines, norms, vidx = np.array(ends), np.array(lines), np.array(norms), np.array(vidx)
     dirs = _outward(np.array(dirs), norms)
-    # first legs: 1.5 times the larger gap to the neighbouring ends
+    # local band width: the larger gap to the neighbouring ends along the frame
     par = perimeter_param(ends[:, 0], ends[:, 1], frame, tol)
     o = np.argsort(par, kind="stable")
     per = 2 * ((xmax - xmin) + (ymax - ymin))
@@ -192,77 +192,102 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     gap_next = np.diff(np.r_[ps, ps[0] + per]) if len(ps) > 1 else np.array([per])
     gap = np.empty(len(ps))
     gap[o] = np.maximum(gap_next, np.roll(gap_next, 1))
-    s = np.clip(1.5 * gap, 3 * spacing, size)
+    near_len = np.clip(1.5 * gap, 3 * spacing, size)
+    margin = float(min(max(near_len.max(), 0.1 * size), size))
+    box = (xmin - margin, ymin - margin, xmax + margin, ymax + margin)
 
-    def crossings(s):
-        legs = shapely.linestrings(np.stack([ends, ends + dirs * s[:, None]], axis=1))
-        i, j = shapely.STRtree(legs).query(legs, predicate="intersects")
-        keep = i < j
-        return legs, i[keep], j[keep]
+    def to_box(dirs):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tx = np.where(dirs[:, 0] > 0, (box[2] - ends[:, 0]) / dirs[:, 0],
+                          np.where(dirs[:, 0] < 0, (box[0] - ends[:, 0]) / dirs[:, 0], np.inf))
+            ty = np.where(dirs[:, 1] > 0, (box[3] - ends[:, 1]) / dirs[:, 1],
+                          np.where(dirs[:, 1] < 0, (box[1] - ends[:, 1]) / dirs[:, 1], np.inf))
+        return np.minimum(tx, ty)
 
+    def crossings(s, live):
+        rays = shapely.linestrings(np.stack([ends, ends + dirs * s[:, None]], axis=1))
+        i, j = shapely.STRtree(rays).query(rays, predicate="intersects")
+        keep = (i < j) & live[i] & live[j]
+        return rays, i[keep], j[keep]
+
+    s = to_box(dirs)
+    joined = np.full(len(ends), -1)  # partner of a continuation that meets its line's other end
+    live = np.ones(len(ends), bool)
     for _ in range(8):
-        legs, i, j = crossings(s)
+        rays, i, j = crossings(s, live)
         if not len(i):
             break
+        same = lines[i] == lines[j]
+        for a, b in zip(i[same], j[same]):
+            if not live[a] or not live[b]:
+                continue
+            p = shapely.get_coordinates(shapely.intersection(rays[a], rays[b]))
+            if len(p) == 0:
+                continue
+            s[a] = float(np.hypot(*(p[0] - ends[a])))
+            s[b] = float(np.hypot(*(p[0] - ends[b])))
+            joined[a], joined[b] = b, a
+            live[a] = live[b] = False
+        i, j = i[~same], j[~same]
+        ok = live[i] & live[j]
+        i, j = i[ok], j[ok]
+        if not len(i):
+            continue
         g = coo_matrix((np.ones(len(i)), (i, j)), shape=(len(ends), len(ends)))
         _, lab = _cc(g, directed=False)
         mean = np.zeros((lab.max() + 1, 2))
         np.add.at(mean, lab, dirs)
-        grouped = np.bincount(lab)[lab] > 1
+        grouped = (np.bincount(lab)[lab] > 1) & live
         m = mean[lab[grouped]]
         dirs[grouped] = m / np.hypot(*m.T)[:, None]
         dirs = _outward(dirs, norms)
-    legs, i, j = crossings(s)
-    if len(i):
-        pts = np.array([shapely.get_coordinates(shapely.intersection(legs[a], legs[b]))[0] for a, b in zip(i, j)])
-        np.minimum.at(s, i, 0.9 * np.hypot(*(pts - ends[i]).T))
-        np.minimum.at(s, j, 0.9 * np.hypot(*(pts - ends[j]).T))
-    knee = ends + dirs * s[:, None]
-    # second legs: radial from the frame's centre, out to the box
-    margin = max(2.0 * float(s.max()), 0.1 * size)
-    box = (xmin - margin, ymin - margin, xmax + margin, ymax + margin)
-    rad = knee - centre
-    rad /= np.hypot(*rad.T)[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(rad[:, 0] > 0, (box[2] - knee[:, 0]) / rad[:, 0],
-                      np.where(rad[:, 0] < 0, (box[0] - knee[:, 0]) / rad[:, 0], np.inf))
-        ty = np.where(rad[:, 1] > 0, (box[3] - knee[:, 1]) / rad[:, 1],
-                      np.where(rad[:, 1] < 0, (box[1] - knee[:, 1]) / rad[:, 1], np.inf))
-    t_out = np.maximum(np.minimum(tx, ty), 0)
-    # a radial leg that would cross another ray's first leg stops short of it
-    far = shapely.linestrings(np.stack([knee, knee + rad * t_out[:, None]], axis=1))
-    legs = shapely.linestrings(np.stack([ends, knee], axis=1))
-    fi, lj = shapely.STRtree(legs).query(far, predicate="intersects")
-    hit = fi != lj
-    if hit.any():
-        for a, b in zip(fi[hit], lj[hit]):
-            p = shapely.get_coordinates(shapely.intersection(far[a], legs[b]))
-            if len(p):
-                t_out[a] = min(t_out[a], 0.9 * float(np.hypot(*(p[0] - knee[a]))))
-    # sample: first legs evenly, radial legs at geometrically growing steps
-    pts, line_of, seg = [], [], []
+        s = np.where(live, to_box(dirs), s)
+    # whatever still crosses is cut short of the crossing
+    rays, i, j = crossings(s, np.ones(len(ends), bool))
+    pair = joined[i] != j
+    for a, b in zip(i[pair], j[pair]):
+        p = shapely.get_coordinates(shapely.intersection(rays[a], rays[b]))
+        if len(p):
+            for r in (a, b):
+                s[r] = min(s[r], 0.9 * float(np.hypot(*(p[0] - ends[r]))))
+                if joined[r] >= 0:  # no longer meets its partner
+                    joined[joined[r]] = -1
+                    joined[r] = -1
+    # sample: evenly near the frame, then at geometrically growing steps
+    pts, line_of, seg, near = [], [], [], []
     base = len(samples.xy)
+    tip = {}
     for r in range(len(ends)):
-        n1 = max(1, int(np.ceil(s[r] / spacing)))
-        t1 = np.arange(1, n1 + 1) / n1 * s[r]
-        p1 = ends[r] + dirs[r] * t1[:, None]
-        steps, t, step = [], 0.0, max(spacing, s[r] / n1)
-        while t_out[r] - t > 1e-9 * size:
+        t = list(np.arange(1, int(np.ceil(min(near_len[r], s[r]) / spacing)) + 1) * spacing)
+        t = [x for x in t if x < s[r] - 1e-9 * size]
+        step = spacing
+        last = t[-1] if t else 0.0
+        while s[r] - last > 1e-9 * size:
             step *= 1.25
-            t = min(t + step, t_out[r])
-            steps.append(t)
-        p2 = knee[r] + rad[r] * np.array(steps)[:, None] if steps else np.zeros((0, 2))
-        p = np.vstack([p1, p2])
+            last = min(last + step, s[r])
+            t.append(last)
+        t = np.array(t)
+        meet = joined[r]
+        if meet >= 0 and meet in tip:
+            t = t[:-1]  # the meeting point is the partner's last point
+        p = ends[r] + dirs[r] * t[:, None]
         idx = base + np.arange(len(p))
         prev = np.r_[vidx[r], idx[:-1]]
+        segs = np.column_stack([prev, idx])
+        if meet >= 0 and meet in tip:
+            segs = np.vstack([segs, [idx[-1] if len(idx) else vidx[r], tip[meet]]])
+            t = np.r_[t, s[r]]
+        if meet >= 0 and meet not in tip:
+            tip[r] = idx[-1]
         pts.append(p)
         line_of.append(np.full(len(p), lines[r]))
-        seg.append(np.column_stack([prev, idx]))
+        seg.append(segs)
+        near.append(t <= near_len[r])
         base += len(p)
     new_xy = np.vstack(pts)
     out = Samples(xy=np.vstack([samples.xy, new_xy]), line=np.r_[samples.line, np.concatenate(line_of)],
                   seg=np.vstack([samples.seg] + seg).astype(np.int64), n_vertices=samples.n_vertices)
-    return out, box, max(spacing, margin / 20)
+    return out, box, max(spacing, margin / 20), np.r_[near_all, np.concatenate(near)]
 
 
 def _outward(d, nrm, min_sin=0.26):
@@ -371,7 +396,7 @@ def _frame_points(samples_xy, seg, frame, spacing):
 
 
 def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max_iter: int = 8,
-              min_split: float = 0.0) -> Faces:
+              min_split: float = 0.0, near=None) -> Faces:
     """Triangulate the contour sample and the frame, and split it into faces.
 
     Parameters
@@ -383,6 +408,10 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         The map frame in local coordinates. Every sample must lie inside it.
     spacing : float
         Sample spacing along the frame.
+    near : ndarray of bool, optional
+        Per segment of ``samples``: whether it is near the map. Only those are
+        split (far beyond the frame, an axis point across a continued contour
+        changes nothing in the map; see :func:`close_beyond_frame`).
     min_split : float
         Segments shorter than this are not split further (where two contours
         come closer than that, no grid of that resolution can tell them apart).
@@ -412,6 +441,8 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     pts = np.vstack([xy, fxy])
     seg = np.vstack([samples.seg, fseg])
     segframe = np.r_[np.zeros(len(samples.seg), bool), np.ones(len(fseg), bool)]
+    segnear = np.r_[np.ones(len(samples.seg), bool) if near is None else np.asarray(near, bool),
+                    np.zeros(len(fseg), bool)]
     _check_duplicates(pts, line, contours)
     n_split = 0
     n_initial = len(pts)
@@ -434,7 +465,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         bad_keys = np.unique(ek[t[enc], k[enc]])
         bad = np.isin(segk, bad_keys)
         seglen = np.hypot(*(pts[seg[:, 1]] - pts[seg[:, 0]]).T)
-        can = bad & (seglen > min_len)
+        can = bad & (seglen > min_len) & segnear
         log.debug("faces: round %d, %d points, %d encroached segments (%d too short to split)", it, len(pts),
                   can.sum(), (bad & ~can).sum())
         if not can.any() or it == max_iter:
@@ -449,6 +480,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         seg[idx, 1] = new
         seg = np.vstack([seg, tail])
         segframe = np.r_[segframe, segframe[idx]]
+        segnear = np.r_[segnear, segnear[idx]]
         n_split += len(idx)
     if n_split:
         log.info("faces: split %d segments to make the triangulation conforming (%d rounds)", n_split, it)

@@ -81,7 +81,7 @@ class Heights:
 
 
 def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval: float,
-                 mode: str = "linear", cap: float = TOP_CAP) -> Heights:
+                 mode: str = "linear", cap: float = TOP_CAP, map_frame=None, spacing: float = 1.0) -> Heights:
     """Give every axis vertex and every frame point an elevation.
 
     Parameters
@@ -94,6 +94,10 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
         Branch elevations: the paper's Fig. 7 rule, or its Fig. 6 variant.
     cap : float
         Fraction of the interval a top may rise above its contour.
+    map_frame : (xmin, ymin, xmax, ymax), optional
+        The map frame (local coordinates), when the faces reach beyond it.
+    spacing : float
+        Sample spacing (for probing the map frame).
     """
     if mode not in ("linear", "constant"):
         raise ValueError(f"mode must be 'linear' or 'constant', not {mode!r}")
@@ -142,10 +146,17 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     # reaches the frame carries the slope on, capped, whatever its extent
     H = np.minimum(slope * dmax, cap_z)
     inner = ~faces.face_frame
+    # a face that reaches the frame: the slope carried on linearly (so that the
+    # large triangles beyond the map interpolate it exactly), lowered just
+    # enough that the face's farthest point inside the map stays within the cap
+    dmap = _farthest_in_map(faces, tree, map_frame, spacing) if map_frame is not None else np.zeros(nf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope_out = np.where(slope * dmap > cap_z, cap_z / np.where(dmap > 0, dmap, 1), slope)
 
     def extrapolate(f, d):
         safe = np.where(dmax[f] > 0, dmax[f], 1.0)
-        return lo_f[f] + sign[f] * np.where(inner[f], H[f] * d / safe, np.minimum(slope[f] * d, cap_z))
+        return lo_f[f] + sign[f] * np.where(inner[f], H[f] * d / safe,
+                                            np.where(dmap[f] > 0, slope_out[f] * d, np.minimum(slope[f] * d, cap_z)))
 
     f_ax = axis.face[in_one]
     z[in_one] = extrapolate(f_ax, d_ax)
@@ -277,6 +288,25 @@ def _one_level_evidence(contours, faces, axis, one, interval):
             break
         sign, slope = new, np.where(one & np.isnan(slope), new_slope, slope)
     return sign, np.where(one, slope, np.nan)
+
+def _farthest_in_map(faces, tree, map_frame, spacing):
+    """Per face, the largest distance to a contour of a point of the map frame
+    in that face (0 for faces that do not reach the frame)."""
+    from matplotlib.tri import Triangulation
+
+    x0, y0, x1, y1 = map_frame
+    n = [max(2, int(np.ceil((x1 - x0) / spacing)) + 1), max(2, int(np.ceil((y1 - y0) / spacing)) + 1)]
+    xs, ys = np.linspace(x0, x1, n[0]), np.linspace(y0, y1, n[1])
+    bx = np.r_[xs, xs, np.full(n[1], x0), np.full(n[1], x1)]
+    by = np.r_[np.full(n[0], y0), np.full(n[0], y1), ys, ys]
+    finder = Triangulation(faces.points[:, 0], faces.points[:, 1], faces.simplices).get_trifinder()
+    ti = finder(bx, by)
+    ok = ti >= 0
+    d = tree.query(np.column_stack([bx[ok], by[ok]]))[0]
+    out = np.zeros(faces.n_faces)
+    np.maximum.at(out, faces.face[ti[ok]], d)
+    return out
+
 
 def _mean_of_axis(faces, axis, z_axis):
     """For every point, the mean height of the axis vertices it is a pointer of."""

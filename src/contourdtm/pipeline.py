@@ -84,14 +84,15 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     ox, oy = contours.origin
     local_frame = (xmin - ox, ymin - oy, xmax - ox, ymax - oy)
     stage("faces")
-    samples, box, box_spacing = close_beyond_frame(contours, samples, local_frame, spacing)
+    samples, box, box_spacing, near = close_beyond_frame(contours, samples, local_frame, spacing)
     min_split = spacing / 8
-    samples = refine_samples(samples, min_piece=min_split)
-    faces = decompose(contours, samples, box, box_spacing, min_split=min_split)
+    samples, near = refine_samples(samples, min_piece=min_split, near=near)
+    faces = decompose(contours, samples, box, box_spacing, min_split=min_split, near=near)
     stage("axis")
     axis = medial_axis(faces)
     stage("heights")
-    h = axis_heights(contours, faces, axis, interval, mode=axis_heights_mode, cap=top_cap)
+    h = axis_heights(contours, faces, axis, interval, mode=axis_heights_mode, cap=top_cap, map_frame=local_frame,
+                     spacing=spacing)
     stage("triangulation")
     tin = assemble(faces, axis, h, crs=contours.crs, origin=contours.origin, n_input=contours.n_vertices,
                    stats=dict(interval=interval, spacing=spacing, n_lines=contours.n_lines,
