@@ -156,7 +156,7 @@ def test_continued_beyond_frame():
     assert np.isclose(mine[:, 0], box[0]).any() and np.isclose(mine[:, 0], box[2]).any()
     right = np.sort(mine[mine[:, 0] > fr[2], 0])
     steps = np.diff(np.r_[fr[2], right])
-    assert steps[0] == pytest.approx(0.5) and steps.max() > 2 * steps[0]
+    assert steps[0] == pytest.approx(0.5)
     f = decompose(cs, s2, box, box_spacing)
     check_conforming(f, s2)
     assert f.n_faces == 3

@@ -90,7 +90,7 @@ def test_parallel_band_main_line_exact_and_frame_linear():
     g = tin.grid(resolution=0.1, bounds=(0, 0, 10, 10)).values
     assert np.nanmin(g) >= 1 - TOP_CAP - 1e-9 and np.nanmax(g) <= 2 + TOP_CAP + 1e-9
     # the band's slope (1 per 4) carried on: the top row, 2.95 beyond the 2-contour
-    np.testing.assert_allclose(g[0], 2 + 2.95 / 4, atol=1e-6)
+    np.testing.assert_allclose(g[0], 2 + 2.95 / 4, atol=1e-3)  # the slope is measured on the sample
 
 
 # --------------------------------------------------------------------- branches

@@ -106,7 +106,7 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     one = np.isfinite(lo_f) & (lo_f == hi_f)
     z = np.full(axis.n, np.nan)
     main = axis.kind == MAIN
-    z[main] = _main_heights(faces, axis, main)
+    z[main], width = _main_heights(faces, axis, main)
     kind = axis.kind.copy()
 
     # --- faces with two levels: branches hang from the main line
@@ -127,7 +127,7 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     tree = cKDTree(faces.points[contour_pts])
     pface = np.full(len(faces.points), -1, dtype=np.int64)
     pface[axis.pointers.ravel()] = np.repeat(axis.face, 3)
-    sign, slope = _one_level_evidence(contours, faces, axis, one, interval)
+    sign, slope = _one_level_evidence(faces, axis, one, contours, width)
     in_one = one[axis.face]
     fpts = np.flatnonzero((faces.line == FRAME) & (pface >= 0))
     fpts_one = fpts[one[pface[fpts]]]
@@ -240,10 +240,10 @@ def _main_heights(faces, axis, main):
         dlo = np.where(lv[:, k] == lo, np.minimum(dlo, d), dlo)
         dhi = np.where(lv[:, k] == hi, np.minimum(dhi, d), dhi)
     den = dlo + dhi
-    return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi))
+    return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi)), den
 
 
-def _one_level_evidence(contours, faces, axis, one, interval):
+def _one_level_evidence(faces, axis, one, contours, width):
     """Sign (+1 top, -1 depression, 0 unknown) and slope of the neighbours for
     every face bounded by one level.
 
@@ -264,12 +264,14 @@ def _one_level_evidence(contours, faces, axis, one, interval):
     lo, hi = faces.face_lo, faces.face_hi
     # side of each two-level face G relative to the contour: above lo, below hi
     side_two = np.where(np.isclose(lo[G], L) & ~one[G], 1, np.where(np.isclose(hi[G], L) & ~one[G], -1, 0))
-    # slope of each two-level face: level difference over the band width
+    # slope of each two-level face: level difference over the mean band width
+    # (the distance between the two contours across each main axis vertex)
     main = axis.kind == MAIN
-    rsum = np.bincount(axis.face[main], weights=axis.radius[main], minlength=nf)
-    rcnt = np.bincount(axis.face[main], minlength=nf)
+    ok = np.isfinite(width)
+    wsum = np.bincount(axis.face[main][ok], weights=width[ok], minlength=nf)
+    wcnt = np.bincount(axis.face[main][ok], minlength=nf)
     with np.errstate(invalid="ignore", divide="ignore"):
-        slope = np.where(one, np.nan, (hi - lo) / (2.0 * rsum / rcnt))
+        slope = np.where(one, np.nan, (hi - lo) / (wsum / wcnt))
     sign = np.zeros(nf, dtype=np.int64)
     todo = one[F]
     for _ in range(nf + 1):
