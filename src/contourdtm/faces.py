@@ -35,12 +35,11 @@ from scipy.sparse.csgraph import connected_components
 from .contours import ContourSet, Samples
 from .errors import InputError
 
-__all__ = ["Faces", "decompose", "close_beyond_frame", "frame_ring", "FRAME", "HELPER"]
+__all__ = ["Faces", "decompose", "close_beyond_frame", "frame_ring", "FRAME"]
 
 log = logging.getLogger(__name__)
 
 FRAME = -1  #: line label of frame samples
-HELPER = -2  #: line label of the helper points outside the frame
 
 
 @dataclass(frozen=True)
@@ -50,13 +49,14 @@ class Faces:
     Attributes
     ----------
     points : ndarray (P, 2)
-        All sample points (local coordinates): contour samples first (in the
-        order of :class:`~contourdtm.contours.Samples`, then any points added
-        by splitting), then frame points, then 4 helper points.
+        All points (local coordinates): the contour sample (in the order of
+        :class:`~contourdtm.contours.Samples`), then the frame points (on the
+        box that closes the continued contours), then the points added by
+        splitting segments.
     line : ndarray (P,)
-        Contour line of each point, or ``FRAME`` / ``HELPER``.
+        Contour line of each point, or ``FRAME``.
     level : ndarray (P,)
-        Level of each contour point, NaN for frame and helper points.
+        Level of each contour point, NaN for frame points.
     simplices, neighbors : ndarray (T, 3)
         Delaunay triangles and their neighbours (neighbour k is across the edge
         opposite vertex k), as scipy gives them.
@@ -126,8 +126,11 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     continuation is sampled as densely as the contours, so there the Medial
     Axis is the one the map would have had if it went on: a tilted plane is
     reproduced exactly up to the frame, and the result inside the map does not
-    depend on where the frame is. Farther out the sample thins out
-    geometrically (nothing there reaches the map).
+    depend on where the frame is. The straight legs end on a line parallel to
+    the frame (as far out as the widest local band); from there every
+    continuation goes on perpendicular to its side of the frame: parallel on a
+    side and diverging at the corners, these never cross. Farther out the
+    sample thins out geometrically (nothing there reaches the map).
 
     The two continuations of one line that would cross meet at the crossing
     (the line is closed there). Continuations of different lines that would
@@ -152,7 +155,6 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
         near the map (only those need the triangulation's refinement).
     """
     import shapely
-    from scipy.sparse.csgraph import connected_components as _cc
 
     xmin, ymin, xmax, ymax = frame
     size = max(xmax - xmin, ymax - ymin)
@@ -193,66 +195,79 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     gap = np.empty(len(ps))
     gap[o] = np.maximum(gap_next, np.roll(gap_next, 1))
     near_len = np.clip(1.5 * gap, 3 * spacing, size)
-    margin = float(min(max(near_len.max(), 0.1 * size), size))
+    margin = 2 * float(near_len.max())
     box = (xmin - margin, ymin - margin, xmax + margin, ymax + margin)
+    # an end at a corner of the frame leaves by the side its direction favours
+    corner = (norms != 0).all(axis=1)
+    if corner.any():
+        ax = np.where(np.abs(dirs[corner, 0]) >= np.abs(dirs[corner, 1]), 0, 1)
+        n2 = np.zeros((corner.sum(), 2))
+        n2[np.arange(len(ax)), ax] = np.sign(norms[corner][np.arange(len(ax)), ax])
+        norms[corner] = n2
+        dirs = _outward(dirs, norms)
 
-    def to_box(dirs):
+    def box_distance(p, d):
         with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(dirs[:, 0] > 0, (box[2] - ends[:, 0]) / dirs[:, 0],
-                          np.where(dirs[:, 0] < 0, (box[0] - ends[:, 0]) / dirs[:, 0], np.inf))
-            ty = np.where(dirs[:, 1] > 0, (box[3] - ends[:, 1]) / dirs[:, 1],
-                          np.where(dirs[:, 1] < 0, (box[1] - ends[:, 1]) / dirs[:, 1], np.inf))
-        return np.minimum(tx, ty)
+            tx = np.where(d[:, 0] > 0, (box[2] - p[:, 0]) / d[:, 0],
+                          np.where(d[:, 0] < 0, (box[0] - p[:, 0]) / d[:, 0], np.inf))
+            ty = np.where(d[:, 1] > 0, (box[3] - p[:, 1]) / d[:, 1],
+                          np.where(d[:, 1] < 0, (box[1] - p[:, 1]) / d[:, 1], np.inf))
+        return np.maximum(np.minimum(tx, ty), 0)
 
-    def crossings(s, live):
-        rays = shapely.linestrings(np.stack([ends, ends + dirs * s[:, None]], axis=1))
-        i, j = shapely.STRtree(rays).query(rays, predicate="intersects")
-        keep = (i < j) & live[i] & live[j]
-        return rays, i[keep], j[keep]
-
-    s = to_box(dirs)
+    # first leg: straight on for the local band width (or to the box, if nearer)
+    s = np.minimum(near_len, box_distance(ends, dirs))
     joined = np.full(len(ends), -1)  # partner of a continuation that meets its line's other end
-    live = np.ones(len(ends), bool)
-    for _ in range(8):
-        rays, i, j = crossings(s, live)
+    nr = len(ends)
+
+    def legs(s):
+        knee = ends + dirs * s[:, None]
+        t2 = np.where(joined < 0, box_distance(knee, norms), 0)
+        first = shapely.linestrings(np.stack([ends, knee], axis=1))
+        second = shapely.linestrings(np.stack([knee, knee + norms * t2[:, None]], axis=1))
+        return knee, t2, np.r_[first, second]
+
+    for rnd in range(24):
+        knee, t2, g = legs(s)
+        i, j = shapely.STRtree(g).query(g, predicate="intersects")
+        ri, rj = i % nr, j % nr
+        keep = (i < j) & (ri != rj)
+        # legs that only touch at their shared knee or start are fine
+        keep &= ~((joined[ri] == rj) & (i < nr) & (j < nr))
+        zero = (s[ri] == 0) & (i < nr) | (s[rj] == 0) & (j < nr)
+        keep &= ~zero
+        i, j, ri, rj = i[keep], j[keep], ri[keep], rj[keep]
         if not len(i):
             break
-        same = lines[i] == lines[j]
-        for a, b in zip(i[same], j[same]):
-            if not live[a] or not live[b]:
-                continue
-            p = shapely.get_coordinates(shapely.intersection(rays[a], rays[b]))
-            if len(p) == 0:
-                continue
-            s[a] = float(np.hypot(*(p[0] - ends[a])))
-            s[b] = float(np.hypot(*(p[0] - ends[b])))
-            joined[a], joined[b] = b, a
-            live[a] = live[b] = False
-        i, j = i[~same], j[~same]
-        ok = live[i] & live[j]
-        i, j = i[ok], j[ok]
-        if not len(i):
+        if rnd == 23:  # give up on the straight legs of whatever still crosses
+            s[ri] = 0.0
+            s[rj] = 0.0
+            joined[ri] = joined[rj] = -1
             continue
-        g = coo_matrix((np.ones(len(i)), (i, j)), shape=(len(ends), len(ends)))
-        _, lab = _cc(g, directed=False)
-        mean = np.zeros((lab.max() + 1, 2))
-        np.add.at(mean, lab, dirs)
-        grouped = (np.bincount(lab)[lab] > 1) & live
-        m = mean[lab[grouped]]
-        dirs[grouped] = m / np.hypot(*m.T)[:, None]
-        dirs = _outward(dirs, norms)
-        s = np.where(live, to_box(dirs), s)
-    # whatever still crosses is cut short of the crossing
-    rays, i, j = crossings(s, np.ones(len(ends), bool))
-    pair = joined[i] != j
-    for a, b in zip(i[pair], j[pair]):
-        p = shapely.get_coordinates(shapely.intersection(rays[a], rays[b]))
-        if len(p):
-            for r in (a, b):
-                s[r] = min(s[r], 0.9 * float(np.hypot(*(p[0] - ends[r]))))
-                if joined[r] >= 0:  # no longer meets its partner
-                    joined[joined[r]] = -1
-                    joined[r] = -1
+        both_first = (i < nr) & (j < nr)
+        same = both_first & (lines[ri] == lines[rj]) & (joined[ri] < 0) & (joined[rj] < 0)
+        done = np.zeros(nr, bool)
+        for a, b in zip(ri[same], rj[same]):
+            if done[a] or done[b]:
+                continue
+            p = shapely.get_coordinates(shapely.intersection(g[a], g[b]))
+            if len(p):
+                s[a] = float(np.hypot(*(p[0] - ends[a])))
+                s[b] = float(np.hypot(*(p[0] - ends[b])))
+                joined[a], joined[b] = b, a
+                done[a] = done[b] = True
+        # every other crossing: the straight legs involved turn out earlier
+        other = ~same
+        for r in np.unique(np.r_[ri[other], rj[other]]):
+            if done[r]:
+                continue
+            if joined[r] >= 0:  # a joined pair that is crossed comes apart
+                joined[joined[r]] = -1
+                joined[r] = -1
+            s[r] *= 0.5
+            if s[r] < spacing:
+                s[r] = 0.0
+    knee, t2, _ = legs(s)
+    out_dir = norms
     # sample: evenly near the frame, then at geometrically growing steps
     pts, line_of, seg, near = [], [], [], []
     base = len(samples.xy)
@@ -262,29 +277,34 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
         t = [x for x in t if x < s[r] - 1e-9 * size]
         step = spacing
         last = t[-1] if t else 0.0
-        while s[r] - last > 1e-9 * size:
+        total = s[r] + t2[r]
+        while total - last > 1e-9 * size:
             step *= 1.25
-            last = min(last + step, s[r])
+            last = min(last + step, total)
+            if last > s[r] > 1e-9 * size and (not t or t[-1] < s[r] - 1e-9 * size):
+                t.append(s[r])  # the knee
             t.append(last)
-        t = np.array(t)
+        t = np.array(sorted(set(t)))
         meet = joined[r]
         if meet >= 0 and meet in tip:
             t = t[:-1]  # the meeting point is the partner's last point
-        p = ends[r] + dirs[r] * t[:, None]
+        p = np.where((t <= s[r])[:, None], ends[r] + dirs[r] * np.minimum(t, s[r])[:, None],
+                     knee[r] + out_dir[r] * (t - s[r])[:, None])
         idx = base + np.arange(len(p))
-        prev = np.r_[vidx[r], idx[:-1]]
-        segs = np.column_stack([prev, idx])
+        prev = np.r_[vidx[r], idx[:-1]][:len(idx)]
+        segs = np.column_stack([prev, idx]).reshape(-1, 2)
         if meet >= 0 and meet in tip:
-            segs = np.vstack([segs, [idx[-1] if len(idx) else vidx[r], tip[meet]]])
-            t = np.r_[t, s[r]]
-        if meet >= 0 and meet not in tip:
-            tip[r] = idx[-1]
+            if (idx[-1] if len(idx) else vidx[r]) != tip[meet]:
+                segs = np.vstack([segs, [idx[-1] if len(idx) else vidx[r], tip[meet]]])
+                t = np.r_[t, s[r]]
+        elif meet >= 0:
+            tip[r] = idx[-1] if len(idx) else vidx[r]
         pts.append(p)
         line_of.append(np.full(len(p), lines[r]))
         seg.append(segs)
         near.append(t <= near_len[r])
         base += len(p)
-    new_xy = np.vstack(pts)
+    new_xy = np.vstack(pts) if pts else np.zeros((0, 2))
     out = Samples(xy=np.vstack([samples.xy, new_xy]), line=np.r_[samples.line, np.concatenate(line_of)],
                   seg=np.vstack([samples.seg] + seg).astype(np.int64), n_vertices=samples.n_vertices)
     return out, box, max(spacing, margin / 20), np.r_[near_all, np.concatenate(near)]
@@ -363,9 +383,6 @@ def _frame_points(samples_xy, seg, frame, spacing):
     samples_xy[on_idx, 0] = px
     samples_xy[on_idx, 1] = py
 
-    def param(px, py):
-        return perimeter_param(px, py, frame, tol)
-
     per = 2 * (w + h)
     nside = [max(1, int(np.ceil(s / spacing))) for s in (w, h, w, h)]
     tx = [np.linspace(xmin, xmax, nside[0] + 1)[:-1], np.full(nside[1], xmax),
@@ -373,8 +390,8 @@ def _frame_points(samples_xy, seg, frame, spacing):
     ty = [np.full(nside[0], ymin), np.linspace(ymin, ymax, nside[1] + 1)[:-1],
           np.full(nside[2], ymax), np.linspace(ymax, ymin, nside[3] + 1)[:-1]]
     fx, fy = np.concatenate(tx), np.concatenate(ty)
-    fp = param(fx, fy)
-    cp = param(px, py)
+    fp = perimeter_param(fx, fy, frame, tol)
+    cp = perimeter_param(px, py, frame, tol)
     # drop frame points that coincide with a contour point on the frame
     if len(cp):
         cs = np.sort(cp)

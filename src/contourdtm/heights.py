@@ -65,7 +65,7 @@ class Heights:
     ----------
     points : ndarray (P,)
         Elevation of every point of :class:`~contourdtm.faces.Faces`
-        (contour points: their level; frame points: extrapolated; helpers: NaN).
+        (contour points: their level; frame points: extrapolated).
     axis : ndarray (V,)
         Elevation of every axis vertex.
     kind : ndarray (V,)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .axis import MedialAxis
-from .faces import HELPER, Faces
+from .faces import Faces
 from .heights import Heights
 
 __all__ = ["TIN", "assemble", "CONTOUR_VERTEX", "FRAME_VERTEX", "AXIS_VERTEX"]
@@ -122,7 +122,7 @@ class TIN:
 def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, origin=None, n_input=0,
              stats=None, frame=None) -> TIN:
     """Build the paper's triangles from the faces, the axis and the heights."""
-    npts = int((faces.line != HELPER).sum())  # helpers are the last 4 points
+    npts = len(faces.points)
     n_ax = axis.n
     # axis vertices that coincide (co-circular samples) are merged
     scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
