@@ -149,7 +149,15 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     # a face that reaches the frame: the slope carried on linearly (so that the
     # large triangles beyond the map interpolate it exactly), lowered just
     # enough that the face's farthest point inside the map stays within the cap
-    dmap = _farthest_in_map(faces, tree, map_frame, spacing) if map_frame is not None else np.zeros(nf)
+    dmap = np.zeros(nf)
+    if map_frame is not None:
+        # the farthest point of the face inside the map: on the frame, or on
+        # the axis (the distance to the contours peaks on the Medial Axis)
+        dmap = _farthest_in_map(faces, tree, map_frame, spacing)
+        x0, y0, x1, y1 = map_frame
+        ax_in = (axis.xy[in_one, 0] >= x0) & (axis.xy[in_one, 0] <= x1) & \
+            (axis.xy[in_one, 1] >= y0) & (axis.xy[in_one, 1] <= y1)
+        np.maximum.at(dmap, axis.face[in_one][ax_in], d_ax[ax_in])
     with np.errstate(invalid="ignore", divide="ignore"):
         slope_out = np.where(slope * dmap > cap_z, cap_z / np.where(dmap > 0, dmap, 1), slope)
 
