@@ -34,7 +34,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .faces import Faces
+from .faces import FRAME, Faces
 
 __all__ = ["MedialAxis", "medial_axis", "KINDS", "PRUNE_RATIO"]
 
@@ -136,10 +136,11 @@ def _cross(o, a, b):
 
 
 @numba.njit(cache=True)
-def _reach_and_keep(order, parent, wpar, radius, seed):
-    """Process vertices leaves first: reach[p] = max(reach[p], reach[v] + w), and
-    propagate `keep` to the root so that pruning never disconnects the axis."""
-    reach = radius.copy()
+def _reach_and_keep(order, parent, wpar, reach0, seed, radius):
+    """Process vertices leaves first: reach[p] = max(reach[p], reach[v] + w)
+    (a vertex that reaches no contour keeps its own radius), and propagate
+    `keep` to the root so that pruning never disconnects the axis."""
+    reach = reach0.copy()
     keep = seed.copy()
     for i in range(len(order)):
         v = order[i]
@@ -148,6 +149,10 @@ def _reach_and_keep(order, parent, wpar, radius, seed):
             r = reach[v] + wpar[v]
             if r > reach[p]:
                 reach[p] = r
+    for i in range(len(order)):
+        v = order[i]
+        if not np.isfinite(reach[v]):
+            reach[v] = radius[v]
     for i in range(len(order)):
         v = order[i]
         keep[v] = keep[v] or reach[v] > PRUNE_RATIO * radius[v]
@@ -243,7 +248,10 @@ def medial_axis(faces: Faces) -> MedialAxis:
     order = np.argsort(-t, kind="stable")
     seed = main.copy()
     seed[roots] = True
-    reach, keep = _reach_and_keep(order, pred, wpar, r, seed)
+    # a dangling end on the box that closes the continued contours is not an
+    # end at a contour: it does not count for the reach of its branch
+    on_box = (faces.line[simp] == FRAME).any(axis=1)
+    reach, keep = _reach_and_keep(order, pred, wpar, np.where(on_box, -np.inf, r), seed, r)
     kind = np.full(n, BRANCH, dtype=np.int8)
     kind[main] = MAIN
     kind[~keep] = HAIR
