@@ -301,20 +301,38 @@ def _one_level_evidence(faces, axis, one, contours, width):
 
 def _farthest_in_map(faces, tree, map_frame, spacing):
     """Per face, the largest distance to a contour of a point of the map frame
-    in that face (0 for faces that do not reach the frame)."""
-    from matplotlib.tri import Triangulation
+    in that face (0 for faces that do not reach the frame).
+
+    The faces along the frame are read by rasterising the triangles' face
+    numbers (constant per triangle) onto four one-cell-wide strips just inside
+    the frame's sides."""
+    from affine import Affine
+
+    from .grid import GridSpec, rasterize
 
     x0, y0, x1, y1 = map_frame
-    n = [max(2, int(np.ceil((x1 - x0) / spacing)) + 1), max(2, int(np.ceil((y1 - y0) / spacing)) + 1)]
-    xs, ys = np.linspace(x0, x1, n[0]), np.linspace(y0, y1, n[1])
-    bx = np.r_[xs, xs, np.full(n[1], x0), np.full(n[1], x1)]
-    by = np.r_[np.full(n[0], y0), np.full(n[0], y1), ys, ys]
-    finder = Triangulation(faces.points[:, 0], faces.points[:, 1], faces.simplices).get_trifinder()
-    ti = finder(bx, by)
-    ok = ti >= 0
-    d = tree.query(np.column_stack([bx[ok], by[ok]]))[0]
+    eps = 1e-6 * max(x1 - x0, y1 - y0)
+    xy = faces.points[faces.simplices].reshape(-1, 2)
+    fid = np.repeat(faces.face.astype(np.float64), 3)
+    tri = np.arange(len(xy)).reshape(-1, 3)
+    nx = max(2, int(np.ceil((x1 - x0) / spacing)))
+    ny = max(2, int(np.ceil((y1 - y0) / spacing)))
+    dx, dy = (x1 - x0) / nx, (y1 - y0) / ny
+    strips = [  # (transform, shape): cell centres eps inside each side
+        (Affine(dx, 0, x0, 0, -2 * eps, y0 + 2 * eps), (1, nx)),
+        (Affine(dx, 0, x0, 0, -2 * eps, y1), (1, nx)),
+        (Affine(2 * eps, 0, x0, 0, -dy, y1), (ny, 1)),
+        (Affine(2 * eps, 0, x1 - 2 * eps, 0, -dy, y1), (ny, 1)),
+    ]
     out = np.zeros(faces.n_faces)
-    np.maximum.at(out, faces.face[ti[ok]], d)
+    for t, shape in strips:
+        spec = GridSpec(t, shape)
+        f = rasterize(xy, fid, tri, spec).ravel()
+        xs, ys = spec.centres()
+        px, py = np.meshgrid(xs, ys)
+        ok = np.isfinite(f)
+        d = tree.query(np.column_stack([px.ravel()[ok], py.ravel()[ok]]))[0]
+        np.maximum.at(out, np.rint(f[ok]).astype(np.int64), d)
     return out
 
 
