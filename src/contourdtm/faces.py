@@ -3,13 +3,16 @@
 The paper triangulates "each of the areas enclosed by one or by two successive
 contours" separately (section "The Contour-to-Grid Proposed Solution"), and
 closes the contours that reach the map borders "beyond map borders" (its
-Fig. 8). Here the contour sample and the map frame are triangulated together
-by a *conforming* Delaunay triangulation: every contour segment and every
-frame segment is split until it is a Delaunay edge whose diametral circle holds
-no other sample (the Gabriel property). The faces are then the connected
-components of triangles that do not cross a contour or the frame. Along the
-frame the faces are closed by the frame itself, which is what closing the
-contours beyond the map border achieves.
+Fig. 8). Here the contours that end on the frame are first continued beyond it
+(:func:`close_beyond_frame`) to a box that closes them. The contour sample,
+the continuations and the box are then triangulated together by a constrained
+Delaunay triangulation (pythoncdt, exact predicates), whose contour segments
+near the map are split until each is a Delaunay edge whose diametral circle
+holds no other sample (the Gabriel property): a conforming Delaunay
+triangulation (:func:`decompose`). The faces are the connected components of
+triangles that do not cross a contour or the box; for each face it keeps the
+levels that bound it, the contours on either side of each line, and whether
+it reaches the frame.
 
 Two facts make this the right substrate for the medial axis:
 
@@ -21,7 +24,9 @@ Two facts make this the right substrate for the medial axis:
   triangle (Ruppert's lemma), so every axis point stays in its own face.
 
 Faces are independent: nothing computed for one face depends on another, and
-all later stages work face by face (vectorised over faces).
+all later stages work face by face, vectorised over all faces at once (this
+version does not farm faces out to processes; the rasterizer is the part that
+runs in parallel).
 """
 from __future__ import annotations
 
@@ -359,7 +364,7 @@ def _edge_keys(simplices: np.ndarray, n: int) -> np.ndarray:
     return np.minimum(a, b).astype(np.int64) * n + np.maximum(a, b)
 
 
-def _frame_points(samples_xy, seg, frame, spacing):
+def _frame_points(samples_xy, frame, spacing):
     """Frame samples, contour samples that lie on the frame, and frame segments.
 
     Contour ends within a tiny tolerance of the frame are snapped onto it.
@@ -422,9 +427,11 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     samples : Samples
         The contour sample (see :func:`~contourdtm.contours.sample_contours`).
     frame : (xmin, ymin, xmax, ymax)
-        The map frame in local coordinates. Every sample must lie inside it.
+        The box that closes the faces (local coordinates): the map frame, or
+        the box returned by :func:`close_beyond_frame`. Every sample must lie
+        inside it.
     spacing : float
-        Sample spacing along the frame.
+        Sample spacing along the box.
     near : ndarray of bool, optional
         Per segment of ``samples``: whether it is near the map. Only those are
         split (far beyond the frame, an axis point across a continued contour
@@ -445,15 +452,14 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     Raises
     ------
     InputError
-        Contours that cross (a contour segment cannot be made an edge), or
-        samples that coincide.
+        Contours that cross (with where), or contour points that coincide.
     """
     xy = samples.xy.copy()
     xmin, ymin, xmax, ymax = frame
     if (xy[:, 0] < xmin - 1e-9).any() or (xy[:, 0] > xmax + 1e-9).any() or \
             (xy[:, 1] < ymin - 1e-9).any() or (xy[:, 1] > ymax + 1e-9).any():
         raise ValueError("contour samples outside the frame: clip the contours first")
-    fxy, fseg = _frame_points(xy, samples.seg, frame, spacing)
+    fxy, fseg = _frame_points(xy, frame, spacing)
     line = np.r_[samples.line, np.full(len(fxy), FRAME)]
     pts = np.vstack([xy, fxy])
     seg = np.vstack([samples.seg, fseg])

@@ -19,7 +19,7 @@ from .contours import ContourSet, from_lines
 from .errors import InputError
 from .grid import NODATA, Grid, GridSpec
 
-__all__ = ["read_contours", "read_points", "read_grid_spec", "write_geotiff", "write_tin", "write_axis",
+__all__ = ["read_contours", "read_grid_spec", "write_geotiff", "write_tin", "write_axis",
            "atomic_output", "check_output", "ELEVATION_NAMES"]
 
 log = logging.getLogger(__name__)
@@ -142,22 +142,6 @@ def read_contours(path, field=None, layer=None) -> ContourSet:
     log.info("read %d contour lines (%d vertices) from %s layer %s, elevation %s", cs.n_lines, cs.n_vertices, p, lyr,
              fname or "from Z")
     return cs
-
-
-def read_points(path, field=None, layer=None):
-    """Read points (spot heights): (xy (n, 2), z (n,), fids, crs)."""
-    import pyogrio
-    import pyogrio.raw
-
-    p, lyr = _open_layer(path, layer, lambda t: "point" in t.lower())
-    info = pyogrio.read_info(p, layer=lyr)
-    fname = _pick_field(info, field, p, lyr)
-    meta, fids, geoms, data = pyogrio.raw.read(p, layer=lyr, columns=[fname] if fname else [], return_fids=True)
-    crs = _check_crs(meta.get("crs"), p, geoms)
-    g = shapely.from_wkb(geoms)
-    xyz = shapely.get_coordinates(g, include_z=fname is None)
-    z = np.asarray(data[0], dtype=np.float64) if fname else xyz[:, 2]
-    return xyz[:, :2], z, fids, crs
 
 
 def _is_number(v):
