@@ -238,3 +238,49 @@ def test_help_and_version(runner):
     assert run(runner, "--help").exit_code == 0
     assert "build" in run(runner, "--help").output
     assert run(runner, "--version").exit_code == 0
+
+
+@pytest.mark.parametrize("driver,ext", [("ESRI Shapefile", "shp"), ("GeoJSON", "geojson"), ("FlatGeobuf", "fgb")])
+def test_other_formats(runner, tmp_path, driver, ext):
+    meta, _, g, f = pyogrio.raw.read(CONE, columns=["ELEV"])
+    p = tmp_path / f"cone.{ext}"
+    pyogrio.raw.write(str(p), g, f, ["ELEV"], driver=driver, crs=meta["crs"], geometry_type="LineString")
+    out = tmp_path / "o.tif"
+    assert run(runner, "build", p, "-o", out, "--resolution", 10).exit_code == 0
+    ref = tmp_path / "ref.tif"
+    assert run(runner, "build", CONE, "-o", ref, "--resolution", 10).exit_code == 0
+    with rasterio.open(out) as a, rasterio.open(ref) as b:
+        np.testing.assert_array_equal(a.read(1), b.read(1))
+
+
+def test_3d_lines_without_field(runner, tmp_path):
+    _, _, g, f = pyogrio.raw.read(CONE, columns=["ELEV"])
+    geoms = shapely.from_wkb(g)
+    g3 = [shapely.force_3d(x, z) for x, z in zip(geoms, f[0])]
+    p = write_lines(tmp_path / "z.gpkg", g3, {"name": np.array(["c"] * len(g3), dtype=object)},
+                    geometry_type="LineString Z")
+    out, ref = tmp_path / "o.tif", tmp_path / "ref.tif"
+    assert run(runner, "build", p, "-o", out, "--resolution", 10).exit_code == 0
+    assert run(runner, "build", CONE, "-o", ref, "--resolution", 10).exit_code == 0
+    with rasterio.open(out) as a, rasterio.open(ref) as b:
+        np.testing.assert_array_equal(a.read(1), b.read(1))
+
+
+def test_layers(runner, tmp_path):
+    meta, _, g, f = pyogrio.raw.read(CONE, columns=["ELEV"])
+    p = tmp_path / "two.gpkg"
+    for lyr in ("a", "b"):
+        pyogrio.raw.write(str(p), g, f, ["ELEV"], layer=lyr, driver="GPKG", crs=meta["crs"],
+                          geometry_type="LineString", append=lyr == "b")
+    out = tmp_path / "o.tif"
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10), "several layers", "a, b", "--layer",
+                       outputs=[out])
+    assert_clean_error(run(runner, "build", p, "-o", out, "--resolution", 10, "--layer", "c"), "no layer 'c'",
+                       outputs=[out])
+    assert run(runner, "build", p, "-o", out, "--resolution", 10, "--layer", "b").exit_code == 0
+    # a file with one line layer and one point layer takes the line layer
+    q = tmp_path / "mixed.gpkg"
+    pyogrio.raw.write(str(q), g, f, ["ELEV"], layer="lines", driver="GPKG", crs=meta["crs"], geometry_type="LineString")
+    pyogrio.raw.write(str(q), shapely.to_wkb(np.array([shapely.Point(500500, 5200500)])), [np.array([170.0])],
+                      ["ELEV"], layer="spots", driver="GPKG", crs=meta["crs"], geometry_type="Point", append=True)
+    assert run(runner, "build", q, "-o", tmp_path / "m.tif", "--resolution", 10).exit_code == 0
