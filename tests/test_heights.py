@@ -201,7 +201,8 @@ def test_single_ring_without_evidence_is_left_flat(pkg_log):
     np.testing.assert_array_equal(tin.axis_z, 100.0)
     np.testing.assert_array_equal(tin.z[np.isfinite(tin.z)], 100.0)
     warned = [r.getMessage() for r in pkg_log.records if r.levelno == logging.WARNING]
-    assert sum("neither top nor depression: left flat" in m for m in warned) == 2
+    flat = [m for m in warned if "neither top nor depression: left flat" in m]
+    assert len(flat) == 1 and flat[0].startswith("2 faces")
     assert any("(50.0, 50.0)" in m for m in warned)
     g = tin.grid(resolution=2.0, bounds=FRAME100)
     np.testing.assert_allclose(g.values, 100.0, rtol=0, atol=1e-12)

@@ -175,11 +175,15 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     k_one = np.select([sign > 0, sign < 0], [TOP, DEPRESSION], LEVEL)
     relabel = in_one & (kind != HAIR)
     kind[relabel] = k_one[axis.face[relabel]]
-    for f in np.flatnonzero(one & (sign == 0)):
-        c = axis.xy[axis.face == f]
-        c = c[np.argmax(axis.radius[axis.face == f])] + contours.origin
-        log.warning("face at (%.1f, %.1f) is bounded by level %g only and its neighbours say neither top nor "
-                    "depression: left flat", c[0], c[1], lo_f[f])
+    flat = np.flatnonzero(one & (sign == 0))
+    if len(flat):
+        where = []
+        for f in flat[:5]:
+            c = axis.xy[axis.face == f]
+            c = c[np.argmax(axis.radius[axis.face == f])] + contours.origin
+            where.append(f"level {lo_f[f]:g} at ({c[0]:.1f}, {c[1]:.1f})")
+        log.warning("%d faces are bounded by one level only and their neighbours say neither top nor depression: "
+                    "left flat (%s%s)", len(flat), "; ".join(where), "; ..." if len(flat) > 5 else "")
 
     # --- frame points of two-level faces
     fpts_two = fpts[~one[pface[fpts]]]
