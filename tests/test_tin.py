@@ -306,3 +306,12 @@ def test_random_smooth_surfaces_keep_the_invariants(tilt, bumps, n_intervals):
     geoms = [drop_repeated_points(g) for g in geoms]
     tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=10.0)
     check_invariants(tin, geoms, levels, resolution=20.0)
+
+
+def test_grid_defaults_to_the_map_frame():
+    geoms = [shapely.LineString([(0, 3), (10, 3)]), shapely.LineString([(0, 7), (10, 7)])]
+    tin = contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10), spacing=0.5)
+    assert tin.bounds == (0.0, 0.0, 10.0, 10.0)
+    g = tin.grid(resolution=0.5)
+    assert g.spec.shape == (20, 20) and g.spec.bounds == (0.0, 0.0, 10.0, 10.0)
+    assert np.isfinite(g.values).all()

@@ -142,11 +142,10 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
             interval / max(float(np.median(dmax[one])) if one.any() else 1.0, 1e-9) if np.isfinite(interval) else 0.0)
         slope = np.where(np.isfinite(slope), slope, typical)
     # a face inside the map (a top, a depression) is a cone on its axis whose
-    # summit is the slope carried to the face's centre, capped; a face that
-    # reaches the frame carries the slope on, capped, whatever its extent
+    # summit is the slope carried to the face's centre, capped
     H = np.minimum(slope * dmax, cap_z)
     inner = ~faces.face_frame
-    # a face that reaches the frame: the slope carried on linearly (so that the
+    # a face that reaches the frame carries the slope on linearly (so that the
     # large triangles beyond the map interpolate it exactly), lowered just
     # enough that the face's farthest point inside the map stays within the cap
     dmap = np.zeros(nf)

@@ -109,6 +109,12 @@ class TIN:
 
     @property
     def bounds(self):
+        """(xmin, ymin, xmax, ymax) of the map frame, in map coordinates (the
+        triangles go on beyond it, where the contours are closed)."""
+        if self.frame is not None:
+            x0, y0, x1, y1 = self.frame
+            return (float(x0 + self.origin[0]), float(y0 + self.origin[1]), float(x1 + self.origin[0]),
+                    float(y1 + self.origin[1]))
         lo = self.xy.min(axis=0) + self.origin
         hi = self.xy.max(axis=0) + self.origin
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
