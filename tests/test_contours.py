@@ -242,3 +242,27 @@ def test_clip_keeps_lines_inside_unchanged_and_reports_the_cut(pkg_log):
 def test_clip_is_identity_when_all_inside():
     cs = _sample_case()
     assert clip_contours(cs, (-1, -1, 100, 100)) is cs
+
+
+def test_lines_of_one_level_meeting_end_to_end_are_joined():
+    a = shapely.LineString([(0, 5), (5, 6)])
+    b = shapely.LineString([(5, 6), (10, 5)])
+    c = shapely.LineString([(0, 8), (10, 8)])
+    cs = from_lines([a, b, c], [1.0, 1.0, 2.0], fids=[7, 3, 9])
+    assert cs.n_lines == 2 and sorted(cs.fids.tolist()) == [3, 9]
+    assert cs.repairs == {"lines of one level that meet end to end joined": 1}
+    assert cs.n_vertices == 5  # the shared end once
+    # a ring cut in two halves becomes one closed ring
+    r = from_lines([shapely.LineString([(2, 2), (8, 2), (8, 8)]), shapely.LineString([(8, 8), (2, 8), (2, 2)])],
+                   [5.0, 5.0])
+    assert r.n_lines == 1 and r.closed[0] and r.n_vertices == 4
+    # lines of different levels that share an end are not joined (and are refused later)
+    d = from_lines([a, b], [1.0, 2.0])
+    assert d.n_lines == 2 and not d.repairs
+
+
+def test_three_lines_meeting_at_a_point_are_refused():
+    p = (5, 5)
+    lines = [shapely.LineString([(0, 5), p]), shapely.LineString([p, (10, 5)]), shapely.LineString([p, (5, 10)])]
+    with pytest.raises(InputError, match=r"touch.*\(5\.000, 5\.000\)"):
+        contourdtm.build_tin(lines, [1.0, 1.0, 1.0], frame=(0, 0, 10, 10), spacing=0.5)

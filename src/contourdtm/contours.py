@@ -109,7 +109,7 @@ def _count(repairs, key, n):
         repairs[key] = repairs.get(key, 0) + int(n)
 
 
-def from_lines(geoms, levels=None, fids=None, crs=None, origin=None) -> ContourSet:
+def from_lines(geoms, levels=None, fids=None, crs=None, origin=None, join=True) -> ContourSet:
     """Build a :class:`ContourSet` from shapely lines and their levels.
 
     Parameters
@@ -126,6 +126,8 @@ def from_lines(geoms, levels=None, fids=None, crs=None, origin=None) -> ContourS
     origin : (float, float), optional
         Local origin; default: the lower left corner of the lines' bounds,
         rounded down to a whole number.
+    join : bool
+        Join lines of one level that meet end to end (reported as a repair).
 
     Returns
     -------
@@ -221,10 +223,55 @@ def from_lines(geoms, levels=None, fids=None, crs=None, origin=None) -> ContourS
     if len(nv) == 0:
         raise InputError("no usable line features in the input")
     offsets = np.r_[0, np.cumsum(nv)].astype(np.int64)
-    for k, v in repairs.items():
+    cs = ContourSet(coords=np.ascontiguousarray(local), offsets=offsets, levels=part_level.astype(np.float64),
+                    fids=np.asarray(fids)[src], closed=closed, origin=origin, crs=crs, repairs=repairs)
+    if join:
+        cs = _join_end_to_end(cs)
+    for k, v in cs.repairs.items():
         log.info("contours: %s: %d", k, v)
-    return ContourSet(coords=np.ascontiguousarray(local), offsets=offsets, levels=part_level.astype(np.float64),
-                      fids=np.asarray(fids)[src], closed=closed, origin=origin, crs=crs, repairs=repairs)
+    return cs
+
+
+def _join_end_to_end(cs: ContourSet) -> ContourSet:
+    """Join the lines of one level that meet end to end (a contour split into
+    several features) into one line, as ``shapely.line_merge`` does; the joined
+    line keeps the smallest of their feature ids. Lines that meet three or more
+    at a point are left as they are (and refused later, with where)."""
+    op = np.flatnonzero(~cs.closed)
+    if len(op) < 2:
+        return cs
+    o = cs.offsets
+    ends = np.vstack([cs.coords[o[op]], cs.coords[o[op + 1] - 1]])
+    owner = np.r_[op, op]
+    key = np.column_stack([ends, cs.levels[owner]])
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    shared = cnt[inv] == 2
+    involved = np.unique(owner[shared])
+    if not len(involved):
+        return cs
+    geoms = cs.geometries()
+    keep = np.ones(cs.n_lines, bool)
+    keep[involved] = False
+    new_g, new_l, new_f = list(geoms[keep]), list(cs.levels[keep]), list(cs.fids[keep])
+    tree = shapely.STRtree(geoms[involved])
+    for lv in np.unique(cs.levels[involved]):
+        sel = involved[cs.levels[involved] == lv]
+        merged = shapely.get_parts(shapely.line_merge(shapely.multilinestrings(list(geoms[sel]))))
+        for part in merged:
+            hit = involved[tree.query(part, predicate="covers")]
+            new_g.append(part)
+            new_l.append(lv)
+            new_f.append(int(cs.fids[hit].min()) if len(hit) else int(cs.fids[sel].min()))
+    n_joined = len(involved) - (len(new_g) - int(keep.sum()))
+    out = from_lines(np.array(new_g, dtype=object), np.array(new_l), fids=np.array(new_f), crs=cs.crs,
+                     origin=cs.origin, join=False)
+    rep = dict(cs.repairs)
+    for k, v in out.repairs.items():
+        rep[k] = rep.get(k, 0) + v
+    if n_joined > 0:
+        rep["lines of one level that meet end to end joined"] = n_joined
+    return ContourSet(out.coords, out.offsets, out.levels, out.fids, out.closed, out.origin, out.crs, rep)
 
 
 def _clean(local, cidx, closed, tol, max_rounds=10):
