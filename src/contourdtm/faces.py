@@ -440,10 +440,11 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         Segments shorter than this are not split further (where two contours
         come closer than that, no grid of that resolution can tell them apart).
     max_iter : int
-        Bound on the segment-splitting rounds. The few segments that are
-        still encroached after it (near very sharp angles) are kept; the
-        circumcentres that fall across them are moved into their triangles by
-        :func:`contourdtm.axis.medial_axis`.
+        Bound on the segment-splitting rounds. Splitting also stops when no
+        more than 0.05 % of the segments are still encroached (a whole
+        re-triangulation is not worth a handful). The segments still
+        encroached then are kept; the circumcentres that fall across them are
+        moved into their triangles by :func:`contourdtm.axis.medial_axis`.
 
     Returns
     -------
@@ -491,7 +492,9 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         can = bad & (seglen > min_len) & segnear
         log.debug("faces: round %d, %d points, %d encroached segments (%d too short to split)", it, len(pts),
                   can.sum(), (bad & ~can).sum())
-        if not can.any() or it == max_iter:
+        # a full re-triangulation for a handful of segments is not worth it:
+        # those few are left to the clamped triangles (see contourdtm.axis)
+        if can.sum() <= 5e-4 * len(seg) or it == max_iter:
             break
         idx = np.flatnonzero(can)
         mid = _split_points(pts, seg[idx], n_initial)
