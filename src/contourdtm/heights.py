@@ -315,8 +315,13 @@ def _farthest_in_map(faces, tree, map_frame, spacing):
 
     x0, y0, x1, y1 = map_frame
     eps = 1e-6 * max(x1 - x0, y1 - y0)
-    xy = faces.points[faces.simplices].reshape(-1, 2)
-    fid = np.repeat(faces.face.astype(np.float64), 3)
+    p = faces.points[faces.simplices]
+    lo, hi = p.min(axis=1), p.max(axis=1)
+    # only the triangles that straddle a side of the frame
+    on = (((lo[:, 0] <= x0 + 2 * eps) & (hi[:, 0] >= x0)) | ((lo[:, 0] <= x1) & (hi[:, 0] >= x1 - 2 * eps)) |
+          ((lo[:, 1] <= y0 + 2 * eps) & (hi[:, 1] >= y0)) | ((lo[:, 1] <= y1) & (hi[:, 1] >= y1 - 2 * eps)))
+    xy = p[on].reshape(-1, 2)
+    fid = np.repeat(faces.face[on].astype(np.float64), 3)
     tri = np.arange(len(xy)).reshape(-1, 3)
     nx = max(2, int(np.ceil((x1 - x0) / spacing)))
     ny = max(2, int(np.ceil((y1 - y0) / spacing)))
