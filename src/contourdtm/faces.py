@@ -418,7 +418,7 @@ def _frame_points(samples_xy, frame, spacing):
 
 
 def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max_iter: int = 8,
-              min_split: float = 0.0, near=None) -> Faces:
+              min_split: float = 0.0, near=None, jobs=None) -> Faces:
     """Triangulate the contour sample and the frame, and split it into faces.
 
     Parameters
@@ -439,8 +439,12 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     min_split : float
         Segments shorter than this are not split further (where two contours
         come closer than that, no grid of that resolution can tell them apart).
+    jobs : int, optional
+        Processes for the faces that need splitting (default: all cores).
+        Each face is refined on its own, so the result does not depend on
+        ``jobs``.
     max_iter : int
-        Bound on the segment-splitting rounds. Splitting also stops when no
+        Bound on the segment-splitting rounds of a face. Splitting also stops when no
         more than 0.05 % of the segments are still encroached (a whole
         re-triangulation is not worth a handful). The segments still
         encroached then are kept; the circumcentres that fall across them are
@@ -468,49 +472,21 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     segnear = np.r_[np.ones(len(samples.seg), bool) if near is None else np.asarray(near, bool),
                     np.zeros(len(fseg), bool)]
     _check_duplicates(pts, line, contours)
-    n_split = 0
-    n_initial = len(pts)
     w, h = xmax - xmin, ymax - ymin
     min_len = max(1e-9 * np.hypot(w, h), min_split)
-    for it in range(max_iter + 1):
-        simplices, neighbors = _cdt(pts, seg, contours, line)
-        n = len(pts)
-        ek = _edge_keys(simplices, n)
-        segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
-        constrained = np.isin(ek, segk)
-        # encroached segments: a triangle on either side has an angle >= 90
-        # degrees opposite the segment (its vertex is in the diametral circle)
-        t, k = np.nonzero(constrained)
-        o = pts[simplices[t, k]]
-        p = pts[simplices[t, (k + 1) % 3]]
-        q = pts[simplices[t, (k + 2) % 3]]
-        dot = ((p - o) * (q - o)).sum(axis=1)
-        enc = dot <= 1e-12 * ((p - q) ** 2).sum(axis=1)
-        bad_keys = np.unique(ek[t[enc], k[enc]])
-        bad = np.isin(segk, bad_keys)
-        seglen = np.hypot(*(pts[seg[:, 1]] - pts[seg[:, 0]]).T)
-        can = bad & (seglen > min_len) & segnear
-        log.debug("faces: round %d, %d points, %d encroached segments (%d too short to split)", it, len(pts),
-                  can.sum(), (bad & ~can).sum())
-        # a full re-triangulation for a handful of segments is not worth it:
-        # those few are left to the clamped triangles (see contourdtm.axis)
-        if can.sum() <= 5e-4 * len(seg) or it == max_iter:
-            break
-        idx = np.flatnonzero(can)
-        mid = _split_points(pts, seg[idx], n_initial)
-        new = len(pts) + np.arange(len(idx))
-        pts = np.vstack([pts, mid])
-        line = np.r_[line, np.where(segframe[idx], FRAME, line[seg[idx, 0]])]
-        tail = np.column_stack([new, seg[idx, 1]])
-        seg = seg.copy()
-        seg[idx, 1] = new
-        seg = np.vstack([seg, tail])
-        segframe = np.r_[segframe, segframe[idx]]
-        segnear = np.r_[segnear, segnear[idx]]
-        n_split += len(idx)
-    if n_split:
-        log.info("faces: split %d segments to make the triangulation conforming (%d rounds)", n_split, it)
+    # the whole map once: its faces
+    simplices, neighbors = _cdt(pts, seg, contours, line)
+    constrained, can = _encroached(pts, seg, simplices, segnear, min_len)
     face = _label(simplices, neighbors, constrained)
+    n_split = 0
+    if can.sum() > 5e-4 * len(seg):
+        # then every face with segments to split, on its own (in parallel)
+        simplices, neighbors, constrained, face, pts, line, seg, segframe, n_split = _refine_faces(
+            pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, min_len, max_iter,
+            contours, jobs)
+    neighbors = np.where(constrained, -1, neighbors)  # faces meet only across contours and the box
+    if n_split:
+        log.info("faces: split %d segments to make the triangulation conforming", n_split)
     level = np.full(len(pts), np.nan)
     isc = line >= 0
     level[isc] = contours.levels[line[isc]]
@@ -529,6 +505,148 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     return Faces(points=pts, line=line, level=level, simplices=simplices, neighbors=neighbors,
                  constrained=constrained, face=face, face_lo=lo, face_hi=hi, face_frame=fr,
                  frame=tuple(frame), n_split=n_split, seg=seg[~segframe])
+
+
+def _encroached(pts, seg, simplices, segnear, min_len):
+    """Constrained edges of the triangles, and the segments to split: those
+    near the map, longer than ``min_len``, with a triangle on either side whose
+    angle opposite the segment is 90 degrees or more (its vertex is in the
+    segment's diametral circle)."""
+    n = len(pts)
+    ek = _edge_keys(simplices, n)
+    segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
+    constrained = np.isin(ek, segk)
+    t, k = np.nonzero(constrained)
+    o = pts[simplices[t, k]]
+    p = pts[simplices[t, (k + 1) % 3]]
+    q = pts[simplices[t, (k + 2) % 3]]
+    dot = ((p - o) * (q - o)).sum(axis=1)
+    enc = dot <= 1e-12 * ((p - q) ** 2).sum(axis=1)
+    bad = np.isin(segk, np.unique(ek[t[enc], k[enc]]))
+    seglen = np.hypot(*(pts[seg[:, 1]] - pts[seg[:, 0]]).T)
+    return constrained, bad & (seglen > min_len) & segnear
+
+
+#: what the worker processes of _refine_faces read (set before they fork)
+_SHARED: dict = {}
+
+
+def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, min_len,
+                  max_iter, contours, jobs):
+    """Make every face whose segments are encroached conforming, face by face:
+    its own constrained Delaunay triangulation of its own points and segments
+    (which is the whole map's, restricted to the face), split until Gabriel.
+    A contour segment between two faces may so be split on one side only; the
+    surface stays continuous (both sides are at the contour's level)."""
+    import concurrent.futures
+    import multiprocessing
+    import os
+
+    n = len(pts)
+    ek = _edge_keys(simplices, n)
+    segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
+    order_k = np.argsort(segk)
+    t_can = np.flatnonzero((constrained & np.isin(ek, segk[can])).any(axis=1))
+    todo = np.unique(face[t_can])
+    by_face = np.argsort(face, kind="stable")
+    starts = np.searchsorted(face[by_face], np.arange(face.max() + 2))
+    tasks = []
+    for f in todo:
+        tri = by_face[starts[f]:starts[f + 1]]
+        con = constrained[tri]
+        keys = np.unique(ek[tri][con])
+        rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
+        tasks.append((int(f), np.unique(simplices[tri]), rows))
+    _SHARED.update(pts=pts, line=line, seg=seg, segframe=segframe, segnear=segnear, min_len=min_len,
+                   max_iter=max_iter, levels=contours.levels, fids=contours.fids, origin=contours.origin)
+    jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
+    try:
+        if jobs > 1 and len(tasks) > 1:
+            ctx = multiprocessing.get_context("fork")
+            with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
+                results = list(ex.map(_refine_face, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
+        else:
+            results = [_refine_face(tk) for tk in tasks]
+    finally:
+        _SHARED.clear()
+    # put the refined faces in place of their first triangulation
+    keep = ~np.isin(face, todo)
+    new_simp, new_nb, new_con, new_face = [simplices[keep]], [], [constrained[keep]], [face[keep]]
+    renum = np.full(len(simplices), -1, dtype=np.int64)
+    renum[keep] = np.arange(keep.sum())
+    nb_keep = neighbors[keep]
+    new_nb.append(np.where(nb_keep >= 0, renum[np.maximum(nb_keep, 0)], -1))
+    ntri = int(keep.sum())
+    # contour segments: those of the faces kept as they were, and the refined faces' own
+    kept_keys = np.unique(ek[keep][constrained[keep]])
+    kept_seg = np.isin(segk, kept_keys) & ~segframe
+    add_pts, add_line, segs, n_split = [], [], [seg[kept_seg]], 0
+    base = n
+    for (f, verts, _), (loc_pts, loc_line, loc_simp, loc_nb, loc_con, loc_seg, loc_split) in zip(tasks, results):
+        gid = np.r_[verts, base + np.arange(len(loc_pts))]
+        base += len(loc_pts)
+        add_pts.append(loc_pts)
+        add_line.append(loc_line)
+        new_simp.append(gid[loc_simp])
+        new_nb.append(np.where(loc_nb >= 0, loc_nb + ntri, -1))
+        new_con.append(loc_con)
+        new_face.append(np.full(len(loc_simp), f))
+        segs.append(gid[loc_seg])
+        ntri += len(loc_simp)
+        n_split += loc_split
+    pts = np.vstack([pts] + add_pts)
+    line = np.concatenate([line] + add_line)
+    allseg = np.unique(np.sort(np.vstack(segs), axis=1), axis=0)
+    return (np.vstack(new_simp), np.vstack(new_nb), np.vstack(new_con), np.concatenate(new_face), pts, line,
+            allseg, np.zeros(len(allseg), bool), n_split)
+
+
+def _refine_face(task):
+    """One face, on its own: see :func:`_refine_faces`. Returns its new points
+    (coordinates and lines), triangles, neighbours and constrained flags in
+    local numbering (its old points first, then the new ones), its contour
+    segments, and how many it split."""
+    import pythoncdt
+
+    f, verts, rows = task
+    g = _SHARED
+    loc = np.full(len(g["pts"]), -1, dtype=np.int64)
+    loc[verts] = np.arange(len(verts))
+    pts = g["pts"][verts]
+    line = g["line"][verts]
+    seg = loc[g["seg"][rows]]
+    segframe = g["segframe"][rows]
+    segnear = g["segnear"][rows]
+    n0 = len(pts)
+    n_initial = n0
+    n_split = 0
+    for it in range(g["max_iter"] + 1):
+        t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
+                                    pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
+        t.insert_vertices(np.ascontiguousarray(pts, dtype=np.float64))
+        t.insert_edges(np.ascontiguousarray(seg, dtype=np.uint32))
+        t.erase_outer_triangles_and_holes()
+        tr = t.triangles_array()
+        simp = tr["vertices"].astype(np.int64)
+        nb = tr["neighbors"].astype(np.int64)
+        nb[nb == pythoncdt.NO_NEIGHBOR] = -1
+        nb = nb[:, [1, 2, 0]]
+        con, can = _encroached(pts, seg, simp, segnear, g["min_len"])
+        if not can.any() or can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
+            break
+        idx = np.flatnonzero(can)
+        mid = _split_points(pts, seg[idx], n_initial)
+        new = len(pts) + np.arange(len(idx))
+        pts = np.vstack([pts, mid])
+        line = np.r_[line, np.where(segframe[idx], FRAME, line[seg[idx, 0]])]
+        tail = np.column_stack([new, seg[idx, 1]])
+        seg = seg.copy()
+        seg[idx, 1] = new
+        seg = np.vstack([seg, tail])
+        segframe = np.r_[segframe, segframe[idx]]
+        segnear = np.r_[segnear, segnear[idx]]
+        n_split += len(idx)
+    return pts[n0:], line[n0:], simp, nb, con, seg[~segframe], n_split
 
 
 def _cdt(pts, seg, contours, line):

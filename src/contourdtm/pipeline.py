@@ -18,7 +18,7 @@ log = logging.getLogger(__name__)
 
 
 def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None, axis_heights_mode="linear",
-              top_cap=TOP_CAP, progress=None) -> TIN:
+              top_cap=TOP_CAP, jobs=None, progress=None) -> TIN:
     """Fit a triangulation to contour lines (the paper's whole method).
 
     Parameters
@@ -42,6 +42,9 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
         Branch elevations: paper's Fig. 7 (default) or Fig. 6.
     top_cap : float
         Tops and depressions stay within this fraction of the interval.
+    jobs : int, optional
+        Processes for the faces that need refining (default: all cores);
+        faces are refined independently, so the result does not depend on it.
     progress : callable, optional
         Called with the name of each stage as it starts.
 
@@ -87,7 +90,7 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     samples, box, box_spacing, near = close_beyond_frame(contours, samples, local_frame, spacing)
     min_split = spacing / 8
     samples, near = refine_samples(samples, min_piece=min_split, near=near)
-    faces = decompose(contours, samples, box, box_spacing, min_split=min_split, near=near)
+    faces = decompose(contours, samples, box, box_spacing, min_split=min_split, near=near, jobs=jobs)
     stage("axis")
     axis = medial_axis(faces)
     stage("heights")

@@ -57,7 +57,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
         bar = click.progressbar(length=len(STAGES) + 1, label="building", file=sys.stderr)
         bar.__enter__()
     try:
-        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, interval=interval,
+        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, interval=interval, jobs=jobs,
                         axis_heights_mode=axis_heights, progress=(lambda s: bar.update(1)) if bar else None)
         grid = grid_tin(tin, like=spec)
         if bar:
@@ -116,7 +116,8 @@ def _is_geographic(crs):
 @click.option("--axis-heights", type=click.Choice(["linear", "constant"]), default="linear", show_default=True,
               help="Branch elevations: varying along the branch (paper Fig. 7) or constant (Fig. 6).")
 @click.option("--nodata", type=float, default=None, help="Nodata value (default -9999).")
-@click.option("-j", "--jobs", type=int, default=None, help="Threads (default: all cores).")
+@click.option("-j", "--jobs", type=int, default=None,
+              help="Processes for the faces and threads for the grid (default: all cores).")
 @overwrite_opt
 @verbosity
 @handle_errors
