@@ -23,10 +23,11 @@ Two facts make this the right substrate for the medial axis:
 * with the Gabriel property, no circumcentre lies across a contour from its
   triangle (Ruppert's lemma), so every axis point stays in its own face.
 
-Faces are independent: nothing computed for one face depends on another, and
-all later stages work face by face, vectorised over all faces at once (this
-version does not farm faces out to processes; the rasterizer is the part that
-runs in parallel).
+Faces are independent (the paper's divide and conquer): the whole map is
+triangulated once to find the faces, then every face that needs splitting is
+refined on its own, in parallel processes, and the result does not depend on
+how many. The later stages work face by face, vectorised over all faces at
+once.
 """
 from __future__ import annotations
 
