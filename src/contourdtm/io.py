@@ -19,7 +19,7 @@ from .contours import ContourSet, from_lines
 from .errors import InputError
 from .grid import NODATA, Grid, GridSpec
 
-__all__ = ["read_contours", "read_grid_spec", "write_geotiff", "write_tin", "write_axis",
+__all__ = ["read_contours", "read_grid_spec", "write_geotiff", "write_tin", "write_axis", "write_points",
            "atomic_output", "check_output", "ELEVATION_NAMES"]
 
 log = logging.getLogger(__name__)
@@ -257,6 +257,11 @@ def _write_vector(path, geoms, fields, names, crs, geometry_type, overwrite):
         pyogrio.raw.write(tmp, wkb, fields, names, driver="GPKG", geometry_type=geometry_type,
                           crs=crs.to_wkt() if hasattr(crs, "to_wkt") else crs, layer=os.path.splitext(
                               os.path.basename(os.fspath(path)))[0])
+
+
+def write_points(path, geoms, fields, names, crs, overwrite: bool = False):
+    """Write points with attributes as a GeoPackage layer."""
+    _write_vector(path, np.asarray(geoms, dtype=object), fields, names, crs, "Point", overwrite)
 
 
 def write_tin(path, tin, overwrite: bool = False):

@@ -5,6 +5,7 @@ import click
 
 from .. import __version__
 from .build import build
+from .check import check
 from .demo import demo
 
 
@@ -20,4 +21,5 @@ def cli():
 
 
 cli.add_command(build)
+cli.add_command(check)
 cli.add_command(demo)

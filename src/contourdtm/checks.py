@@ -1,0 +1,139 @@
+"""Checks of a contour map: what is wrong with it, where, and on which features.
+
+The paper assumes that "all the contours are assumed distinct and without gaps"
+(section "Preprocessing of contours"). These checks say where a map is not:
+
+* ``cross`` — contours of different levels that cross or touch;
+* ``self`` — a contour that crosses itself;
+* ``overlap`` — two contours of one level that run along each other (duplicates);
+* ``touch`` — two contours of one level that touch at a point (not end to end);
+* ``gap`` — two line ends of one level closer than the snap tolerance;
+* ``dangle`` — a line end inside the map (neither closed nor on the frame);
+* ``off-interval`` — a level that is not a multiple of the interval.
+
+Each problem is a :class:`Problem` with its kind, the feature ids, a point and a
+one-line message.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from .contours import ContourSet, detect_interval
+
+__all__ = ["Problem", "check_contours", "KINDS"]
+
+KINDS = ("cross", "self", "overlap", "touch", "gap", "dangle", "off-interval")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem of a contour map, in map coordinates."""
+
+    kind: str
+    fid: int
+    other: int | None
+    x: float
+    y: float
+    level: float
+    message: str
+
+    def __str__(self):
+        return f"{self.kind}: {self.message}, feature {self.fid}" + (
+            f" and {self.other}" if self.other is not None else "") + f", at ({self.x:.3f}, {self.y:.3f})"
+
+
+def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0, interval=None) -> list:
+    """Find the problems of a contour map.
+
+    Parameters
+    ----------
+    contours : ContourSet
+    frame : (xmin, ymin, xmax, ymax), optional
+        The map frame (default: the contours' bounds); line ends on it are not
+        dangling.
+    snap_tolerance : float
+        Line ends of one level closer than this are reported as a gap.
+    interval : float, optional
+        Contour interval (default: detected).
+
+    Returns
+    -------
+    list of Problem, in a stable order (by kind, then feature).
+    """
+    geoms = contours.geometries()
+    levels = contours.levels
+    fids = contours.fids
+    out = []
+    tree = shapely.STRtree(geoms)
+    i, j = tree.query(geoms, predicate="intersects")
+    pair = i < j
+    i, j = i[pair], j[pair]
+    for a, b in zip(i, j):
+        if fids[a] == fids[b]:
+            continue  # parts of one MultiLineString
+        inter = shapely.intersection(geoms[a], geoms[b])
+        if levels[a] != levels[b]:
+            p = shapely.get_coordinates(inter)[0]
+            out.append(Problem("cross", int(fids[a]), int(fids[b]), *p, float(levels[a]),
+                               f"contours of levels {levels[a]:g} and {levels[b]:g} cross or touch"))
+        elif shapely.length(inter) > 0:
+            p = shapely.get_coordinates(shapely.point_on_surface(inter))[0]
+            out.append(Problem("overlap", int(fids[a]), int(fids[b]), *p, float(levels[a]),
+                               f"contours of level {levels[a]:g} overlap (duplicate lines)"))
+        else:
+            p = shapely.get_coordinates(inter)[0]
+            out.append(Problem("touch", int(fids[a]), int(fids[b]), *p, float(levels[a]),
+                               f"contours of level {levels[a]:g} touch"))
+    for k in np.flatnonzero(~shapely.is_simple(geoms)):
+        p = _self_crossing(geoms[k])
+        out.append(Problem("self", int(fids[k]), None, *p, float(levels[k]), "the contour crosses itself"))
+    # open ends: gaps (to another end of the level) and dangles (inside the map)
+    op = np.flatnonzero(~contours.closed)
+    if len(op):
+        o = contours.offsets
+        ends = np.vstack([contours.coords[o[op]], contours.coords[o[op + 1] - 1]]) + contours.origin
+        owner = np.r_[op, op]
+        x0, y0, x1, y1 = frame if frame is not None else contours.bounds()
+        tol = 1e-7 * np.hypot(x1 - x0, y1 - y0)
+        on_frame = ((np.abs(ends[:, 0] - x0) <= tol) | (np.abs(ends[:, 0] - x1) <= tol) |
+                    (np.abs(ends[:, 1] - y0) <= tol) | (np.abs(ends[:, 1] - y1) <= tol))
+        gapped = np.zeros(len(ends), bool)
+        if snap_tolerance > 0:
+            from scipy.spatial import cKDTree
+            for a, b in sorted(cKDTree(ends).query_pairs(snap_tolerance)):
+                if levels[owner[a]] != levels[owner[b]] or on_frame[a] or on_frame[b]:
+                    continue
+                gapped[[a, b]] = True
+                p = 0.5 * (ends[a] + ends[b])
+                d = float(np.hypot(*(ends[a] - ends[b])))
+                out.append(Problem("gap", int(fids[owner[a]]), int(fids[owner[b]]), *p, float(levels[owner[a]]),
+                                   f"a gap of {d:g} between two ends of level {levels[owner[a]]:g}"))
+        for e in np.flatnonzero(~on_frame & ~gapped):
+            out.append(Problem("dangle", int(fids[owner[e]]), None, *ends[e], float(levels[owner[e]]),
+                               f"a contour of level {levels[owner[e]]:g} ends inside the map"))
+    iv = detect_interval(levels) if interval is None else float(interval)
+    if np.isfinite(iv) and iv > 0:
+        base = np.min(levels)
+        off = np.abs((levels - base) / iv - np.round((levels - base) / iv)) > 1e-6
+        for k in np.flatnonzero(off):
+            p = contours.coords[contours.offsets[k]] + contours.origin
+            out.append(Problem("off-interval", int(fids[k]), None, *p, float(levels[k]),
+                               f"level {levels[k]:g} is not on the {iv:g} interval"))
+    out.sort(key=lambda p: (KINDS.index(p.kind), p.fid, -1 if p.other is None else p.other, p.x, p.y))
+    return out
+
+
+def _self_crossing(line):
+    """A point where a line crosses or touches itself."""
+    noded = shapely.node(line)
+    segs = shapely.get_parts(noded)
+    pts = np.vstack([shapely.get_coordinates(shapely.get_point(segs, 0)),
+                     shapely.get_coordinates(shapely.get_point(segs, -1))])
+    u, cnt = np.unique(pts, axis=0, return_counts=True)
+    hit = u[cnt > 2]
+    if len(hit):
+        return hit[0]
+    return shapely.get_coordinates(line)[0]

@@ -1,0 +1,55 @@
+"""``contourdtm check``: what is wrong with a contour map, and where."""
+from __future__ import annotations
+
+import sys
+
+import click
+
+from .options import field_opt, handle_errors, layer_opt, overwrite_opt, setup_logging, verbosity
+
+
+@click.command()
+@click.argument("contours", type=click.Path(dir_okay=False))
+@field_opt
+@layer_opt
+@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+              help="Write the problems as points to this GeoPackage.")
+@click.option("--snap-tolerance", type=float, default=0.0, show_default=True,
+              help="Line ends of one level closer than this are a gap.")
+@click.option("--interval", type=float, default=None, help="Contour interval (default: detected).")
+@overwrite_opt
+@verbosity
+@handle_errors
+def check(contours, field, layer, output, snap_tolerance, interval, overwrite, verbose, quiet):
+    """Check CONTOURS: contours that cross or touch, self-intersections,
+    duplicates, gaps, dangling ends, levels off the interval.
+
+    Exit status 0 when clean, 1 when problems were found, 2 for unusable input.
+    """
+    setup_logging(verbose, quiet)
+    import numpy as np
+    import shapely
+
+    from .. import io
+    from ..checks import check_contours
+
+    if output is not None:
+        io.check_output(output, overwrite)
+    cs = io.read_contours(contours, field=field, layer=layer)
+    problems = check_contours(cs, snap_tolerance=snap_tolerance, interval=interval)
+    for k, v in cs.repairs.items():
+        click.echo(f"repairable: {k}: {v}", err=True)
+    for p in problems:
+        click.echo(str(p))
+    if output is not None:
+        geoms = shapely.points(np.array([[p.x, p.y] for p in problems]).reshape(-1, 2))
+        fields = [np.array([p.kind for p in problems], dtype=object),
+                  np.array([p.fid for p in problems], dtype=np.int64),
+                  np.array([-1 if p.other is None else p.other for p in problems], dtype=np.int64),
+                  np.array([p.level for p in problems], dtype=np.float64),
+                  np.array([p.message for p in problems], dtype=object)]
+        io.write_points(output, geoms, fields, ["kind", "feature", "other_feature", "level", "message"], cs.crs,
+                        overwrite=overwrite)
+    click.echo(f"{len(problems)} problems in {cs.n_lines} lines" if problems else f"clean: {cs.n_lines} lines",
+               err=True)
+    sys.exit(1 if problems else 0)

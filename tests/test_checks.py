@@ -1,0 +1,119 @@
+"""checks.py and `contourdtm check`: every class of problem, found at the right place."""
+import numpy as np
+import pyogrio
+import pyogrio.raw
+import pytest
+import shapely
+from click.testing import CliRunner
+
+from contourdtm import from_lines
+from contourdtm.checks import check_contours
+from contourdtm.cli.main import cli
+
+FRAME = (0, 0, 100, 100)
+
+
+def ring(cx, cy, r, n=40):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    c = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+    return shapely.LineString(np.vstack([c, c[:1]]))
+
+
+def problems(geoms, levels, **kw):
+    cs = from_lines(geoms, levels, fids=np.arange(10, 10 + len(geoms)))
+    return check_contours(cs, frame=FRAME, **kw)
+
+
+def only(ps, kind):
+    sel = [p for p in ps if p.kind == kind]
+    assert sel, [str(p) for p in ps]
+    return sel
+
+
+def test_clean_map_has_no_problems():
+    across = shapely.LineString([(0, 20), (100, 25)])
+    assert problems([ring(50, 60, 20), ring(50, 60, 10), across], [100, 110, 90]) == []
+
+
+def test_contours_of_different_levels_that_cross():
+    a = shapely.LineString([(0, 0), (100, 100)])
+    b = shapely.LineString([(0, 100), (100, 0)])
+    (p,) = only(problems([a, b], [100, 110]), "cross")
+    assert (p.fid, p.other) == (10, 11) and (p.x, p.y) == pytest.approx((50, 50))
+
+
+def test_contours_of_different_levels_that_touch():
+    a = shapely.LineString([(0, 50), (50, 60), (100, 50)])
+    b = shapely.LineString([(0, 70), (50, 60), (100, 70)])
+    (p,) = only(problems([a, b], [100, 110]), "cross")
+    assert (p.x, p.y) == pytest.approx((50, 60))
+
+
+def test_self_intersection():
+    bow = shapely.LineString([(10, 10), (60, 60), (60, 10), (10, 60), (10, 10)])
+    (p,) = only(problems([bow], [100]), "self")
+    assert p.fid == 10 and (p.x, p.y) == pytest.approx((35, 35))
+
+
+def test_duplicate_lines():
+    a = shapely.LineString([(0, 30), (100, 30)])
+    b = shapely.LineString([(20, 30), (70, 30)])
+    (p,) = only(problems([a, b], [100, 100]), "overlap")
+    assert (p.fid, p.other) == (10, 11) and p.y == pytest.approx(30) and 20 <= p.x <= 70
+
+
+def test_one_level_touching():
+    a = shapely.LineString([(0, 50), (50, 50), (100, 50)])
+    b = shapely.LineString([(50, 50), (50, 100)])
+    c = shapely.LineString([(50, 0), (50, 50)])
+    ps = only(problems([a, b, c], [100, 100, 100]), "touch")
+    assert all((p.x, p.y) == pytest.approx((50, 50)) for p in ps)
+
+
+def test_gap_between_ends_of_one_level():
+    a = shapely.LineString([(0, 40), (49, 40)])
+    b = shapely.LineString([(50, 40.5), (100, 40)])
+    ps = problems([a, b], [100, 100], snap_tolerance=2.0)
+    (p,) = only(ps, "gap")
+    assert (p.x, p.y) == pytest.approx((49.5, 40.25))
+    assert not [q for q in ps if q.kind == "dangle"]
+    # without a tolerance, the two ends are dangling ends
+    ps = problems([a, b], [100, 100])
+    assert len(only(ps, "dangle")) == 2
+
+
+def test_dangling_end_inside_the_map():
+    a = shapely.LineString([(0, 40), (60, 45)])
+    (p,) = only(problems([a], [100]), "dangle")
+    assert (p.x, p.y) == pytest.approx((60, 45)) and p.fid == 10
+
+
+def test_level_off_the_interval():
+    geoms = [shapely.LineString([(0, y), (100, y)]) for y in (10, 25, 40, 55, 70, 85)]
+    (p,) = only(problems(geoms, [100, 110, 120, 125, 130, 140]), "off-interval")
+    assert p.level == 125 and p.fid == 13
+    # with the interval given
+    (p,) = only(problems(geoms[:3] + geoms[4:], [100, 110, 125, 130, 140], interval=10), "off-interval")
+    assert p.level == 125
+
+
+def test_cli_exit_codes_and_output(tmp_path):
+    runner = CliRunner()
+    a = shapely.LineString([(0, 0), (100, 100)])
+    b = shapely.LineString([(0, 100), (100, 0)])
+    bad = tmp_path / "bad.gpkg"
+    pyogrio.raw.write(str(bad), shapely.to_wkb(np.array([a, b])), [np.array([100.0, 110.0])], ["ELEV"],
+                      driver="GPKG", crs="EPSG:32633", geometry_type="LineString")
+    out = tmp_path / "errors.gpkg"
+    res = runner.invoke(cli, ["check", str(bad), "-o", str(out)])
+    assert res.exit_code == 1
+    assert "cross: contours of levels 100 and 110 cross or touch, feature 1 and 2, at (50.000, 50.000)" in res.output
+    info = pyogrio.read_info(out)
+    assert info["features"] == 1 and info["geometry_type"] == "Point" and info["crs"] == "EPSG:32633"
+    _, _, g, f = pyogrio.raw.read(out, columns=["kind", "feature", "other_feature"])
+    assert list(f[0]) == ["cross"] and list(f[1]) == [1] and list(f[2]) == [2]
+    from pathlib import Path
+    cone = Path(__file__).parent / "data" / "cone.gpkg"
+    assert runner.invoke(cli, ["check", str(cone)]).exit_code == 0
+    res = runner.invoke(cli, ["check", str(tmp_path / "missing.gpkg")])
+    assert res.exit_code == 2 and "no such file" in res.output
