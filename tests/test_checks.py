@@ -117,3 +117,24 @@ def test_cli_exit_codes_and_output(tmp_path):
     assert runner.invoke(cli, ["check", str(cone)]).exit_code == 0
     res = runner.invoke(cli, ["check", str(tmp_path / "missing.gpkg")])
     assert res.exit_code == 2 and "no such file" in res.output
+
+
+def test_levels_jumping_more_than_one_interval(tmp_path):
+    # 100 around 120 (no 110 between them); elsewhere the map steps by 10
+    geoms = [ring(30, 50, 25), ring(30, 50, 12), ring(75, 50, 18), ring(75, 50, 9)]
+    levels = [100.0, 120.0, 130.0, 140.0]
+    p = tmp_path / "jump.gpkg"
+    pyogrio.raw.write(str(p), shapely.to_wkb(np.array(geoms)), [np.array(levels)], ["ELEV"], driver="GPKG",
+                      crs="EPSG:32633", geometry_type="LineString")
+    runner = CliRunner()
+    res = runner.invoke(cli, ["check", str(p)])
+    assert res.exit_code == 1, res.output
+    jumps = [ln for ln in res.output.splitlines() if ln.startswith("jump:")]
+    # the ring 100 around 120, and the outer face, bounded by 100 and by the 130 of the other hill
+    assert len(jumps) == 2 and "100 and 130" in jumps[1] and "feature 1 and 3" in jumps[1]
+    assert "100 and 120" in jumps[0] and "feature 1 and 2" in jumps[0]
+    x, y = (float(v) for v in jumps[0].split("at (")[1].rstrip(")").split(","))
+    assert 12 <= np.hypot(x - 30, y - 50) <= 25  # in the ring between the two
+    # build warns, and still builds
+    res = runner.invoke(cli, ["build", str(p), "-o", str(tmp_path / "o.tif"), "--resolution", "1"])
+    assert res.exit_code == 0 and "more than one interval apart" in res.output

@@ -9,7 +9,11 @@ The paper assumes that "all the contours are assumed distinct and without gaps"
 * ``touch`` — two contours of one level that touch at a point (not end to end);
 * ``gap`` — two line ends of one level closer than the snap tolerance;
 * ``dangle`` — a line end inside the map (neither closed nor on the frame);
-* ``off-interval`` — a level that is not a multiple of the interval.
+* ``off-interval`` — a level that is not a multiple of the interval;
+* ``jump`` — adjacent contours whose levels differ by more than one interval,
+  or nestings that contradict each other (a 120 ring between two 100s with no
+  110): a face of the map bounded by levels more than an interval apart
+  (needs the faces, :func:`check_faces`).
 
 Each problem is a :class:`Problem` with its kind, the feature ids, a point and a
 one-line message.
@@ -23,9 +27,12 @@ import shapely
 
 from .contours import ContourSet, detect_interval
 
-__all__ = ["Problem", "check_contours", "KINDS"]
+__all__ = ["Problem", "check_contours", "check_faces", "KINDS", "FATAL"]
 
-KINDS = ("cross", "self", "overlap", "touch", "gap", "dangle", "off-interval")
+KINDS = ("cross", "self", "overlap", "touch", "gap", "dangle", "off-interval", "jump")
+
+#: Problems that make a map unusable: ``build`` stops on them.
+FATAL = ("cross", "self", "overlap", "touch")
 
 
 @dataclass(frozen=True)
@@ -137,3 +144,26 @@ def _self_crossing(line):
     if len(hit):
         return hit[0]
     return shapely.get_coordinates(line)[0]
+
+
+def check_faces(contours: ContourSet, faces, interval=None) -> list:
+    """Faces bounded by levels more than one interval apart (see ``jump``),
+    located at a triangle of the face that touches both levels."""
+    iv = detect_interval(contours.levels) if interval is None else float(interval)
+    if not np.isfinite(iv) or iv <= 0:
+        return []
+    out = []
+    jump = np.flatnonzero(faces.face_hi - faces.face_lo > iv * (1 + 1e-6))
+    lv = faces.level[faces.simplices]
+    for f in jump:
+        lo, hi = faces.face_lo[f], faces.face_hi[f]
+        tri = np.flatnonzero((faces.face == f) & (lv == lo).any(axis=1) & (lv == hi).any(axis=1))
+        tri = tri[0] if len(tri) else np.flatnonzero(faces.face == f)[0]
+        v = faces.simplices[tri]
+        c = faces.points[v].mean(axis=0) + contours.origin
+        ln = faces.line[v]
+        a = ln[np.flatnonzero(faces.level[v] == lo)[:1]] if (faces.level[v] == lo).any() else ln[:1]
+        b = ln[np.flatnonzero(faces.level[v] == hi)[:1]] if (faces.level[v] == hi).any() else ln[:1]
+        out.append(Problem("jump", int(contours.fids[a[0]]), int(contours.fids[b[0]]), float(c[0]), float(c[1]),
+                           float(lo), f"adjacent contours {lo:g} and {hi:g} differ by more than the {iv:g} interval"))
+    return out

@@ -12,9 +12,27 @@ from .faces import close_beyond_frame, decompose
 from .heights import TOP_CAP, axis_heights
 from .tin import TIN, assemble
 
-__all__ = ["build_tin"]
+__all__ = ["build_tin", "map_faces"]
 
 log = logging.getLogger(__name__)
+
+
+def default_spacing(contours: ContourSet) -> float:
+    """The median length of the input segments."""
+    seg = contours.segments()
+    lens = np.hypot(*(contours.coords[seg[:, 1]] - contours.coords[seg[:, 0]]).T)
+    return float(np.median(lens)) if len(lens) else 1.0
+
+
+def map_faces(contours: ContourSet, local_frame, spacing: float, jobs=None):
+    """The faces of a map (contours clipped to the frame, local coordinates):
+    sample, continue beyond the frame, refine, triangulate (see
+    :mod:`contourdtm.faces`)."""
+    samples = sample_contours(contours, spacing, adaptive=False)
+    samples, box, box_spacing, near = close_beyond_frame(contours, samples, local_frame, spacing)
+    min_split = spacing / 8
+    samples, near = refine_samples(samples, min_piece=min_split, near=near)
+    return decompose(contours, samples, box, box_spacing, min_split=min_split, near=near, jobs=jobs)
 
 
 def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None, axis_heights_mode="linear",
@@ -79,18 +97,12 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     contours = clip_contours(contours, (xmin, ymin, xmax, ymax))
     if interval is None:
         interval = detect_interval(contours.levels)
-    seg = contours.segments()
     if spacing is None:
-        lens = np.hypot(*(contours.coords[seg[:, 1]] - contours.coords[seg[:, 0]]).T)
-        spacing = float(np.median(lens)) if len(lens) else 1.0
-    samples = sample_contours(contours, spacing, adaptive=False)
+        spacing = default_spacing(contours)
     ox, oy = contours.origin
     local_frame = (xmin - ox, ymin - oy, xmax - ox, ymax - oy)
     stage("faces")
-    samples, box, box_spacing, near = close_beyond_frame(contours, samples, local_frame, spacing)
-    min_split = spacing / 8
-    samples, near = refine_samples(samples, min_piece=min_split, near=near)
-    faces = decompose(contours, samples, box, box_spacing, min_split=min_split, near=near, jobs=jobs)
+    faces = map_faces(contours, local_frame, spacing, jobs=jobs)
     stage("axis")
     axis = medial_axis(faces)
     stage("heights")

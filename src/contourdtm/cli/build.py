@@ -22,6 +22,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
 
     from .. import io
     from ..errors import InputError
+    from ..checks import check_faces
     from ..grid import NODATA, grid_tin, spec_from_bounds
     from ..pipeline import build_tin
 
@@ -33,6 +34,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     if jobs:
         numba.set_num_threads(max(1, min(int(jobs), numba.config.NUMBA_NUM_THREADS)))
     cs = io.read_contours(contours_path, field=field, layer=layer)
+    _check_first(cs, interval)
     if like is not None:
         spec = io.read_grid_spec(like)
         if spec.crs is None:
@@ -65,6 +67,10 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     finally:
         if bar:
             bar.__exit__(None, None, None)
+    jumps = check_faces(cs, tin.faces, interval=interval)
+    if jumps:
+        log.warning("%d faces are bounded by levels more than one interval apart: %s%s (contourdtm check lists "
+                    "them)", len(jumps), jumps[0], "; ..." if len(jumps) > 1 else "")
     missing = int(np.isnan(grid.values).sum())
     if missing:
         log.warning("%d cells are not covered by the TIN and are nodata", missing)
@@ -80,6 +86,24 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
         log.warning("repaired: %s: %d", k, v)
     log.info("timings: %s", ", ".join(f"{k} {v:.2f}s" for k, v in tin.stats["timings"].items()))
     return tin, grid, written
+
+
+def _check_first(cs, interval):
+    """The checks of ``contourdtm check``: fatal problems stop the build with
+    the first one's location; the others are reported."""
+    from ..checks import FATAL, check_contours
+    from ..errors import InputError
+
+    problems = check_contours(cs, interval=interval)
+    fatal = [p for p in problems if p.kind in FATAL]
+    if fatal:
+        more = f" (and {len(fatal) - 1} more; contourdtm check lists them)" if len(fatal) > 1 else ""
+        raise InputError(f"{fatal[0]}{more}")
+    by_kind = {}
+    for p in problems:
+        by_kind.setdefault(p.kind, []).append(p)
+    for kind, ps in by_kind.items():
+        log.warning("%d %s problems, e.g. %s", len(ps), kind, ps[0])
 
 
 def _same_crs(a, b):

@@ -31,12 +31,18 @@ def check(contours, field, layer, output, snap_tolerance, interval, overwrite, v
     import shapely
 
     from .. import io
-    from ..checks import check_contours
+    from ..checks import FATAL, check_contours, check_faces
+    from ..pipeline import default_spacing, map_faces
 
     if output is not None:
         io.check_output(output, overwrite)
     cs = io.read_contours(contours, field=field, layer=layer)
     problems = check_contours(cs, snap_tolerance=snap_tolerance, interval=interval)
+    if not any(p.kind in FATAL for p in problems):  # the faces can be made: check their levels
+        x0, y0, x1, y1 = cs.bounds()
+        ox, oy = cs.origin
+        faces = map_faces(cs, (x0 - ox, y0 - oy, x1 - ox, y1 - oy), default_spacing(cs))
+        problems += check_faces(cs, faces, interval=interval)
     for k, v in cs.repairs.items():
         click.echo(f"repairable: {k}: {v}", err=True)
     for p in problems:
