@@ -435,7 +435,7 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0, ne
     for _ in range(passes):
         fs = np.maximum(_feature_size(xy, line, seg), min_piece / 0.9)
         fs[~near] = np.inf
-        n0, ns = len(xy), len(seg)
+        n0 = len(xy)
         xy, line, seg, parent = _subdivide(xy, line, seg, 0.9 * fs, with_parent=True)
         near = near[parent]
         if len(xy) == n0:

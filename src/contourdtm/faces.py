@@ -476,15 +476,19 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     w, h = xmax - xmin, ymax - ymin
     min_len = max(1e-9 * np.hypot(w, h), min_split)
     # the whole map once: its faces
-    simplices, neighbors = _cdt(pts, seg, contours, line)
+    try:
+        simplices, neighbors = _cdt(pts, seg)
+    except RuntimeError as e:
+        raise _crossing_error(e, pts, line, contours) from None
     constrained, can = _encroached(pts, seg, simplices, segnear, min_len)
     face = _label(simplices, neighbors, constrained)
     n_split = 0
+    contour_seg = seg[~segframe]
     if can.sum() > 5e-4 * len(seg):
         # then every face with segments to split, on its own (in parallel)
-        simplices, neighbors, constrained, face, pts, line, seg, segframe, n_split = _refine_faces(
+        simplices, neighbors, constrained, face, pts, line, contour_seg, n_split = _refine_faces(
             pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, min_len, max_iter,
-            contours, jobs)
+            jobs)
     neighbors = np.where(constrained, -1, neighbors)  # faces meet only across contours and the box
     if n_split:
         log.info("faces: split %d segments to make the triangulation conforming", n_split)
@@ -505,7 +509,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     fr[face[(line[simplices] == FRAME).any(axis=1)]] = True
     return Faces(points=pts, line=line, level=level, simplices=simplices, neighbors=neighbors,
                  constrained=constrained, face=face, face_lo=lo, face_hi=hi, face_frame=fr,
-                 frame=tuple(frame), n_split=n_split, seg=seg[~segframe])
+                 frame=tuple(frame), n_split=n_split, seg=contour_seg)
 
 
 def _encroached(pts, seg, simplices, segnear, min_len):
@@ -533,7 +537,7 @@ _SHARED: dict = {}
 
 
 def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, min_len,
-                  max_iter, contours, jobs):
+                  max_iter, jobs):
     """Make every face whose segments are encroached conforming, face by face:
     its own constrained Delaunay triangulation of its own points and segments
     (which is the whole map's, restricted to the face), split until Gabriel.
@@ -559,7 +563,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
         rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
         tasks.append((int(f), np.unique(simplices[tri]), rows))
     _SHARED.update(pts=pts, line=line, seg=seg, segframe=segframe, segnear=segnear, min_len=min_len,
-                   max_iter=max_iter, levels=contours.levels, fids=contours.fids, origin=contours.origin)
+                   max_iter=max_iter)
     jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
     try:
         if jobs > 1 and len(tasks) > 1:
@@ -597,9 +601,9 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
         n_split += loc_split
     pts = np.vstack([pts] + add_pts)
     line = np.concatenate([line] + add_line)
-    allseg = np.unique(np.sort(np.vstack(segs), axis=1), axis=0)
+    contour_seg = np.unique(np.sort(np.vstack(segs), axis=1), axis=0)
     return (np.vstack(new_simp), np.vstack(new_nb), np.vstack(new_con), np.concatenate(new_face), pts, line,
-            allseg, np.zeros(len(allseg), bool), n_split)
+            contour_seg, n_split)
 
 
 def _refine_face(task):
@@ -607,8 +611,6 @@ def _refine_face(task):
     (coordinates and lines), triangles, neighbours and constrained flags in
     local numbering (its old points first, then the new ones), its contour
     segments, and how many it split."""
-    import pythoncdt
-
     f, verts, rows = task
     g = _SHARED
     loc = np.full(len(g["pts"]), -1, dtype=np.int64)
@@ -622,18 +624,9 @@ def _refine_face(task):
     n_initial = n0
     n_split = 0
     for it in range(g["max_iter"] + 1):
-        t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
-                                    pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
-        t.insert_vertices(np.ascontiguousarray(pts, dtype=np.float64))
-        t.insert_edges(np.ascontiguousarray(seg, dtype=np.uint32))
-        t.erase_outer_triangles_and_holes()
-        tr = t.triangles_array()
-        simp = tr["vertices"].astype(np.int64)
-        nb = tr["neighbors"].astype(np.int64)
-        nb[nb == pythoncdt.NO_NEIGHBOR] = -1
-        nb = nb[:, [1, 2, 0]]
+        simp, nb = _cdt(pts, seg, holes=True)
         con, can = _encroached(pts, seg, simp, segnear, g["min_len"])
-        if not can.any() or can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
+        if can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
             break
         idx = np.flatnonzero(can)
         mid = _split_points(pts, seg[idx], n_initial)
@@ -650,46 +643,54 @@ def _refine_face(task):
     return pts[n0:], line[n0:], simp, nb, con, seg[~segframe], n_split
 
 
-def _cdt(pts, seg, contours, line):
+def _cdt(pts, seg, holes=False):
     """Constrained Delaunay triangulation (pythoncdt, exact predicates) of the
-    points with the segments as fixed edges, outside of the frame removed.
+    points with the segments as fixed edges. Without ``holes`` everything
+    inside the convex hull is kept (the box is convex: that is the map and
+    its continuation); with ``holes`` only what is inside the segments' outer
+    boundary and not in a hole (one face on its own).
 
     Returns (simplices, neighbors) with neighbour k across the edge opposite
-    vertex k (-1: none)."""
-    import re
-
+    vertex k (-1: none). Segments that cross raise pythoncdt's RuntimeError.
+    """
     import pythoncdt
 
     t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
                                 pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
     t.insert_vertices(np.ascontiguousarray(pts, dtype=np.float64))
-    try:
-        t.insert_edges(np.ascontiguousarray(seg, dtype=np.uint32))
-    except RuntimeError as e:
-        m = re.search(r"\((\d+), (\d+)\) intersects \((\d+), (\d+)\)", str(e))
-        if not m:
-            raise InputError(f"contours cross or overlap ({e})") from None
-        a, b, c, d = (int(x) for x in m.groups())
-        l1, l2 = line[a], line[c]
-        # where the two segments cross
-        p, r = pts[a], pts[b] - pts[a]
-        q, u = pts[c], pts[d] - pts[c]
-        den = r[0] * u[1] - r[1] * u[0]
-        tpar = ((q - p)[0] * u[1] - (q - p)[1] * u[0]) / den if den != 0 else 0.0
-        where = p + np.clip(tpar, 0, 1) * r + contours.origin
-        if l1 >= 0 and l2 >= 0:
-            what = (f"contours cross (levels {contours.levels[l1]:g} and {contours.levels[l2]:g}, "
-                    f"features {contours.fids[l1]} and {contours.fids[l2]})")
-            raise InputError(what, fid=int(contours.fids[l1]), xy=where) from None
-        raise InputError("a contour crosses the map frame", fid=_fid(contours, line, a if l1 >= 0 else c),
-                         xy=where) from None
-    t.erase_super_triangle()  # the box is convex: what is left is inside it
+    t.insert_edges(np.ascontiguousarray(seg, dtype=np.uint32))
+    if holes:
+        t.erase_outer_triangles_and_holes()
+    else:
+        t.erase_super_triangle()
     tr = t.triangles_array()
     simplices = tr["vertices"].astype(np.int64)
     nb = tr["neighbors"].astype(np.int64)
     nb[nb == pythoncdt.NO_NEIGHBOR] = -1
     # pythoncdt: neighbour i is across (v_i, v_i+1), i.e. opposite v_i+2
     return simplices, nb[:, [1, 2, 0]]
+
+
+def _crossing_error(err, pts, line, contours):
+    """The located InputError for pythoncdt's "(a, b) intersects (c, d)"."""
+    import re
+
+    m = re.search(r"\((\d+), (\d+)\) intersects \((\d+), (\d+)\)", str(err))
+    if not m:
+        return InputError(f"contours cross or overlap ({err})")
+    a, b, c, d = (int(x) for x in m.groups())
+    l1, l2 = line[a], line[c]
+    # where the two segments cross
+    p, r = pts[a], pts[b] - pts[a]
+    q, u = pts[c], pts[d] - pts[c]
+    den = r[0] * u[1] - r[1] * u[0]
+    tpar = ((q - p)[0] * u[1] - (q - p)[1] * u[0]) / den if den != 0 else 0.0
+    where = p + np.clip(tpar, 0, 1) * r + contours.origin
+    if l1 >= 0 and l2 >= 0:
+        what = (f"contours cross (levels {contours.levels[l1]:g} and {contours.levels[l2]:g}, "
+                f"features {contours.fids[l1]} and {contours.fids[l2]})")
+        return InputError(what, fid=int(contours.fids[l1]), xy=where)
+    return InputError("a contour crosses the map frame", fid=_fid(contours, line, a if l1 >= 0 else c), xy=where)
 
 
 def _split_points(pts, seg, n_initial):
