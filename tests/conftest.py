@@ -50,6 +50,13 @@ def contour_surface(f, n, L, interval):
     return geoms, np.array(levels, dtype=np.float64), (0.0, 0.0, float(L), float(L))
 
 
+def ring(cx, cy, r, n=40, phase=0.1):
+    """A closed polygonal circle of ``n`` vertices."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + phase
+    c = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+    return shapely.LineString(np.vstack([c, c[:1]]))
+
+
 def cell_centres(grid):
     """Map coordinates (X, Y) of the cell centres of a :class:`contourdtm.Grid`."""
     xs, ys = grid.spec.centres()

@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 import shapely
+from conftest import ring
 from scipy.spatial import cKDTree
 
 import contourdtm
@@ -9,12 +10,6 @@ from contourdtm import from_lines
 from contourdtm.axis import BRANCH, FRAMEK, HAIR, KINDS, MAIN, circumcentres, medial_axis
 from contourdtm.contours import sample_contours
 from contourdtm.faces import decompose
-
-
-def ring(cx, cy, r, n):
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.1
-    c = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
-    return shapely.LineString(np.vstack([c, c[:1]]))
 
 
 @pytest.fixture(scope="module")

@@ -5,18 +5,13 @@ import pyogrio.raw
 import pytest
 import shapely
 from click.testing import CliRunner
+from conftest import ring
 
 from contourdtm import from_lines
 from contourdtm.checks import check_contours
 from contourdtm.cli.main import cli
 
 FRAME = (0, 0, 100, 100)
-
-
-def ring(cx, cy, r, n=40):
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    c = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
-    return shapely.LineString(np.vstack([c, c[:1]]))
 
 
 def problems(geoms, levels, **kw):
@@ -32,7 +27,7 @@ def only(ps, kind):
 
 def test_clean_map_has_no_problems():
     across = shapely.LineString([(0, 20), (100, 25)])
-    assert problems([ring(50, 60, 20), ring(50, 60, 10), across], [100, 110, 90]) == []
+    assert problems([ring(50, 60, 20, phase=0.0), ring(50, 60, 10, phase=0.0), across], [100, 110, 90]) == []
 
 
 def test_contours_of_different_levels_that_cross():
@@ -121,7 +116,7 @@ def test_cli_exit_codes_and_output(tmp_path):
 
 def test_levels_jumping_more_than_one_interval(tmp_path):
     # 100 around 120 (no 110 between them); elsewhere the map steps by 10
-    geoms = [ring(30, 50, 25), ring(30, 50, 12), ring(75, 50, 18), ring(75, 50, 9)]
+    geoms = [ring(30, 50, 25, phase=0.0), ring(30, 50, 12, phase=0.0), ring(75, 50, 18, phase=0.0), ring(75, 50, 9, phase=0.0)]
     levels = [100.0, 120.0, 130.0, 140.0]
     p = tmp_path / "jump.gpkg"
     pyogrio.raw.write(str(p), shapely.to_wkb(np.array(geoms)), [np.array(levels)], ["ELEV"], driver="GPKG",

@@ -3,6 +3,7 @@ its split into faces (the regions between successive contours)."""
 import numpy as np
 import pytest
 import shapely
+from conftest import ring
 from scipy.spatial import cKDTree
 
 import contourdtm
@@ -25,12 +26,6 @@ def make_faces(geoms, levels, frame, spacing, beyond=False):
     if beyond:
         s, fr, spacing, _ = close_beyond_frame(cs, s, fr, spacing)
     return cs, s, decompose(cs, s, fr, spacing)
-
-
-def ring(cx, cy, r, n):
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.1
-    c = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
-    return shapely.LineString(np.vstack([c, c[:1]]))
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@ import logging
 import numpy as np
 import pytest
 import shapely
+from conftest import ring
 from scipy.spatial import cKDTree
 
 import contourdtm
@@ -14,13 +15,6 @@ from contourdtm.contours import sample_contours
 from contourdtm.faces import FRAME, decompose
 from contourdtm.heights import TOP_CAP, axis_heights
 from contourdtm.tin import FRAME_VERTEX
-
-
-def ring(cx, cy, r, n):
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.1
-    c = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
-    return shapely.LineString(np.vstack([c, c[:1]]))
-
 
 FRAME100 = (0, 0, 100, 100)
 OUTER, INNER = ring(50, 50, 40, 80), ring(52, 48, 15, 40)
@@ -75,7 +69,7 @@ def test_parallel_band_main_line_exact_and_frame_linear():
     fr = np.flatnonzero(tin.vertex_kind == FRAME_VERTEX)
     xy = tin.xy[fr] + tin.origin
     ends = tin.xy[(tin.vertex_kind == 0)] + tin.origin
-    x0, x1 = ends[:, 0].min(), ends[:, 0].max()  # the tips of the continuations
+    x0 = ends[:, 0].min()  # the tips of the continuations on the left
     lo_tip = ends[np.isclose(ends[:, 0], x0)][:, 1].min()
     hi_tip = ends[np.isclose(ends[:, 0], x0)][:, 1].max()
     left = np.isclose(xy[:, 0], x0) & (xy[:, 1] > lo_tip) & (xy[:, 1] < hi_tip)
