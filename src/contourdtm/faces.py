@@ -273,7 +273,6 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
             if s[r] < spacing:
                 s[r] = 0.0
     knee, t2, _ = legs(s)
-    out_dir = norms
     # sample: evenly near the frame, then at geometrically growing steps
     pts, line_of, seg, near = [], [], [], []
     base = len(samples.xy)
@@ -295,7 +294,7 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
         if meet >= 0 and meet in tip:
             t = t[:-1]  # the meeting point is the partner's last point
         p = np.where((t <= s[r])[:, None], ends[r] + dirs[r] * np.minimum(t, s[r])[:, None],
-                     knee[r] + out_dir[r] * (t - s[r])[:, None])
+                     knee[r] + norms[r] * (t - s[r])[:, None])
         idx = base + np.arange(len(p))
         prev = np.r_[vidx[r], idx[:-1]][:len(idx)]
         segs = np.column_stack([prev, idx]).reshape(-1, 2)
