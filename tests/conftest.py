@@ -13,7 +13,7 @@ import pytest
 import shapely
 
 import contourdtm
-from contourdtm.tin import CONTOUR_VERTEX
+from contourdtm.tin import CONTOUR_VERTEX, SPOT_VERTEX
 
 
 def contour_surface(f, n, L, interval):
@@ -128,7 +128,8 @@ def check_invariants(tin, geoms, levels, grid=None, resolution=None):
     (d) a grid cell whose centre lies in a face between levels a < b has a
         value in [a, b]; in a face bounded by one level L (a top or a
         depression, or a corner beyond the last contour) the value stays
-        within one interval of L, never reaching the next level. Every cell
+        within one interval of L, never reaching the next level (unless a
+        spot height there has that value). Every cell
         centre in the frame has a value.
 
     ``grid`` is computed (``resolution``: default a 1/80 of the frame) when
@@ -186,6 +187,7 @@ def check_invariants(tin, geoms, levels, grid=None, resolution=None):
     in_frame = (X >= frame[0]) & (X <= frame[2]) & (Y >= frame[1]) & (Y <= frame[3])
     assert np.isfinite(v[in_frame]).all(), "cells in the frame without a value"
     interval = float(tin.stats["interval"])
+    spotted = (tin.vertex_kind == SPOT_VERTEX).any()
     ztol = 1e-9 * max(1.0, np.abs(levels).max())
     for poly, lv in contour_polygons(geoms, levels, frame):
         m = shapely.contains_xy(poly, X, Y)
@@ -198,7 +200,9 @@ def check_invariants(tin, geoms, levels, grid=None, resolution=None):
                 f"face between {lo:g} and {hi:g}: values {vals.min():g}..{vals.max():g}")
         else:
             lvl = lv[0]
-            assert (np.abs(vals - lvl) < interval).all(), (
+            # a spot height may be given at the next level (a summit too small for its contour)
+            reach = np.abs(vals - lvl) <= interval if spotted else np.abs(vals - lvl) < interval
+            assert reach.all(), (
                 f"face bounded by level {lvl:g} only: values {vals.min():g}..{vals.max():g}")
     return grid
 

@@ -284,3 +284,60 @@ def test_layers(runner, tmp_path):
     pyogrio.raw.write(str(q), shapely.to_wkb(np.array([shapely.Point(500500, 5200500)])), [np.array([170.0])],
                       ["ELEV"], layer="spots", driver="GPKG", crs=meta["crs"], geometry_type="Point", append=True)
     assert run(runner, "build", q, "-o", tmp_path / "m.tif", "--resolution", 10).exit_code == 0
+
+
+def write_spots(path, xy, values, crs="EPSG:32633"):
+    pyogrio.raw.write(str(path), shapely.to_wkb(shapely.points(np.asarray(xy, dtype=np.float64))),
+                      [np.asarray(values, dtype=np.float64)], ["ELEV"], layer="spots", driver="GPKG", crs=crs,
+                      geometry_type="Point")
+    return path
+
+
+def test_build_with_spot_heights(runner, tmp_path):
+    """Spot heights are honoured in the DTM; one that contradicts its face (190
+    inside the 195 top) is skipped with a located warning, or stops --strict."""
+    sp = write_spots(tmp_path / "spots.gpkg", [(500500.0, 5200500.0), (500480.0, 5200500.0)], [199.0, 190.0])
+    out = tmp_path / "dtm.tif"
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--spot-heights", sp)
+    assert res.exit_code == 0, res.output
+    assert "1 spot heights skipped: feature 2 (190) at (500480.000, 5200500.000): contradicts its face" in res.output
+    with rasterio.open(out) as ds:
+        r, c = ds.index(500500.0, 5200500.0)
+        assert ds.read(1)[r, c] == 199.0
+    strict = tmp_path / "strict.tif"
+    assert_clean_error(run(runner, "build", CONE, "-o", strict, "--resolution", 10, "--spot-heights", sp, "--strict"),
+                       "spot height 190 contradicts its face", "feature 2", "(500480.000, 5200500.000)",
+                       outputs=[strict])
+    other = write_spots(tmp_path / "utm32.gpkg", [(500500.0, 5200500.0)], [199.0], crs="EPSG:32632")
+    assert_clean_error(run(runner, "build", CONE, "-o", strict, "--resolution", 10, "--spot-heights", other),
+                       "spot heights' CRS", outputs=[strict])
+    lines = write_lines(tmp_path / "lines.gpkg", rings())
+    assert_clean_error(run(runner, "build", CONE, "-o", strict, "--resolution", 10, "--spot-heights", lines),
+                       "no point features", outputs=[strict])
+
+
+def test_build_snaps_small_gaps(runner, tmp_path):
+    """A ring with a gap (its closing segment, 23 m, missing) is joined when the
+    gap is within --snap-tolerance, and reported; without snapping its two
+    ends dangle, which the build reports."""
+    _, _, g, f = pyogrio.raw.read(CONE, columns=["ELEV"])
+    geoms = list(shapely.from_wkb(g))
+    k = int(np.flatnonzero(f[0] == 175.0)[0])
+    c = np.asarray(geoms[k].coords)[:-1]  # drop the closing vertex: the ring is open
+    gap = float(np.hypot(*(c[-1] - c[0])))
+    assert 20 < gap < 30
+    geoms[k] = shapely.LineString(c)
+    p = write_lines(tmp_path / "gap.gpkg", geoms, {"ELEV": f[0]})
+    res = run(runner, "build", p, "-o", tmp_path / "a.tif", "--resolution", 10, "--snap-tolerance", 30)
+    assert res.exit_code == 0, res.output
+    assert "repaired: gaps between line ends of one level snapped shut (<= 30): 1" in res.output
+    assert "dangle" not in res.output
+    res = run(runner, "build", p, "-o", tmp_path / "b.tif", "--resolution", 10)  # default: one cell, 10 m
+    assert res.exit_code == 0, res.output
+    assert "2 dangle problems" in res.output and "snapped" not in res.output
+    # the ring snapped shut is the original ring: the DTM is the original's
+    assert run(runner, "build", CONE, "-o", tmp_path / "ref.tif", "--resolution", 10).exit_code == 0
+    with rasterio.open(tmp_path / "a.tif") as a, rasterio.open(tmp_path / "ref.tif") as b:
+        np.testing.assert_array_equal(a.read(1), b.read(1))
+    chk = run(runner, "check", p, "--snap-tolerance", 30)
+    assert chk.exit_code == 1 and "gap: a gap of" in chk.output

@@ -1,5 +1,5 @@
 """contours.py: from_lines (cleaning and refusing input), detect_interval,
-sample_contours, clip_contours."""
+sample_contours, clip_contours, snap_gaps."""
 import logging
 
 import numpy as np
@@ -8,7 +8,7 @@ import shapely
 
 import contourdtm
 from contourdtm import InputError, detect_interval, from_lines
-from contourdtm.contours import clip_contours, sample_contours
+from contourdtm.contours import clip_contours, sample_contours, snap_gaps
 
 MERGED = "duplicate or near-duplicate consecutive vertices merged"
 
@@ -266,3 +266,97 @@ def test_three_lines_meeting_at_a_point_are_refused():
     lines = [shapely.LineString([(0, 5), p]), shapely.LineString([p, (10, 5)]), shapely.LineString([p, (5, 10)])]
     with pytest.raises(InputError, match=r"touch.*\(5\.000, 5\.000\)"):
         contourdtm.build_tin(lines, [1.0, 1.0, 1.0], frame=(0, 0, 10, 10), spacing=0.5)
+
+
+# ---------------------------------------------------------------- snap_gaps
+
+SNAPPED = "gaps between line ends of one level snapped shut (<= 1)"
+FRAME = (0, 0, 20, 20)
+
+
+def _halves():
+    """Two halves of a ring around (10, 10), with a 0.5 gap at both joins."""
+    a = shapely.LineString([(5, 5), (15, 5), (15, 15)])
+    b = shapely.LineString([(14.5, 15), (5, 15), (5, 5.5)])
+    return a, b
+
+
+def test_snap_gaps_closes_two_halves_into_one_ring_keeping_every_vertex(pkg_log):
+    a, b = _halves()
+    cs = from_lines([a, b], [5.0, 5.0], fids=[12, 15])
+    out = snap_gaps(cs, 1.0, FRAME)
+    assert out.n_lines == 1 and out.closed[0] and out.fids.tolist() == [12] and out.levels.tolist() == [5.0]
+    got = out.coords + out.origin
+    expected = shapely.get_coordinates([a, b])
+    assert len(got) == len(expected)
+    assert {tuple(p) for p in got} == {tuple(p) for p in expected}  # exact coordinates, none moved
+    assert out.repairs == {SNAPPED: 2}
+    joins = [r.getMessage() for r in pkg_log.records if "snapped a gap" in r.getMessage()]
+    assert len(joins) == 2 and all("features 12 and 15" in m and "0.5" in m and "level 5" in m for m in joins)
+    assert any("(14.750, 15.000)" in m for m in joins) and any("(5.000, 5.250)" in m for m in joins)
+
+
+def test_snap_gaps_closes_a_line_with_its_own_ends_close():
+    line = shapely.LineString([(5, 5), (15, 5), (15, 15), (5, 15), (5, 5.3)])
+    out = snap_gaps(from_lines([line], [1.0]), 1.0, FRAME)
+    assert out.n_lines == 1 and out.closed[0] and out.n_vertices == 5
+    assert out.repairs == {SNAPPED: 1}
+
+
+def test_snap_gaps_leaves_gaps_wider_than_the_tolerance_and_tolerance_zero():
+    cs = from_lines(list(_halves()), [5.0, 5.0])
+    assert snap_gaps(cs, 0.4, FRAME) is cs
+    assert snap_gaps(cs, 0.0, FRAME) is cs
+    assert snap_gaps(cs, -1.0, FRAME) is cs
+
+
+def test_snap_gaps_does_not_join_ends_of_different_levels():
+    cs = from_lines(list(_halves()), [5.0, 6.0])
+    assert snap_gaps(cs, 1.0, FRAME) is cs
+
+
+def test_snap_gaps_does_not_join_ends_on_the_frame():
+    a = shapely.LineString([(0, 5), (10, 5), (10, 0)])
+    b = shapely.LineString([(0, 5.5), (10.5, 5.5), (10.5, 0)])
+    cs = from_lines([a, b], [1.0, 1.0])
+    assert snap_gaps(cs, 1.0, (0, 0, 20, 20)) is cs
+    # the default frame is the contours' bounds: these ends are on it too
+    assert snap_gaps(cs, 1.0) is cs
+
+
+def test_snap_gaps_does_not_join_across_another_contour():
+    a = shapely.LineString([(5, 10), (9.6, 10)])
+    b = shapely.LineString([(10.4, 10), (15, 10)])
+    wall = shapely.LineString([(10, 5), (10, 15)])
+    cs = from_lines([a, b, wall], [1.0, 1.0, 2.0])
+    assert snap_gaps(cs, 1.0, FRAME) is cs
+    # without the other contour they are joined
+    out = snap_gaps(from_lines([a, b], [1.0, 1.0]), 1.0, FRAME)
+    assert out.n_lines == 1 and not out.closed[0] and out.n_vertices == 4
+
+
+def test_snap_gaps_takes_the_nearest_end_once_and_counts_the_joins():
+    a = shapely.LineString([(2, 10), (9.5, 10)])
+    near = shapely.LineString([(10, 10), (18, 10)])
+    far = shapely.LineString([(9.5, 10.8), (9.5, 18)])
+    other = [shapely.LineString([(2, 2), (9, 2)]), shapely.LineString([(9.3, 2), (18, 2)])]
+    cs = from_lines([a, far, near] + other, [1.0, 1.0, 1.0, 3.0, 3.0], fids=[4, 2, 3, 8, 7])
+    out = snap_gaps(cs, 1.0, FRAME)
+    assert out.repairs == {SNAPPED: 2}
+    assert sorted(out.fids.tolist()) == [2, 3, 7]  # far is left; a and near join, keeping 3
+    joined = out.geometries()[out.fids.tolist().index(3)]
+    assert shapely.get_coordinates(joined).tolist() in ([[2, 10], [9.5, 10], [10, 10], [18, 10]],
+                                                        [[18, 10], [10, 10], [9.5, 10], [2, 10]])
+    # repairs of the input set are kept
+    cs2 = from_lines([shapely.LineString([(2, 10), (9.5, 10), (9.5, 10)]), near], [1.0, 1.0])
+    assert snap_gaps(cs2, 1.0, FRAME).repairs == {MERGED: 1, SNAPPED: 1}
+
+
+def test_snap_gaps_is_deterministic():
+    a, b = _halves()
+    geoms = [a, b, shapely.LineString([(1, 1), (3, 1)]), shapely.LineString([(3.4, 1), (3.4, 3)])]
+    cs = from_lines(geoms, [5.0, 5.0, 1.0, 1.0])
+    r1, r2 = snap_gaps(cs, 1.0, FRAME), snap_gaps(cs, 1.0, FRAME)
+    for f in ("coords", "offsets", "levels", "fids", "closed", "origin"):
+        np.testing.assert_array_equal(getattr(r1, f), getattr(r2, f))
+    assert r1.repairs == r2.repairs == {SNAPPED: 3}

@@ -51,3 +51,27 @@ def test_sk00_replicates_its_contours(sk00):
     err = np.abs(z - cs.levels[cs.line_of_vertex()][ok]) / 10.0
     assert np.median(err) < 0.01
     assert (err > 0.035).mean() < 0.10  # measured 0.069 with the harness (scipy's TIN: 0.066)
+
+
+def test_sk00_spot_heights():
+    """The tile's 56 spot heights: each one is a TIN vertex with its value and
+    holds its 10 m cell, except two that lie within a metre of a contour of
+    another value (a 106 next to the 110, a 98 next to the 100: the source's
+    generalisation), which are skipped and reported."""
+    cs = contourdtm.read_contours(SK00, layer="contours")
+    sp = contourdtm.read_spot_heights(SK00, layer="spot_heights")
+    assert len(sp) == 56 and sp.crs.to_epsg() == 27700
+    frame = (400000, 300000, 410000, 310000)
+    tin = contourdtm.build_tin(cs, frame=frame, spacing=10, spots=sp)
+    st = tin.stats["spots"]
+    assert st["n_kept"] == 54
+    assert {s["fid"]: s["reason"].split(" (")[0] for s in st["skipped"]} == {
+        45: "on the contour of level 110", 49: "on the contour of level 100"}
+    k = tin.vertex_kind == contourdtm.tin.SPOT_VERTEX
+    kept = np.isin(sp.fids, [s["fid"] for s in st["skipped"]], invert=True)
+    np.testing.assert_allclose(tin.xy[k] + tin.origin, sp.xy[kept], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(tin.z[k], sp.z[kept])
+    grid = check_invariants(tin, cs.geometries(), cs.levels, resolution=10)
+    col, row = ~grid.spec.transform @ (sp.xy[kept, 0], sp.xy[kept, 1])
+    held = grid.values[np.floor(row).astype(int), np.floor(col).astype(int)]
+    assert (np.abs(held - sp.z[kept]) <= 1e-6).mean() >= 0.95  # the others: a contour between spot and cell centre

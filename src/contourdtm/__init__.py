@@ -11,23 +11,25 @@ three vertices on one contour. The grid is computed from the triangles.
 Pipeline (one module per stage): :mod:`~contourdtm.contours` ->
 :mod:`~contourdtm.faces` -> :mod:`~contourdtm.axis` ->
 :mod:`~contourdtm.heights` -> :mod:`~contourdtm.tin` -> :mod:`~contourdtm.grid`;
-I/O in :mod:`~contourdtm.io`.
+spot heights in :mod:`~contourdtm.spots`; I/O in :mod:`~contourdtm.io`.
 """
 from .contours import ContourSet, detect_interval, from_lines
 from .errors import ContourDTMError, InputError
 from .grid import Grid, GridSpec, grid_tin, rasterize, spec_from_bounds
 from .pipeline import build_tin
+from .spots import SpotHeights
+from .spots import from_points as spot_heights
 from .tin import TIN
 
 __version__ = "0.1.0"
 
 __all__ = ["ContourSet", "from_lines", "detect_interval", "build_tin", "TIN", "Grid", "GridSpec", "grid_tin",
-           "rasterize", "spec_from_bounds", "read_contours", "read_grid_spec", "write_geotiff", "write_tin",
-           "write_axis", "InputError", "ContourDTMError", "__version__"]
+           "rasterize", "spec_from_bounds", "read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff",
+           "write_tin", "write_axis", "SpotHeights", "spot_heights", "InputError", "ContourDTMError", "__version__"]
 
 
 def __getattr__(name):  # I/O needs GDAL; import it on first use
-    if name in ("read_contours", "read_grid_spec", "write_geotiff", "write_tin", "write_axis"):
+    if name in ("read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_tin", "write_axis"):
         from . import io
         return getattr(io, name)
     raise AttributeError(name)

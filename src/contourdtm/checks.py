@@ -59,8 +59,8 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
     ----------
     contours : ContourSet
     frame : (xmin, ymin, xmax, ymax), optional
-        The map frame (default: the contours' bounds); line ends on it are not
-        dangling.
+        The map frame (default: the contours' bounds); line ends on it or
+        beyond it are not dangling.
     snap_tolerance : float
         Line ends of one level closer than this are reported as a gap.
     interval : float, optional
@@ -105,8 +105,9 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
         owner = np.r_[op, op]
         x0, y0, x1, y1 = frame if frame is not None else contours.bounds()
         tol = 1e-7 * np.hypot(x1 - x0, y1 - y0)
-        on_frame = ((np.abs(ends[:, 0] - x0) <= tol) | (np.abs(ends[:, 0] - x1) <= tol) |
-                    (np.abs(ends[:, 1] - y0) <= tol) | (np.abs(ends[:, 1] - y1) <= tol))
+        # on the frame, or beyond it (the build clips the line there)
+        on_frame = ((ends[:, 0] <= x0 + tol) | (ends[:, 0] >= x1 - tol) |
+                    (ends[:, 1] <= y0 + tol) | (ends[:, 1] >= y1 - tol))
         gapped = np.zeros(len(ends), bool)
         if snap_tolerance > 0:
             from scipy.spatial import cKDTree

@@ -14,14 +14,15 @@ precision in the geometric predicates downstream.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
 
 from .errors import InputError
 
-__all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours"]
+__all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
+           "snap_gaps"]
 
 log = logging.getLogger(__name__)
 
@@ -250,28 +251,130 @@ def _join_end_to_end(cs: ContourSet) -> ContourSet:
     involved = np.unique(owner[shared])
     if not len(involved):
         return cs
+    out, n_parts = _merge_per_level(cs, involved)
+    _count(out.repairs, "lines of one level that meet end to end joined", max(len(involved) - n_parts, 0))
+    return out
+
+
+def _merge_per_level(cs: ContourSet, involved, extra=(), extra_levels=()):
+    """Rebuild ``cs`` with its lines ``involved`` (indices), and the lines
+    ``extra`` (map coordinates) of levels ``extra_levels``, merged level by
+    level with ``shapely.line_merge``; a merged line keeps the smallest feature
+    id of the lines it covers. Vertices are not moved.
+
+    Returns (the new set, its repairs those of ``cs`` plus the rebuild's; the
+    number of merged lines).
+    """
     geoms = cs.geometries()
+    extra, extra_levels = np.asarray(extra, dtype=object), np.asarray(extra_levels, dtype=np.float64)
     keep = np.ones(cs.n_lines, bool)
     keep[involved] = False
     new_g, new_l, new_f = list(geoms[keep]), list(cs.levels[keep]), list(cs.fids[keep])
     tree = shapely.STRtree(geoms[involved])
     for lv in np.unique(cs.levels[involved]):
         sel = involved[cs.levels[involved] == lv]
-        merged = shapely.get_parts(shapely.line_merge(shapely.multilinestrings(list(geoms[sel]))))
+        lines = list(geoms[sel]) + list(extra[extra_levels == lv])
+        merged = shapely.get_parts(shapely.line_merge(shapely.multilinestrings(lines)))
         for part in merged:
             hit = involved[tree.query(part, predicate="covers")]
             new_g.append(part)
             new_l.append(lv)
             new_f.append(int(cs.fids[hit].min()) if len(hit) else int(cs.fids[sel].min()))
-    n_joined = len(involved) - (len(new_g) - int(keep.sum()))
     out = from_lines(np.array(new_g, dtype=object), np.array(new_l), fids=np.array(new_f), crs=cs.crs,
                      origin=cs.origin, join=False)
     rep = dict(cs.repairs)
     for k, v in out.repairs.items():
         rep[k] = rep.get(k, 0) + v
-    if n_joined > 0:
-        rep["lines of one level that meet end to end joined"] = n_joined
-    return ContourSet(out.coords, out.offsets, out.levels, out.fids, out.closed, out.origin, out.crs, rep)
+    return replace(out, repairs=rep), len(new_g) - int(keep.sum())
+
+
+def snap_gaps(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
+    """Close the small gaps between line ends of one level.
+
+    The paper's preprocessing (section "The Contour-to-Grid Proposed
+    Solution", *Preprocessing of contours*) assumes the contours "distinct and
+    without gaps": every contour closed or ending on the map frame. A contour
+    broken by a small gap (a digitising slip) is repaired here: two open-line
+    ends of the same level at most ``tolerance`` apart are joined by a segment
+    between them. No vertex is moved: the two lines become one (which keeps
+    the smaller feature id), or a line whose own ends are that close is
+    closed into a ring.
+
+    Each end is joined at most once, to its nearest candidate: candidate
+    pairs are taken greedily by distance (ties by end index), so the result
+    is deterministic. A join whose segment would cross or touch another
+    contour (or another joining segment, or its own lines other than at the
+    two ends) is not made, and the gap is left to be reported by
+    :func:`contourdtm.checks.check_contours`. Ends on the frame, and ends that
+    coincide with another end of their level (lines meeting three at a
+    point), are never joined.
+
+    Parameters
+    ----------
+    contours : ContourSet
+        The contours (lines that meet end to end already joined, as
+        :func:`from_lines` does).
+    tolerance : float
+        Largest gap closed, in map units; ``<= 0`` returns ``contours``.
+    frame : (xmin, ymin, xmax, ymax), optional
+        The map frame in map coordinates (default: ``contours.bounds()``);
+        ends within ``MERGE_TOL`` times its diagonal of it are on the frame.
+
+    Returns
+    -------
+    ContourSet
+        ``contours`` itself when nothing was joined; else a new set, with
+        ``repairs["gaps between line ends of one level snapped shut (<= TOL)"]``
+        counting the joins (each is also logged, with where).
+    """
+    cs = contours
+    op = np.flatnonzero(~cs.closed)
+    if not tolerance > 0 or not len(op):
+        return cs
+    from scipy.spatial import cKDTree
+
+    o = cs.offsets
+    ends = np.vstack([cs.coords[o[op]], cs.coords[o[op + 1] - 1]]) + cs.origin
+    owner = np.r_[op, op]
+    lv = cs.levels[owner]
+    x0, y0, x1, y1 = frame if frame is not None else cs.bounds()
+    ftol = MERGE_TOL * np.hypot(x1 - x0, y1 - y0)
+    usable = ((np.abs(ends[:, 0] - x0) > ftol) & (np.abs(ends[:, 0] - x1) > ftol) &
+              (np.abs(ends[:, 1] - y0) > ftol) & (np.abs(ends[:, 1] - y1) > ftol))
+    _, inv, cnt = np.unique(np.column_stack([ends, lv]), axis=0, return_inverse=True, return_counts=True)
+    usable &= cnt[inv.ravel()] == 1
+    a, b = cKDTree(ends).query_pairs(tolerance, output_type="ndarray").reshape(-1, 2).T
+    # same level, and a line closing on itself needs three vertices
+    ok = usable[a] & usable[b] & (lv[a] == lv[b]) & ((owner[a] != owner[b]) | (np.diff(o)[owner[a]] >= 3))
+    a, b = a[ok], b[ok]
+    d = np.hypot(*(ends[a] - ends[b]).T)
+    geoms = cs.geometries()
+    tree = shapely.STRtree(geoms)
+    used = np.zeros(len(ends), bool)
+    segs, seg_levels = [], []
+    for k in np.lexsort((b, a, d)):
+        i, j = a[k], b[k]
+        if used[i] or used[j]:
+            continue
+        seg = shapely.linestrings(ends[[i, j]])
+        hit = tree.query(seg, predicate="intersects")
+        own = np.isin(hit, owner[[i, j]])
+        # its own lines may only be met at the two ends (DE-9IM: interior of seg x interior, boundary of line)
+        if (~own).any() or any(shapely.relate(seg, g)[:2] != "FF" for g in geoms[hit[own]]) or \
+                (segs and shapely.intersects(seg, segs).any()):
+            continue
+        used[[i, j]] = True
+        segs.append(seg)
+        seg_levels.append(lv[i])
+        fa, fb = cs.fids[owner[i]], cs.fids[owner[j]]
+        who = f"features {min(fa, fb)} and {max(fa, fb)}" if owner[i] != owner[j] else f"the ends of feature {fa}"
+        p = 0.5 * (ends[i] + ends[j])
+        log.info("contours: snapped a gap of %g between %s (level %g) at (%.3f, %.3f)", d[k], who, lv[i], *p)
+    if not segs:
+        return cs
+    out, _ = _merge_per_level(cs, np.unique(owner[used]), segs, seg_levels)
+    _count(out.repairs, f"gaps between line ends of one level snapped shut (<= {tolerance:g})", len(segs))
+    return out
 
 
 def _clean(local, cidx, closed, tol, max_rounds=10):

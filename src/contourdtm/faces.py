@@ -41,11 +41,12 @@ from scipy.sparse.csgraph import connected_components
 from .contours import ContourSet, Samples
 from .errors import InputError
 
-__all__ = ["Faces", "decompose", "close_beyond_frame", "frame_ring", "FRAME"]
+__all__ = ["Faces", "decompose", "close_beyond_frame", "frame_ring", "FRAME", "SPOT"]
 
 log = logging.getLogger(__name__)
 
 FRAME = -1  #: line label of frame samples
+SPOT = -2  #: line label of spot heights
 
 
 @dataclass(frozen=True)
@@ -57,12 +58,13 @@ class Faces:
     points : ndarray (P, 2)
         All points (local coordinates): the contour sample (in the order of
         :class:`~contourdtm.contours.Samples`), then the frame points (on the
-        box that closes the continued contours), then the points added by
-        splitting segments.
+        box that closes the continued contours), then the spot heights, then
+        the points added by splitting segments.
     line : ndarray (P,)
-        Contour line of each point, or ``FRAME``.
+        Contour line of each point, or ``FRAME``, or ``SPOT``.
     level : ndarray (P,)
-        Level of each contour point, NaN for frame points.
+        Level of each contour point, value of each spot height, NaN for frame
+        points.
     simplices, neighbors : ndarray (T, 3)
         Delaunay triangles and their neighbours (neighbour k is across the edge
         opposite vertex k), as scipy gives them.
@@ -72,7 +74,7 @@ class Faces:
         Face of each triangle; -1 for triangles outside the frame.
     face_lo, face_hi : ndarray (F,)
         Lowest and highest level of the contours that bound each face (NaN for
-        a face bounded by the frame only).
+        a face bounded by the frame only); spot heights do not count.
     face_frame : ndarray (F,) of bool
         Whether the face touches the map frame.
     frame : tuple
@@ -100,6 +102,14 @@ class Faces:
     @property
     def n_faces(self) -> int:
         return len(self.face_lo)
+
+    def point_face(self) -> np.ndarray:
+        """A face of every point (-1: none). A contour point lies between two
+        faces and gets one of them; a spot height lies in exactly one."""
+        inside = self.face >= 0
+        out = np.full(len(self.points), -1, dtype=np.int64)
+        out[self.simplices[inside].ravel()] = np.repeat(self.face[inside], 3)
+        return out
 
     def line_faces(self, n_lines: int) -> np.ndarray:
         """(n_lines, 2) faces on either side of each contour line (-1: none).
@@ -418,7 +428,7 @@ def _frame_points(samples_xy, frame, spacing):
 
 
 def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max_iter: int = 8,
-              min_split: float = 0.0, near=None, jobs=None) -> Faces:
+              min_split: float = 0.0, near=None, jobs=None, spots=None) -> Faces:
     """Triangulate the contour sample and the frame, and split it into faces.
 
     Parameters
@@ -443,6 +453,9 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         Processes for the faces that need splitting (default: all cores).
         Each face is refined on its own, so the result does not depend on
         ``jobs``.
+    spots : (ndarray (S, 2), ndarray (S,)), optional
+        Spot heights (local coordinates, values): free vertices of the
+        triangulation, inside their face (see :mod:`contourdtm.spots`).
     max_iter : int
         Bound on the segment-splitting rounds of a face. Splitting also stops when no
         more than 0.05 % of the segments are still encroached (a whole
@@ -465,8 +478,10 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
             (xy[:, 1] < ymin - 1e-9).any() or (xy[:, 1] > ymax + 1e-9).any():
         raise ValueError("contour samples outside the frame: clip the contours first")
     fxy, fseg = _frame_points(xy, frame, spacing)
-    line = np.r_[samples.line, np.full(len(fxy), FRAME)]
-    pts = np.vstack([xy, fxy])
+    sxy, sz = (np.zeros((0, 2)), np.zeros(0)) if spots is None else (np.asarray(spots[0], np.float64).reshape(-1, 2),
+                                                                     np.asarray(spots[1], np.float64))
+    line = np.r_[samples.line, np.full(len(fxy), FRAME), np.full(len(sxy), SPOT)]
+    pts = np.vstack([xy, fxy, sxy])
     seg = np.vstack([samples.seg, fseg])
     segframe = np.r_[np.zeros(len(samples.seg), bool), np.ones(len(fseg), bool)]
     segnear = np.r_[np.ones(len(samples.seg), bool) if near is None else np.asarray(near, bool),
@@ -495,7 +510,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     isc = line >= 0
     level[isc] = contours.levels[line[isc]]
     nf = int(face.max()) + 1 if len(face) else 0
-    lvf = level[simplices].ravel()
+    lvf = np.where(isc, level, np.nan)[simplices].ravel()
     ft = np.repeat(face, 3)
     ok = np.isfinite(lvf)
     lo = np.full(nf, np.inf)
@@ -506,6 +521,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     hi[~np.isfinite(hi)] = np.nan
     fr = np.zeros(nf, bool)
     fr[face[(line[simplices] == FRAME).any(axis=1)]] = True
+    level[line == SPOT] = sz
     return Faces(points=pts, line=line, level=level, simplices=simplices, neighbors=neighbors,
                  constrained=constrained, face=face, face_lo=lo, face_hi=hi, face_frame=fr,
                  frame=tuple(frame), n_split=n_split, seg=contour_seg)

@@ -46,9 +46,9 @@ from scipy.spatial import cKDTree
 
 from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
 from .contours import ContourSet
-from .faces import FRAME, Faces, frame_ring
+from .faces import FRAME, SPOT, Faces, frame_ring
 
-__all__ = ["Heights", "axis_heights", "TOP_CAP"]
+__all__ = ["Heights", "axis_heights", "one_level_sign", "TOP_CAP"]
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +103,12 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
         raise ValueError(f"mode must be 'linear' or 'constant', not {mode!r}")
     nf = faces.n_faces
     lo_f, hi_f = faces.face_lo, faces.face_hi
-    one = np.isfinite(lo_f) & (lo_f == hi_f)
+    one_c = np.isfinite(lo_f) & (lo_f == hi_f)
+    # a one-level face with spot heights on one side of its level is a top or a
+    # depression with its summit given: its axis is interpolated between the
+    # contour and the spot heights like a band's (main lines and branches)
+    spot_sign = _spot_sign(faces, one_c)
+    one = one_c & (spot_sign == 0)
     z = np.full(axis.n, np.nan)
     main = axis.kind == MAIN
     z[main], width = _main_heights(faces, axis, main)
@@ -127,7 +132,8 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     tree = cKDTree(faces.points[contour_pts])
     pface = np.full(len(faces.points), -1, dtype=np.int64)
     pface[axis.pointers.ravel()] = np.repeat(axis.face, 3)
-    sign, slope = _one_level_evidence(faces, axis, one, contours, width)
+    sign = one_level_sign(faces, contours, fixed=spot_sign)
+    slope = _one_level_slope(faces, axis, contours, width, sign)
     in_one = one[axis.face]
     fpts = np.flatnonzero((faces.line == FRAME) & (pface >= 0))
     fpts_one = fpts[one[pface[fpts]]]
@@ -170,9 +176,11 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     zp = np.full(len(faces.points), np.nan)
     isc = faces.line >= 0
     zp[isc] = faces.level[isc]
+    spot = faces.line == SPOT
+    zp[spot] = faces.level[spot]
     zp[fpts_one] = extrapolate(pface[fpts_one], d_fr)
     k_one = np.select([sign > 0, sign < 0], [TOP, DEPRESSION], LEVEL)
-    relabel = in_one & (kind != HAIR)
+    relabel = one_c[axis.face] & (kind != HAIR)
     kind[relabel] = k_one[axis.face[relabel]]
     flat = np.flatnonzero(one & (sign == 0))
     if len(flat):
@@ -254,36 +262,44 @@ def _main_heights(faces, axis, main):
     return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi)), den
 
 
-def _one_level_evidence(faces, axis, one, contours, width):
-    """Sign (+1 top, -1 depression, 0 unknown) and slope of the neighbours for
-    every face bounded by one level.
-
-    A contour at level L has the terrain above L on one side and below it on
-    the other. A face between two levels lo < hi is above lo and below hi; so a
-    one-level face across a contour from it is on the other side of that
-    level (next contour outside lower: a top). The evidence is carried on
-    through chains of one-level faces (a 320 ring inside a 320 top is a
-    depression). Contradicting evidence (a saddle) leaves the sign 0.
-    """
-    nf = faces.n_faces
+def _across_lines(faces, contours):
+    """For every contour line between two faces, both ways: the face ``F``, the
+    face ``G`` across the line, and the side of ``G`` relative to the line's
+    level when ``G`` is bounded by two levels (+1 above: the line is ``G``'s
+    lower level; -1 below; 0 for a one-level ``G``)."""
     lf = faces.line_faces(contours.n_lines)
-    valid = (lf[:, 0] >= 0) & (lf[:, 0] != lf[:, 1])
-    lines = np.flatnonzero(valid)
+    lines = np.flatnonzero((lf[:, 0] >= 0) & (lf[:, 0] != lf[:, 1]))
     F = np.r_[lf[lines, 0], lf[lines, 1]]
     G = np.r_[lf[lines, 1], lf[lines, 0]]
     L = np.r_[contours.levels[lines], contours.levels[lines]]
     lo, hi = faces.face_lo, faces.face_hi
-    # side of each two-level face G relative to the contour: above lo, below hi
+    one = np.isfinite(lo) & (lo == hi)
     side_two = np.where(np.isclose(lo[G], L) & ~one[G], 1, np.where(np.isclose(hi[G], L) & ~one[G], -1, 0))
-    # slope of each two-level face: level difference over the mean band width
-    # (the distance between the two contours across each main axis vertex)
-    main = axis.kind == MAIN
-    ok = np.isfinite(width)
-    wsum = np.bincount(axis.face[main][ok], weights=width[ok], minlength=nf)
-    wcnt = np.bincount(axis.face[main][ok], minlength=nf)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        slope = np.where(one, np.nan, (hi - lo) / (wsum / wcnt))
-    sign = np.zeros(nf, dtype=np.int64)
+    return F, G, side_two, one
+
+
+def one_level_sign(faces: Faces, contours: ContourSet, fixed=None) -> np.ndarray:
+    """Top (+1), depression (-1) or unknown (0) for every face bounded by one
+    level (0 for the other faces), by the evidence of the neighbours.
+
+    Section "Tops and Depressions": a contour at level L has the terrain above
+    L on one side and below it on the other. A face between two levels lo < hi
+    is above lo and below hi; so a one-level face across a contour from it is
+    on the other side of that level (next contour outside lower: a top). The
+    evidence is carried on through chains of one-level faces (a 320 ring
+    inside a 320 top is a depression). Contradicting evidence (a saddle)
+    leaves the sign 0.
+
+    Parameters
+    ----------
+    fixed : ndarray (F,), optional
+        Signs known otherwise (from spot heights), kept as they are and
+        carried on to the neighbours.
+    """
+    nf = faces.n_faces
+    F, G, side_two, one = _across_lines(faces, contours)
+    fixed = np.zeros(nf, dtype=np.int64) if fixed is None else np.asarray(fixed, dtype=np.int64)
+    sign = fixed.copy()
     todo = one[F]
     for _ in range(nf + 1):
         side = np.where(one[G], sign[G], side_two)
@@ -291,16 +307,54 @@ def _one_level_evidence(faces, axis, one, contours, width):
         pos = np.bincount(F[vote & (side < 0)], minlength=nf)
         neg = np.bincount(F[vote & (side > 0)], minlength=nf)
         new = np.where((pos > 0) & (neg == 0), 1, np.where((neg > 0) & (pos == 0), -1, 0))
-        new = np.where(one, new, 0)
+        new = np.where(fixed != 0, fixed, np.where(one, new, 0))
+        if np.array_equal(new, sign):
+            break
+        sign = new
+    return sign
+
+
+def _one_level_slope(faces, axis, contours, width, sign):
+    """The slope of the neighbouring bands, for every face bounded by one
+    level: the level difference over the mean band width (the distance between
+    the two contours across each main axis vertex) of the two-level faces
+    across its contours, carried on through chains of one-level faces (NaN
+    where there is none)."""
+    nf = faces.n_faces
+    F, G, side_two, one = _across_lines(faces, contours)
+    lo, hi = faces.face_lo, faces.face_hi
+    main = axis.kind == MAIN
+    ok = np.isfinite(width)
+    wsum = np.bincount(axis.face[main][ok], weights=width[ok], minlength=nf)
+    wcnt = np.bincount(axis.face[main][ok], minlength=nf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = np.where(one, np.nan, (hi - lo) / (wsum / wcnt))
+    vote = one[F] & (np.where(one[G], sign[G], side_two) != 0)
+    for _ in range(nf + 1):
         s_ok = vote & np.isfinite(slope[G])
         ssum = np.bincount(F[s_ok], weights=slope[G][s_ok], minlength=nf)
         scnt = np.bincount(F[s_ok], minlength=nf)
         with np.errstate(invalid="ignore", divide="ignore"):
-            new_slope = np.where(one & (scnt > 0), ssum / np.maximum(scnt, 1), slope)
-        if (new == sign).all() and np.array_equal(np.isfinite(new_slope), np.isfinite(slope)):
+            new = np.where(np.isnan(slope) & (scnt > 0), ssum / np.maximum(scnt, 1), slope)
+        if np.array_equal(np.isfinite(new), np.isfinite(slope)):
             break
-        sign, slope = new, np.where(one & np.isnan(slope), new_slope, slope)
-    return sign, np.where(one, slope, np.nan)
+        slope = new
+    return np.where(one, slope, np.nan)
+
+
+def _spot_sign(faces, one):
+    """+1 / -1 for the one-level faces whose spot heights are all above / all
+    below their level (0 otherwise)."""
+    sign = np.zeros(faces.n_faces, dtype=np.int64)
+    sp = np.flatnonzero(faces.line == SPOT)
+    if len(sp):
+        f = faces.point_face()[sp]
+        d = faces.level[sp] - faces.face_lo[f]
+        up = np.bincount(f[d > 0], minlength=faces.n_faces)
+        down = np.bincount(f[d < 0], minlength=faces.n_faces)
+        sign = np.where(one & (up > 0) & (down == 0), 1, np.where(one & (down > 0) & (up == 0), -1, 0))
+    return sign
+
 
 def _farthest_in_map(faces, tree, map_frame, spacing):
     """Per face, the largest distance to a contour of a point of the map frame

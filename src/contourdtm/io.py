@@ -16,10 +16,11 @@ import numpy as np
 import shapely
 
 from .contours import ContourSet, from_lines
+from .spots import SpotHeights, from_points
 from .errors import InputError
 from .grid import NODATA, Grid, GridSpec
 
-__all__ = ["read_contours", "read_grid_spec", "write_geotiff", "write_tin", "write_axis", "write_points",
+__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_tin", "write_axis", "write_points",
            "atomic_output", "check_output", "ELEVATION_NAMES"]
 
 log = logging.getLogger(__name__)
@@ -27,10 +28,6 @@ log = logging.getLogger(__name__)
 #: Field names taken for the elevation when ``field`` is not given (case-insensitive).
 ELEVATION_NAMES = ("elev", "elevation", "z", "height", "contour", "propertyvalue", "level", "alt", "altitude",
                    "hoehe", "elev_m", "height_m", "value")
-
-_LINE_TYPES = ("LineString", "MultiLineString", "LineString Z", "MultiLineString Z", "3D LineString",
-               "3D MultiLineString", "LinearRing", "Unknown", "Geometry", "LineStringZ", "MultiLineStringZ",
-               "LineString M", "LineString ZM", "MultiLineString M", "MultiLineString ZM")
 
 
 def _open_layer(path, layer, want):
@@ -77,6 +74,49 @@ def _pick_field(info, field, path, layer):
     return None
 
 
+def _read_layer(path, field, layer, want, what, type_ids, option):
+    """Read one layer: (geometries, values or None, fids, crs, path, layer,
+    field). ``what`` names the features in messages ("line", "point"),
+    ``type_ids`` are the shapely geometry types accepted, ``option`` the CLI
+    option that chooses the field."""
+    import pyogrio
+    import pyogrio.raw
+
+    p, lyr = _open_layer(path, layer, want)
+    info = pyogrio.read_info(p, layer=lyr)
+    if info["features"] == 0:
+        raise InputError(f"{p}: layer {lyr!r} has no features")
+    fname = _pick_field(info, field, p, lyr)
+    meta, fids, geoms, data = pyogrio.raw.read(p, layer=lyr, columns=[fname] if fname else [], return_fids=True)
+    crs = _check_crs(meta.get("crs"), p, geoms)
+    g = shapely.from_wkb(geoms)
+    if fids is None:
+        fids = np.arange(len(g))
+    ok = np.isin(shapely.get_type_id(g), type_ids)
+    if not ok.any():
+        raise InputError(f"{p}: layer {lyr!r} has no {what} features")
+    if (~ok).any():
+        i = int(np.flatnonzero(~ok)[0])
+        raise InputError(f"{p}: not a {what} ({g[i].geom_type if g[i] is not None else 'no geometry'})",
+                         fid=int(fids[i]), xy=_first_xy(g[i]))
+    values = None
+    if fname is not None:
+        col = data[0]
+        if col.dtype.kind not in "iuf":
+            try:
+                col = col.astype(np.float64)
+            except (TypeError, ValueError):
+                bad = next(i for i, v in enumerate(col) if not _is_number(v))
+                raise InputError(f"elevation field {fname!r} is not numeric ({col[bad]!r})",
+                                 fid=int(fids[bad]), xy=_first_xy(g[bad])) from None
+        values = np.asarray(col, dtype=np.float64)
+    elif not shapely.has_z(g).all():
+        raise InputError(f"{p}: no elevation: no field named like an elevation "
+                         f"({', '.join(str(f) for f in info['fields']) or 'no fields'}) and the {what}s are 2D; "
+                         f"give {option}")
+    return g, values, fids, crs, p, lyr, fname
+
+
 def read_contours(path, field=None, layer=None) -> ContourSet:
     """Read contour lines from any vector file GDAL/OGR reads.
 
@@ -102,46 +142,29 @@ def read_contours(path, field=None, layer=None) -> ContourSet:
         an ambiguous one, or a non-numeric one; a missing or NaN elevation; a
         geographic CRS.
     """
-    import pyogrio
-    import pyogrio.raw
-
-    p, lyr = _open_layer(path, layer, lambda t: "line" in t.lower())
-    info = pyogrio.read_info(p, layer=lyr)
-    if info["features"] == 0:
-        raise InputError(f"{p}: layer {lyr!r} has no features")
-    fname = _pick_field(info, field, p, lyr)
-    meta, fids, geoms, data = pyogrio.raw.read(p, layer=lyr, columns=[fname] if fname else [], return_fids=True)
-    crs = _check_crs(meta.get("crs"), p, geoms)
-    g = shapely.from_wkb(geoms)
-    if fids is None:
-        fids = np.arange(len(g))
-    types = shapely.get_type_id(g)
-    lines = np.isin(types, [1, 2, 5])
-    if not lines.any():
-        raise InputError(f"{p}: layer {lyr!r} has no line features")
-    if (~lines).any():
-        i = int(np.flatnonzero(~lines)[0])
-        raise InputError(f"{p}: not a line ({g[i].geom_type if g[i] is not None else 'no geometry'})",
-                         fid=int(fids[i]), xy=_first_xy(g[i]))
-    levels = None
-    if fname is not None:
-        col = data[0]
-        if col.dtype.kind not in "iuf":
-            try:
-                col = col.astype(np.float64)
-            except (TypeError, ValueError):
-                bad = next(i for i, v in enumerate(col) if not _is_number(v))
-                raise InputError(f"elevation field {fname!r} is not numeric ({col[bad]!r})",
-                                 fid=int(fids[bad]), xy=_first_xy(g[bad])) from None
-        levels = np.asarray(col, dtype=np.float64)
-    elif not shapely.has_z(g).all():
-        raise InputError(f"{p}: no elevation: no field named like an elevation "
-                         f"({', '.join(str(f) for f in info['fields']) or 'no fields'}) and the lines are 2D; "
-                         "give --field")
+    g, levels, fids, crs, p, lyr, fname = _read_layer(path, field, layer, lambda t: "line" in t.lower(), "line",
+                                                      [1, 2, 5], "--field")
     cs = from_lines(g, levels, fids=fids, crs=crs)
     log.info("read %d contour lines (%d vertices) from %s layer %s, elevation %s", cs.n_lines, cs.n_vertices, p, lyr,
              fname or "from Z")
     return cs
+
+
+def read_spot_heights(path, field=None, layer=None) -> SpotHeights:
+    """Read spot heights (points, or multipoints) from any vector file GDAL/OGR
+    reads, with the same field detection as :func:`read_contours` (default
+    layer: the only point layer).
+
+    Raises
+    ------
+    InputError
+        As :func:`read_contours`, for point features.
+    """
+    g, values, fids, crs, p, lyr, fname = _read_layer(path, field, layer, lambda t: "point" in t.lower(), "point",
+                                                      [0, 4], "--spot-field")
+    sp = from_points(g, values, fids=fids, crs=crs)
+    log.info("read %d spot heights from %s layer %s, elevation %s", len(sp), p, lyr, fname or "from Z")
+    return sp
 
 
 def _is_number(v):

@@ -9,7 +9,10 @@ import numpy as np
 from .axis import medial_axis
 from .contours import ContourSet, clip_contours, detect_interval, from_lines, refine_samples, sample_contours
 from .faces import close_beyond_frame, decompose
+from .errors import InputError
 from .heights import TOP_CAP, axis_heights
+from .spots import contradictions
+from .spots import prepare as prepare_spots
 from .tin import TIN, assemble
 
 __all__ = ["build_tin", "map_faces"]
@@ -24,19 +27,19 @@ def default_spacing(contours: ContourSet) -> float:
     return float(np.median(lens)) if len(lens) else 1.0
 
 
-def map_faces(contours: ContourSet, local_frame, spacing: float, jobs=None):
+def map_faces(contours: ContourSet, local_frame, spacing: float, jobs=None, spots=None):
     """The faces of a map (contours clipped to the frame, local coordinates):
     sample, continue beyond the frame, refine, triangulate (see
-    :mod:`contourdtm.faces`)."""
+    :mod:`contourdtm.faces`); ``spots`` are (local xy, values) of spot heights."""
     samples = sample_contours(contours, spacing, adaptive=False)
     samples, box, box_spacing, near = close_beyond_frame(contours, samples, local_frame, spacing)
     min_split = spacing / 8
     samples, near = refine_samples(samples, min_piece=min_split, near=near)
-    return decompose(contours, samples, box, box_spacing, min_split=min_split, near=near, jobs=jobs)
+    return decompose(contours, samples, box, box_spacing, min_split=min_split, near=near, jobs=jobs, spots=spots)
 
 
 def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None, axis_heights_mode="linear",
-              top_cap=TOP_CAP, jobs=None, progress=None) -> TIN:
+              top_cap=TOP_CAP, jobs=None, progress=None, spots=None, strict=False) -> TIN:
     """Fit a triangulation to contour lines (the paper's whole method).
 
     Parameters
@@ -65,6 +68,14 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
         faces are refined independently, so the result does not depend on it.
     progress : callable, optional
         Called with the name of each stage as it starts.
+    spots : SpotHeights, optional
+        Spot heights (see :mod:`contourdtm.spots`): each one kept is a TIN
+        vertex with its value. Those that cannot be (outside the frame, on a
+        contour, at the place of another) and those that contradict their
+        face are skipped with a warning, listed in ``stats["spots"]``.
+    strict : bool
+        A spot height that contradicts its face raises :class:`InputError`
+        instead.
 
     Returns
     -------
@@ -102,7 +113,30 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     ox, oy = contours.origin
     local_frame = (xmin - ox, ymin - oy, xmax - ox, ymax - oy)
     stage("faces")
-    faces = map_faces(contours, local_frame, spacing, jobs=jobs)
+    spot_stats = None
+    if spots is not None and len(spots):
+        keep, skipped = prepare_spots(spots, contours, (xmin, ymin, xmax, ymax), spacing / 8)
+    else:
+        keep, skipped = np.zeros(0, np.int64), []
+    for attempt in range(2):
+        faces = map_faces(contours, local_frame, spacing, jobs=jobs,
+                          spots=(spots.xy[keep] - contours.origin, spots.z[keep]) if len(keep) else None)
+        bad = contradictions(faces, contours, interval) if len(keep) else []
+        if not bad:
+            break
+        # spot heights do not change the faces: once without them is enough
+        if strict:
+            k, why = bad[0]
+            i = keep[k]
+            raise InputError(f"spot height {spots.z[i]:g} contradicts its face: {why}", fid=int(spots.fids[i]),
+                             xy=spots.xy[i])
+        skipped = sorted(skipped + [(int(keep[k]), "contradicts its face: " + why) for k, why in bad])
+        keep = np.delete(keep, [k for k, _ in bad])
+    if spots is not None and len(spots):
+        spot_stats = dict(n_input=len(spots), n_kept=int(len(keep)),
+                          skipped=[dict(fid=int(spots.fids[i]), x=float(spots.xy[i, 0]), y=float(spots.xy[i, 1]),
+                                        z=float(spots.z[i]), reason=why) for i, why in skipped])
+        _report_spots(spot_stats)
     stage("axis")
     axis = medial_axis(faces)
     stage("heights")
@@ -111,10 +145,24 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     stage("triangulation")
     tin = assemble(faces, axis, h, crs=contours.crs, origin=contours.origin, n_input=contours.n_vertices,
                    stats=dict(interval=interval, spacing=spacing, n_lines=contours.n_lines,
-                              n_input_vertices=contours.n_vertices, repairs=dict(contours.repairs)),
+                              n_input_vertices=contours.n_vertices, repairs=dict(contours.repairs),
+                              spots=spot_stats),
                    frame=local_frame)
     stage(None)
     tin.stats["timings"] = timings
     log.info("TIN: %d triangles, %d vertices (%d axis), %d faces", tin.stats["n_triangles"],
              tin.stats["n_vertices"], tin.stats["n_axis_vertices"], tin.stats["n_faces"])
     return tin
+
+
+def _report_spots(st):
+    """One warning for the spot heights skipped, with the first few located."""
+    sk = st["skipped"]
+    log.info("spot heights: %d of %d are TIN vertices", st["n_kept"], st["n_input"])
+    if sk:
+        shown = "; ".join(f"feature {s['fid']} ({s['z']:g}) at ({s['x']:.3f}, {s['y']:.3f}): {s['reason']}"
+                          for s in sk[:5])
+        log.warning("%d spot heights skipped: %s%s", len(sk), shown, "; ..." if len(sk) > 5 else "")
+        for s in sk[5:]:
+            log.info("spot height skipped: feature %d (%g) at (%.3f, %.3f): %s", s["fid"], s["z"], s["x"], s["y"],
+                     s["reason"])

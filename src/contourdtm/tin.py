@@ -29,14 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .axis import MedialAxis
-from .faces import Faces
+from .faces import SPOT, Faces
 from .heights import Heights
 
-__all__ = ["TIN", "assemble", "CONTOUR_VERTEX", "FRAME_VERTEX", "AXIS_VERTEX"]
+__all__ = ["TIN", "assemble", "CONTOUR_VERTEX", "FRAME_VERTEX", "AXIS_VERTEX", "SPOT_VERTEX"]
 
 log = logging.getLogger(__name__)
 
-CONTOUR_VERTEX, FRAME_VERTEX, AXIS_VERTEX = 0, 1, 2
+CONTOUR_VERTEX, FRAME_VERTEX, AXIS_VERTEX, SPOT_VERTEX = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,8 @@ class TIN:
     triangles : ndarray (m, 3)
         Vertex indices, counter-clockwise.
     vertex_kind : ndarray (n,) of int8
-        ``CONTOUR_VERTEX``, ``FRAME_VERTEX`` or ``AXIS_VERTEX``.
+        ``CONTOUR_VERTEX``, ``FRAME_VERTEX``, ``AXIS_VERTEX`` or
+        ``SPOT_VERTEX`` (a spot height, carrying its value).
     vertex_line : ndarray (n,)
         Contour line of contour vertices, -1 otherwise.
     origin : ndarray (2,)
@@ -175,7 +176,8 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     tri, area2 = tri[keep], area2[keep]
     neg = area2 < 0
     tri[neg] = tri[neg][:, [0, 2, 1]]
-    kind = np.r_[np.where(faces.line[:npts] >= 0, CONTOUR_VERTEX, FRAME_VERTEX),
+    kind = np.r_[np.select([faces.line[:npts] >= 0, faces.line[:npts] == SPOT], [CONTOUR_VERTEX, SPOT_VERTEX],
+                           FRAME_VERTEX),
                  np.full(len(rep), AXIS_VERTEX)].astype(np.int8)
     vline = np.r_[np.where(faces.line[:npts] >= 0, faces.line[:npts], -1), np.full(len(rep), -1)]
     st = dict(stats or {})

@@ -15,7 +15,8 @@ STAGES = ("contours", "faces", "axis", "heights", "triangulation")
 
 def run_build(contours_path, output, *, field=None, layer=None, like=None, resolution=None, extent=None,
               tin_path=None, axis_path=None, jobs=None, overwrite=False, interval=None, spacing=None,
-              axis_heights="linear", nodata=None, progress=True):
+              axis_heights="linear", nodata=None, progress=True, spots_path=None, spot_field=None, spot_layer=None,
+              strict=False, snap_tolerance=None):
     """The build command's work, callable from Python (used by the demo)."""
     import numba
     import numpy as np
@@ -23,6 +24,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     from .. import io
     from ..errors import InputError
     from ..checks import check_faces
+    from ..contours import snap_gaps
     from ..grid import NODATA, grid_tin, spec_from_bounds
     from ..pipeline import build_tin
 
@@ -34,7 +36,12 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     if jobs:
         numba.set_num_threads(max(1, min(int(jobs), numba.config.NUMBA_NUM_THREADS)))
     cs = io.read_contours(contours_path, field=field, layer=layer)
-    _check_first(cs, interval)
+    spots = None
+    if spots_path is not None:
+        spots = io.read_spot_heights(spots_path, field=spot_field, layer=spot_layer)
+        if spots.crs is not None and cs.crs is not None and not _same_crs(spots.crs, cs.crs):
+            raise InputError(f"{spots_path}: the spot heights' CRS ({spots.crs.name}) differs from the contours' "
+                             f"({cs.crs.name}); reproject one of them")
     if like is not None:
         spec = io.read_grid_spec(like)
         if spec.crs is None:
@@ -54,13 +61,16 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
             raise InputError(f"--extent {' '.join(f'{v:g}' for v in extent)} is empty (give XMIN YMIN XMAX YMAX)")
         spec = spec_from_bounds(bounds, resolution, cs.crs)
     res = min(spec.resolution)
+    cs = snap_gaps(cs, res if snap_tolerance is None else snap_tolerance, frame=spec.bounds)
+    _check_first(cs, interval, spec.bounds)
     bar = None
     if progress and sys.stderr.isatty() and not log.isEnabledFor(logging.DEBUG):
         bar = click.progressbar(length=len(STAGES) + 1, label="building", file=sys.stderr)
         bar.__enter__()
     try:
         tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, interval=interval, jobs=jobs,
-                        axis_heights_mode=axis_heights, progress=(lambda s: bar.update(1)) if bar else None)
+                        axis_heights_mode=axis_heights, progress=(lambda s: bar.update(1)) if bar else None,
+                        spots=spots, strict=strict)
         grid = grid_tin(tin, like=spec)
         if bar:
             bar.update(1)
@@ -88,13 +98,13 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     return tin, grid, written
 
 
-def _check_first(cs, interval):
+def _check_first(cs, interval, frame):
     """The checks of ``contourdtm check``: fatal problems stop the build with
     the first one's location; the others are reported."""
     from ..checks import FATAL, check_contours
     from ..errors import InputError
 
-    problems = check_contours(cs, interval=interval)
+    problems = check_contours(cs, frame=frame, interval=interval)
     fatal = [p for p in problems if p.kind in FATAL]
     if fatal:
         more = f" (and {len(fatal) - 1} more; contourdtm check lists them)" if len(fatal) > 1 else ""
@@ -140,17 +150,28 @@ def _is_geographic(crs):
 @click.option("--axis-heights", type=click.Choice(["linear", "constant"]), default="linear", show_default=True,
               help="Branch elevations: varying along the branch (paper Fig. 7) or constant (Fig. 6).")
 @click.option("--nodata", type=float, default=None, help="Nodata value (default -9999).")
+@click.option("--spot-heights", "spots_path", type=click.Path(dir_okay=False), default=None,
+              help="Spot heights (points, any OGR format): each is a TIN vertex with its value.")
+@click.option("--spot-field", default=None, help="Elevation field of the spot heights (default: detected, or Z).")
+@click.option("--spot-layer", default=None, help="Layer of the spot heights (default: the only point layer).")
+@click.option("--strict", is_flag=True, help="Stop at a spot height that contradicts its face (default: skip it "
+              "with a warning).")
+@click.option("--snap-tolerance", type=float, default=None,
+              help="Join line ends of one level closer than this (default: the cell size; 0: never).")
 @click.option("-j", "--jobs", type=int, default=None,
               help="Processes for the faces and threads for the grid (default: all cores).")
 @overwrite_opt
 @verbosity
 @handle_errors
 def build(contours, output, field, layer, like, resolution, extent, tin_path, axis_path, interval, spacing,
-          axis_heights, nodata, jobs, overwrite, verbose, quiet):
+          axis_heights, nodata, spots_path, spot_field, spot_layer, strict, snap_tolerance, jobs, overwrite, verbose,
+          quiet):
     """Build a DTM (and optionally its TIN and medial axis) from CONTOURS."""
     setup_logging(verbose, quiet)
     if like is not None and (resolution is not None or extent):
         raise click.UsageError("give either --like or --resolution/--extent, not both")
     run_build(contours, output, field=field, layer=layer, like=like, resolution=resolution,
               extent=tuple(extent) if extent else None, tin_path=tin_path, axis_path=axis_path, jobs=jobs,
-              overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata)
+              overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata,
+              spots_path=spots_path, spot_field=spot_field, spot_layer=spot_layer, strict=strict,
+              snap_tolerance=snap_tolerance)
