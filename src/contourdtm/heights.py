@@ -29,7 +29,10 @@ summit never reaches the next level (a summit that did would have had its own
 contour); a one-level face that reaches the frame carries the slope on,
 ``z = L ± min(slope * d, cap * interval)``, which does not depend on where the
 frame is. With no evidence either way the face stays flat and a warning says
-where.
+where. A one-level face with spot heights on one side of its level is a top
+or a depression by them (and tells its neighbours so); its axis runs between
+the contour and the spot heights and takes the main-line and branch rules
+above, like a band's (see :mod:`contourdtm.spots`).
 
 The map frame has no elevation. Along the frame between the ends of two
 contours of different levels the height varies linearly (the ruled surface met
