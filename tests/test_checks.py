@@ -83,6 +83,12 @@ def test_dangling_end_inside_the_map():
     assert (p.x, p.y) == pytest.approx((60, 45)) and p.fid == 10
 
 
+def test_ends_beyond_the_frame_do_not_dangle():
+    """A line that runs off the map (the build clips it there) does not dangle."""
+    a = shapely.LineString([(-20, 40), (60, 45), (130, 50)])
+    assert problems([a], [100]) == []
+
+
 def test_level_off_the_interval():
     geoms = [shapely.LineString([(0, y), (100, y)]) for y in (10, 25, 40, 55, 70, 85)]
     (p,) = only(problems(geoms, [100, 110, 120, 125, 130, 140]), "off-interval")
