@@ -75,3 +75,16 @@ def test_sk00_spot_heights():
     col, row = ~grid.spec.transform @ (sp.xy[kept, 0], sp.xy[kept, 1])
     held = grid.values[np.floor(row).astype(int), np.floor(col).astype(int)]
     assert (np.abs(held - sp.z[kept]) <= 1e-6).mean() >= 0.95  # the others: a contour between spot and cell centre
+
+
+def test_sk00_check_is_clean():
+    """`contourdtm check` on the tile: 322 lines and nothing wrong (54 open
+    lines all end on the tile's edge; levels on the 10 m interval; no
+    adjacent contours more than one interval apart)."""
+    from click.testing import CliRunner
+
+    from contourdtm.cli.main import cli
+
+    res = CliRunner().invoke(cli, ["check", str(SK00), "--layer", "contours", "--snap-tolerance", "10"])
+    assert res.exit_code == 0, res.output
+    assert res.output.strip().splitlines()[-1] == "clean: 322 lines"
