@@ -26,13 +26,17 @@ lower: a top), and the slope of those neighbouring bands is "extracted and then
 applied" inside: inside the map ``z = L ± H * d / d_max`` with ``d`` the
 distance to the contour, ``H = min(slope * d_max, cap * interval)``, so that the
 summit never reaches the next level (a summit that did would have had its own
-contour); a one-level face that reaches the frame carries the slope on,
-``z = L ± min(slope * d, cap * interval)``, which does not depend on where the
-frame is. With no evidence either way the face stays flat and a warning says
-where. A one-level face with spot heights on one side of its level is a top
-or a depression by them (and tells its neighbours so); its axis runs between
-the contour and the spot heights and takes the main-line and branch rules
-above, like a band's (see :mod:`contourdtm.spots`).
+contour). The slope is that of the band along the contour shared with the
+face, inside the map. A one-level face that reaches the frame carries on,
+``z = L ± slope * d``, the slope of the band at the contour nearest to the
+face's farthest point in the map, lowered if need be so that this point stays
+within the cap. Neither depends on the contours beyond the frame, nor on where
+the frame is unless it cuts off that farthest point. With no evidence either
+way the face stays flat and a warning says where. A one-level face with spot
+heights on one side of its level is a top or a depression by them (and tells
+its neighbours so); its axis runs between the contour and the spot heights and
+takes the main-line and branch rules above, like a band's (see
+:mod:`contourdtm.spots`).
 
 The map frame has no elevation. Along the frame between the ends of two
 contours of different levels the height varies linearly (the ruled surface met
@@ -136,7 +140,7 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     pface = np.full(len(faces.points), -1, dtype=np.int64)
     pface[axis.pointers.ravel()] = np.repeat(axis.face, 3)
     sign = one_level_sign(faces, contours, fixed=spot_sign)
-    slope = _one_level_slope(faces, axis, contours, width, sign)
+    slope = _one_level_slope(faces, axis, contours, width, sign, map_frame)
     in_one = one[axis.face]
     fpts = np.flatnonzero((faces.line == FRAME) & (pface >= 0))
     fpts_one = fpts[one[pface[fpts]]]
@@ -155,19 +159,28 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     H = np.minimum(slope * dmax, cap_z)
     inner = ~faces.face_frame
     # a face that reaches the frame carries the slope on linearly (so that the
-    # large triangles beyond the map interpolate it exactly), lowered just
-    # enough that the face's farthest point inside the map stays within the cap
+    # large triangles beyond the map interpolate it exactly): the slope of the
+    # band at the contour nearest to the face's farthest point inside the map
+    # (where the extrapolation matters most; a mean along the whole contour
+    # would change wherever the frame cuts it), lowered just enough that this
+    # point stays within the cap
     dmap = np.zeros(nf)
+    slope_fr = slope
     if map_frame is not None:
         # the farthest point of the face inside the map: on the frame, or on
         # the axis (the distance to the contours peaks on the Medial Axis)
-        dmap = _farthest_in_map(faces, tree, map_frame, spacing)
         x0, y0, x1, y1 = map_frame
         ax_in = (axis.xy[in_one, 0] >= x0) & (axis.xy[in_one, 0] <= x1) & \
             (axis.xy[in_one, 1] >= y0) & (axis.xy[in_one, 1] <= y1)
-        np.maximum.at(dmap, axis.face[in_one][ax_in], d_ax[ax_in])
+        dmap, far_c = _farthest_in_map(faces, tree, map_frame, spacing, axis.xy[in_one][ax_in],
+                                       axis.face[in_one][ax_in])
+        pick = np.flatnonzero(faces.face_frame & one & (far_c >= 0))
+        if len(pick):
+            slope_fr = slope.copy()
+            slope_fr[pick] = _local_slope(faces, axis, width, map_frame, contours.n_lines,
+                                          contour_pts[far_c[pick]], slope[pick])
     with np.errstate(invalid="ignore", divide="ignore"):
-        slope_out = np.where(slope * dmap > cap_z, cap_z / np.where(dmap > 0, dmap, 1), slope)
+        slope_out = np.where(slope_fr * dmap > cap_z, cap_z / np.where(dmap > 0, dmap, 1), slope_fr)
 
     def extrapolate(f, d):
         safe = np.where(dmax[f] > 0, dmax[f], 1.0)
@@ -265,11 +278,12 @@ def _main_heights(faces, axis, main):
     return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi)), den
 
 
-def _across_lines(faces, contours):
+def _across_lines(faces, contours, with_lines=False):
     """For every contour line between two faces, both ways: the face ``F``, the
     face ``G`` across the line, and the side of ``G`` relative to the line's
     level when ``G`` is bounded by two levels (+1 above: the line is ``G``'s
-    lower level; -1 below; 0 for a one-level ``G``)."""
+    lower level; -1 below; 0 for a one-level ``G``); with ``with_lines``, also
+    the line between them."""
     lf = faces.line_faces(contours.n_lines)
     lines = np.flatnonzero((lf[:, 0] >= 0) & (lf[:, 0] != lf[:, 1]))
     F = np.r_[lf[lines, 0], lf[lines, 1]]
@@ -278,6 +292,8 @@ def _across_lines(faces, contours):
     lo, hi = faces.face_lo, faces.face_hi
     one = np.isfinite(lo) & (lo == hi)
     side_two = np.where(np.isclose(lo[G], L) & ~one[G], 1, np.where(np.isclose(hi[G], L) & ~one[G], -1, 0))
+    if with_lines:
+        return F, G, side_two, one, np.r_[lines, lines]
     return F, G, side_two, one
 
 
@@ -317,25 +333,34 @@ def one_level_sign(faces: Faces, contours: ContourSet, fixed=None) -> np.ndarray
     return sign
 
 
-def _one_level_slope(faces, axis, contours, width, sign):
+def _one_level_slope(faces, axis, contours, width, sign, map_frame=None):
     """The slope of the neighbouring bands, for every face bounded by one
-    level: the level difference over the mean band width (the distance between
-    the two contours across each main axis vertex) of the two-level faces
-    across its contours, carried on through chains of one-level faces (NaN
-    where there is none)."""
+    level: the level difference over the mean band width of the two-level
+    faces across its contours, carried on through chains of one-level faces
+    (NaN where there is none).
+
+    The band width is the distance between the two contours across each main
+    axis vertex, averaged over the vertices inside the map that point at the
+    contour shared with the one-level face: the band along that contour, not
+    the whole band, which may run on far off, and beyond the frame, where the
+    contours are continued and the band is not the terrain's."""
     nf = faces.n_faces
-    F, G, side_two, one = _across_lines(faces, contours)
+    F, G, side_two, one, lines = _across_lines(faces, contours, with_lines=True)
     lo, hi = faces.face_lo, faces.face_hi
-    main = axis.kind == MAIN
-    ok = np.isfinite(width)
-    wsum = np.bincount(axis.face[main][ok], weights=width[ok], minlength=nf)
-    wcnt = np.bincount(axis.face[main][ok], minlength=nf)
+    mv, wv = _main_in_map(axis, width, map_frame)
+    lsum, lcnt = _line_widths(faces, axis, mv, wv, contours.n_lines)
+    # the whole band's, where no main vertex in the map points at the contour
+    wsum = np.bincount(axis.face[mv], weights=wv, minlength=nf)
+    wcnt = np.bincount(axis.face[mv], minlength=nf)
     with np.errstate(invalid="ignore", divide="ignore"):
-        slope = np.where(one, np.nan, (hi - lo) / (wsum / wcnt))
+        band = np.where(one, np.nan, (hi - lo) / (wsum / wcnt))
+        across = np.where(lcnt[lines] > 0, (hi[G] - lo[G]) / (lsum[lines] / lcnt[lines]), band[G])
     vote = one[F] & (np.where(one[G], sign[G], side_two) != 0)
+    slope = band
     for _ in range(nf + 1):
-        s_ok = vote & np.isfinite(slope[G])
-        ssum = np.bincount(F[s_ok], weights=slope[G][s_ok], minlength=nf)
+        sg = np.where(one[G], slope[G], across)
+        s_ok = vote & np.isfinite(sg)
+        ssum = np.bincount(F[s_ok], weights=sg[s_ok], minlength=nf)
         scnt = np.bincount(F[s_ok], minlength=nf)
         with np.errstate(invalid="ignore", divide="ignore"):
             new = np.where(np.isnan(slope) & (scnt > 0), ssum / np.maximum(scnt, 1), slope)
@@ -343,6 +368,67 @@ def _one_level_slope(faces, axis, contours, width, sign):
             break
         slope = new
     return np.where(one, slope, np.nan)
+
+
+def _main_in_map(axis, width, map_frame):
+    """The main axis vertices inside the map (all with no ``map_frame``) that
+    have a band width: their indices, and their widths (``width`` holds one
+    per main vertex, in order)."""
+    mv = np.flatnonzero(axis.kind == MAIN)
+    ok = np.isfinite(width)
+    if map_frame is not None:
+        x0, y0, x1, y1 = map_frame
+        xy = axis.xy[mv]
+        ok &= (xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)
+    return mv[ok], width[ok]
+
+
+def _line_widths(faces, axis, mv, wv, n_lines):
+    """Per contour line: the sum and the count of the band widths ``wv`` of
+    the main vertices ``mv`` that point at it (a vertex once per line)."""
+    pl = faces.line[axis.pointers[mv]]
+    lsum = np.zeros(n_lines)
+    lcnt = np.zeros(n_lines)
+    for k in range(3):
+        first = pl[:, k] >= 0
+        for j in range(k):
+            first &= pl[:, j] != pl[:, k]
+        np.add.at(lsum, pl[first, k], wv[first])
+        np.add.at(lcnt, pl[first, k], 1)
+    return lsum, lcnt
+
+
+def _local_slope(faces, axis, width, map_frame, n_lines, c, fallback):
+    """The slope of the band across each contour point ``c`` (indices into
+    ``faces.points``): the level difference over the band width of the main
+    vertices inside the map that point at the line of ``c``, weighted by a
+    Gaussian of their distance to ``c`` as wide as the line's mean band width
+    (``fallback`` where there is none)."""
+    out = np.array(fallback, dtype=np.float64, copy=True)
+    mv, wv = _main_in_map(axis, width, map_frame)
+    if not len(mv) or not len(c):
+        return out
+    lsum, lcnt = _line_widths(faces, axis, mv, wv, n_lines)
+    lc = faces.line[c]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma = lsum[lc] / lcnt[lc]
+    has = np.flatnonzero(np.isfinite(sigma) & (sigma > 0))
+    if not len(has):
+        return out
+    cx = faces.points[c[has]]
+    hits = cKDTree(axis.xy[mv]).query_ball_point(cx, r=3 * sigma[has])
+    cnt = np.array([len(h) for h in hits])
+    ci = np.repeat(np.arange(len(has)), cnt)
+    mi = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]) if cnt.sum() else np.zeros(0, np.int64)
+    same = (faces.line[axis.pointers[mv[mi]]] == lc[has][ci][:, None]).any(axis=1)
+    ci, mi = ci[same], mi[same]
+    w = np.exp(-0.5 * ((axis.xy[mv[mi]] - cx[ci]) ** 2).sum(axis=1) / sigma[has][ci] ** 2)
+    dl = axis.hi[mv[mi]] - axis.lo[mv[mi]]
+    ws = np.bincount(ci, weights=w * wv[mi], minlength=len(has))
+    wd = np.bincount(ci, weights=w * dl, minlength=len(has))
+    ok = ws > 0
+    out[has[ok]] = wd[ok] / ws[ok]
+    return out
 
 
 def _spot_sign(faces, one):
@@ -359,9 +445,11 @@ def _spot_sign(faces, one):
     return sign
 
 
-def _farthest_in_map(faces, tree, map_frame, spacing):
+def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
     """Per face, the largest distance to a contour of a point of the map frame
-    in that face (0 for faces that do not reach the frame).
+    in that face, or of a point ``xy_in`` (in the map, in faces ``face_in``),
+    and the contour point nearest to that farthest point (index into
+    ``tree``); 0 and -1 for faces that reach neither.
 
     The faces along the frame are read by rasterising the triangles' face
     numbers (constant per triangle) onto four one-cell-wide strips just inside
@@ -389,16 +477,30 @@ def _farthest_in_map(faces, tree, map_frame, spacing):
         (Affine(2 * eps, 0, x0, 0, -dy, y1), (ny, 1)),
         (Affine(2 * eps, 0, x1 - 2 * eps, 0, -dy, y1), (ny, 1)),
     ]
-    out = np.zeros(faces.n_faces)
+    ds, cs, fs = [], [], []
     for t, shape in strips:
         spec = GridSpec(t, shape)
         f = rasterize(xy, fid, tri, spec).ravel()
         xs, ys = spec.centres()
         px, py = np.meshgrid(xs, ys)
         ok = np.isfinite(f)
-        d = tree.query(np.column_stack([px.ravel()[ok], py.ravel()[ok]]))[0]
-        np.maximum.at(out, np.rint(f[ok]).astype(np.int64), d)
-    return out
+        d, c = tree.query(np.column_stack([px.ravel()[ok], py.ravel()[ok]]))
+        ds.append(d)
+        cs.append(c)
+        fs.append(np.rint(f[ok]).astype(np.int64))
+    if xy_in is not None and len(xy_in):
+        d, c = tree.query(xy_in)
+        ds.append(d)
+        cs.append(c)
+        fs.append(np.asarray(face_in, dtype=np.int64))
+    d, c, f = np.concatenate(ds), np.concatenate(cs).astype(np.int64), np.concatenate(fs)
+    out = np.zeros(faces.n_faces)
+    near = np.full(faces.n_faces, -1, dtype=np.int64)
+    o = np.lexsort((-d, f))  # per face, the farthest first
+    first = o[np.r_[True, f[o][1:] != f[o][:-1]]] if len(o) else o
+    out[f[first]] = d[first]
+    near[f[first]] = c[first]
+    return out, near
 
 
 def _mean_of_axis(faces, axis, z_axis):
