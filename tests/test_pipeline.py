@@ -81,19 +81,19 @@ CASES = {
     "random-top": (random_gaussians, (0, 0, 1000, 600)),
 }
 
-#: Cases where the new frame cuts a two-level face much wider than the mean
-#: band width, and the heights of its branches inside the map (the paper's
-#: Fig. 7: from the main line's height at the node down to the contour's level
-#: beyond the dangling end, over the distances along the axis) depend on what
-#: the clipped map no longer has: the lost stretch of contour, or the axis of
-#: the face beyond the frame, where the contours are continued.
+#: Known cases where the clipped run differs by more than TOL: the new frame
+#: cuts off a contour that closed a face (the heights of its branches, the
+#: paper's Fig. 7, depend on it), or, at a corner of the old frame, the
+#: continuation of a contour beyond the frame depends on line ends on the side
+#: the clip cut.
 FACE_CUT = {
     "saddle-bottom": "the new frame cuts off the 190 contour that closes the saddle's face below: its branch "
                      "between the two 200 contours hangs from the upper main line only (0.27 interval at the "
                      "saddle point, 2.8 mean band widths from the new frame)",
-    "random-top": "the 100-110 face runs from the new frame to the far corner; in the map it is a branch of "
-                  "the 100 contour hanging from a main line beyond the frame, whose distance along the axis "
-                  "changes with the continued contours (0.027 interval at 5 band widths)",
+    "random-top": "at the old frame's lower right corner (955, 5), 600 m from the new frame, the 100-110 face "
+                  "is covered by long triangles out to the continued 110 contour; its straight continuation is "
+                  "1.5 times the gap to the next line end along the frame, which is around the corner on the "
+                  "side the clip cut (0.027 interval)",
 }
 
 
