@@ -91,9 +91,8 @@ FACE_CUT = {
                      "between the two 200 contours hangs from the upper main line only (0.27 interval at the "
                      "saddle point, 2.8 mean band widths from the new frame)",
     "random-top": "at the old frame's lower right corner (955, 5), 600 m from the new frame, the 100-110 face "
-                  "is covered by long triangles out to the continued 110 contour; its straight continuation is "
-                  "1.5 times the gap to the next line end along the frame, which is around the corner on the "
-                  "side the clip cut (0.027 interval)",
+                  "is covered by long triangles reaching out to the contours continued beyond the frame, and "
+                  "those continuations differ between the two runs (0.027 interval)",
 }
 
 
