@@ -83,16 +83,11 @@ CASES = {
 
 #: Known cases where the clipped run differs by more than TOL: the new frame
 #: cuts off a contour that closed a face (the heights of its branches, the
-#: paper's Fig. 7, depend on it), or, at a corner of the old frame, the
-#: continuation of a contour beyond the frame depends on line ends on the side
-#: the clip cut.
+#: paper's Fig. 7, depend on it).
 FACE_CUT = {
     "saddle-bottom": "the new frame cuts off the 190 contour that closes the saddle's face below: its branch "
                      "between the two 200 contours hangs from the upper main line only (0.27 interval at the "
                      "saddle point, 2.8 mean band widths from the new frame)",
-    "random-top": "at the old frame's lower right corner (955, 5), 600 m from the new frame, the 100-110 face "
-                  "is covered by long triangles reaching out to the contours continued beyond the frame, and "
-                  "those continuations differ between the two runs (0.027 interval)",
 }
 
 

@@ -148,10 +148,15 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     side and diverging at the corners, these never cross. Farther out the
     sample thins out geometrically (nothing there reaches the map).
 
+    The direction is that of the line's last few input segments (at least two
+    spacings): it depends on the line near its end only, not on its length or
+    on where its other end is, so a frame cut far away changes nothing here.
+
     The two continuations of one line that would cross meet at the crossing
-    (the line is closed there). Continuations of different lines that would
-    cross are turned parallel (each group takes its mean direction); any that
-    still cross are cut short.
+    (the line is closed there). Where continuations of different lines would
+    cross, straight legs are cut short (halved, until nothing crosses): a
+    straight leg that runs into another's perpendicular leg is the one cut,
+    two straight legs that cross are both cut.
 
     Parameters
     ----------
@@ -186,9 +191,11 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
                 continue  # a dangling end inside the map
             nrm = outward / np.hypot(*outward)
             dist = np.r_[0, np.cumsum(np.hypot(*np.diff(back, axis=0).T))]
-            # the direction over a stretch long enough not to follow digitising
-            # noise: 5 % of the line, at least 2 spacings
-            j = min(int(np.searchsorted(dist, max(2 * spacing, 0.05 * dist[-1]))), len(back) - 1)
+            # the direction over the last stretch of the line, long enough not to
+            # follow digitising noise: 4 input segments, at least 2 spacings. Only
+            # the line near its end counts (not its length: where its other end
+            # is, e.g. on another side of the frame, changes nothing here)
+            j = min(max(int(np.searchsorted(dist, 2 * spacing)), 4), len(back) - 1)
             d = back[0] - back[j] if j > 0 else nrm
             ln = np.hypot(*d)
             ends.append(e)
@@ -271,9 +278,15 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
                 s[b] = float(np.hypot(*(p[0] - ends[b])))
                 joined[a], joined[b] = b, a
                 done[a] = done[b] = True
-        # every other crossing: the straight legs involved turn out earlier
+        # every other crossing: the straight legs involved turn out earlier. A
+        # straight leg that runs into another continuation's perpendicular leg
+        # is the one that does (that continuation has turned out already: its
+        # straight leg stays as long as its own neighbourhood makes it, not
+        # shorter because some longer leg from farther away reaches it); two
+        # straight legs, or two perpendicular ones, that cross both do
         other = ~same
-        for r in np.unique(np.r_[ri[other], rj[other]]):
+        fi, fj = i < nr, j < nr
+        for r in np.unique(np.r_[ri[other & (fi | ~fj)], rj[other & (fj | ~fi)]]):
             if done[r]:
                 continue
             if joined[r] >= 0:  # a joined pair that is crossed comes apart
