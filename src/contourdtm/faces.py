@@ -148,8 +148,8 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     side and diverging at the corners, these never cross. Farther out the
     sample thins out geometrically (nothing there reaches the map).
 
-    The direction is that of the line's last few input segments (at least two
-    spacings): it depends on the line near its end only, not on its length or
+    The direction is that of the line's last 8 spacings (at least 4 input
+    segments): it depends on the line near its end only, not on its length or
     on where its other end is, so a frame cut far away changes nothing here.
 
     The two continuations of one line that would cross meet at the crossing
@@ -192,10 +192,10 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
             nrm = outward / np.hypot(*outward)
             dist = np.r_[0, np.cumsum(np.hypot(*np.diff(back, axis=0).T))]
             # the direction over the last stretch of the line, long enough not to
-            # follow digitising noise: 4 input segments, at least 2 spacings. Only
+            # follow digitising noise: 8 spacings, at least 4 input segments. Only
             # the line near its end counts (not its length: where its other end
             # is, e.g. on another side of the frame, changes nothing here)
-            j = min(max(int(np.searchsorted(dist, 2 * spacing)), 4), len(back) - 1)
+            j = min(max(int(np.searchsorted(dist, 8 * spacing)), 4), len(back) - 1)
             d = back[0] - back[j] if j > 0 else nrm
             ln = np.hypot(*d)
             ends.append(e)
