@@ -118,13 +118,12 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
         keep, skipped = prepare_spots(spots, contours, (xmin, ymin, xmax, ymax), spacing / 8)
     else:
         keep, skipped = np.zeros(0, np.int64), []
-    for attempt in range(2):
+    while True:  # twice at most: the faces do not depend on the spot heights, nor the contradictions
         faces = map_faces(contours, local_frame, spacing, jobs=jobs,
                           spots=(spots.xy[keep] - contours.origin, spots.z[keep]) if len(keep) else None)
         bad = contradictions(faces, contours, interval) if len(keep) else []
         if not bad:
             break
-        # spot heights do not change the faces: once without them is enough
         if strict:
             k, why = bad[0]
             i = keep[k]
