@@ -7,6 +7,7 @@ from .. import __version__
 from .build import build
 from .check import check
 from .demo import demo
+from .qc import qc
 
 
 @click.group(context_settings=dict(help_option_names=["-h", "--help"]))
@@ -23,3 +24,4 @@ def cli():
 cli.add_command(build)
 cli.add_command(check)
 cli.add_command(demo)
+cli.add_command(qc)
