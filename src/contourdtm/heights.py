@@ -278,12 +278,12 @@ def _main_heights(faces, axis, main):
     return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi)), den
 
 
-def _across_lines(faces, contours, with_lines=False):
+def _across_lines(faces, contours):
     """For every contour line between two faces, both ways: the face ``F``, the
     face ``G`` across the line, and the side of ``G`` relative to the line's
     level when ``G`` is bounded by two levels (+1 above: the line is ``G``'s
-    lower level; -1 below; 0 for a one-level ``G``); with ``with_lines``, also
-    the line between them."""
+    lower level; -1 below; 0 for a one-level ``G``), whether each face is
+    bounded by one level, and the line between ``F`` and ``G``."""
     lf = faces.line_faces(contours.n_lines)
     lines = np.flatnonzero((lf[:, 0] >= 0) & (lf[:, 0] != lf[:, 1]))
     F = np.r_[lf[lines, 0], lf[lines, 1]]
@@ -292,9 +292,7 @@ def _across_lines(faces, contours, with_lines=False):
     lo, hi = faces.face_lo, faces.face_hi
     one = np.isfinite(lo) & (lo == hi)
     side_two = np.where(np.isclose(lo[G], L) & ~one[G], 1, np.where(np.isclose(hi[G], L) & ~one[G], -1, 0))
-    if with_lines:
-        return F, G, side_two, one, np.r_[lines, lines]
-    return F, G, side_two, one
+    return F, G, side_two, one, np.r_[lines, lines]
 
 
 def one_level_sign(faces: Faces, contours: ContourSet, fixed=None) -> np.ndarray:
@@ -316,7 +314,7 @@ def one_level_sign(faces: Faces, contours: ContourSet, fixed=None) -> np.ndarray
         carried on to the neighbours.
     """
     nf = faces.n_faces
-    F, G, side_two, one = _across_lines(faces, contours)
+    F, G, side_two, one, _ = _across_lines(faces, contours)
     fixed = np.zeros(nf, dtype=np.int64) if fixed is None else np.asarray(fixed, dtype=np.int64)
     sign = fixed.copy()
     todo = one[F]
@@ -345,7 +343,7 @@ def _one_level_slope(faces, axis, contours, width, sign, map_frame=None):
     the whole band, which may run on far off, and beyond the frame, where the
     contours are continued and the band is not the terrain's."""
     nf = faces.n_faces
-    F, G, side_two, one, lines = _across_lines(faces, contours, with_lines=True)
+    F, G, side_two, one, lines = _across_lines(faces, contours)
     lo, hi = faces.face_lo, faces.face_hi
     mv, wv = _main_in_map(axis, width, map_frame)
     lsum, lcnt = _line_widths(faces, axis, mv, wv, contours.n_lines)

@@ -230,11 +230,26 @@ def check_output(path, overwrite=False):
         raise InputError(f"{path}: is a directory")
     if os.path.exists(p) and not overwrite:
         raise InputError(f"{path}: exists; use --overwrite to replace it")
-    d = os.path.dirname(p)
+    check_parent(path)
+
+
+def check_parent(path):
+    """Refuse an output whose directory is missing or not writable."""
+    d = os.path.dirname(os.path.abspath(os.fspath(path)))
     if not os.path.isdir(d):
         raise InputError(f"{path}: cannot write, no directory {d}")
     if not os.access(d, os.W_OK):
         raise InputError(f"{path}: cannot write to {d}")
+
+
+def same_crs(a, b) -> bool:
+    """Whether two CRSs (anything pyproj reads) are the same, axis order aside."""
+    from pyproj import CRS
+    try:
+        a, b = CRS.from_user_input(a), CRS.from_user_input(b)
+        return a == b or a.equals(b, ignore_axis_order=True)
+    except Exception:  # noqa: BLE001
+        return False
 
 
 @contextlib.contextmanager

@@ -39,14 +39,14 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     spots = None
     if spots_path is not None:
         spots = io.read_spot_heights(spots_path, field=spot_field, layer=spot_layer)
-        if spots.crs is not None and cs.crs is not None and not _same_crs(spots.crs, cs.crs):
+        if spots.crs is not None and cs.crs is not None and not io.same_crs(spots.crs, cs.crs):
             raise InputError(f"{spots_path}: the spot heights' CRS ({spots.crs.name}) differs from the contours' "
                              f"({cs.crs.name}); reproject one of them")
     if like is not None:
         spec = io.read_grid_spec(like)
         if spec.crs is None:
             spec = type(spec)(spec.transform, spec.shape, cs.crs)
-        elif cs.crs is not None and not _same_crs(spec.crs, cs.crs):
+        elif cs.crs is not None and not io.same_crs(spec.crs, cs.crs):
             raise InputError(f"{like}: its CRS ({spec.crs}) differs from the contours' ({cs.crs.name}); "
                              "reproject one of them")
         elif spec.crs is not None and _is_geographic(spec.crs):
@@ -114,15 +114,6 @@ def _check_first(cs, interval, frame):
         by_kind.setdefault(p.kind, []).append(p)
     for kind, ps in by_kind.items():
         log.warning("%d %s problems, e.g. %s", len(ps), kind, ps[0])
-
-
-def _same_crs(a, b):
-    from pyproj import CRS
-    try:
-        return CRS.from_user_input(a) == CRS.from_user_input(b) or \
-            CRS.from_user_input(a).equals(CRS.from_user_input(b), ignore_axis_order=True)
-    except Exception:  # noqa: BLE001
-        return False
 
 
 def _is_geographic(crs):

@@ -96,15 +96,6 @@ def read_tin(path):
     return c, crs
 
 
-def _same_crs(a, b):
-    from pyproj import CRS
-    try:
-        a, b = CRS.from_user_input(a), CRS.from_user_input(b)
-        return a == b or a.equals(b, ignore_axis_order=True)
-    except Exception:  # noqa: BLE001
-        return False
-
-
 def _crs_name(c):
     try:
         from pyproj import CRS
@@ -136,6 +127,7 @@ def check_report_dir(path, overwrite):
     """Refuse a report directory that exists (without ``overwrite``), that is
     a file, that is not a previous qc report, or that cannot be written."""
     from ..errors import InputError
+    from ..io import check_parent
 
     p = os.path.abspath(os.fspath(path))
     if os.path.exists(p) and not os.path.isdir(p):
@@ -146,11 +138,7 @@ def check_report_dir(path, overwrite):
         names = set(os.listdir(p))
         if names and "qc.json" not in names:
             raise InputError(f"{path}: exists and is not a qc report (no qc.json); not replacing it")
-    d = os.path.dirname(p)
-    if not os.path.isdir(d):
-        raise InputError(f"{path}: cannot write, no directory {d}")
-    if not os.access(d, os.W_OK):
-        raise InputError(f"{path}: cannot write to {d}")
+    check_parent(path)
 
 
 class atomic_dir:
@@ -596,7 +584,7 @@ def run_qc(dtm, contours_path, *, field=None, layer=None, tin_path=None, truth_p
     check_report_dir(report_dir, overwrite)
     values, spec = read_raster(dtm, "DTM")
     cs = io.read_contours(contours_path, field=field, layer=layer)
-    if spec.crs is not None and cs.crs is not None and not _same_crs(spec.crs, cs.crs):
+    if spec.crs is not None and cs.crs is not None and not io.same_crs(spec.crs, cs.crs):
         raise InputError(f"{dtm}: the DTM's CRS ({_crs_name(spec.crs)}) differs from the contours' "
                          f"({_crs_name(cs.crs)}); reproject one of them")
     src = "given (--interval)"
@@ -616,14 +604,14 @@ def run_qc(dtm, contours_path, *, field=None, layer=None, tin_path=None, truth_p
                              f"origin ({tspec.transform.c:g}, {tspec.transform.f:g}), cell {tspec.resolution[0]:g}) "
                              f"than the DTM ({spec.shape[1]} x {spec.shape[0]}, origin ({spec.transform.c:g}, "
                              f"{spec.transform.f:g}), cell {spec.resolution[0]:g}); resample it onto the DTM's grid")
-        if tspec.crs is not None and spec.crs is not None and not _same_crs(tspec.crs, spec.crs):
+        if tspec.crs is not None and spec.crs is not None and not io.same_crs(tspec.crs, spec.crs):
             raise InputError(f"{truth_path}: the truth's CRS ({_crs_name(tspec.crs)}) differs from the DTM's "
                              f"({_crs_name(spec.crs)})")
     tri = None
     if tin_path is not None:
         tri, tcrs = read_tin(tin_path)
         ref = cs.crs if cs.crs is not None else spec.crs
-        if tcrs is not None and ref is not None and not _same_crs(tcrs, ref):
+        if tcrs is not None and ref is not None and not io.same_crs(tcrs, ref):
             raise InputError(f"{tin_path}: the TIN's CRS ({_crs_name(tcrs)}) differs from the contours' "
                              f"({_crs_name(ref)})")
 
