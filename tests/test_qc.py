@@ -208,8 +208,11 @@ def test_tin_checks_count_bad_triangles():
     touching = [(10, 5, 100), (10, 20, 110), (0, 20, 110)]          # one vertex on it
     through_vertex = [(10, -2, 90), (10, 8, 110), (-5, 8, 110)]     # an edge through the contour vertex (10, 5)
     along = [(20, 0, 100), (30, 5, 100), (40, -10, 90)]             # an edge along a segment, apex off it
+    # an axis vertex where the line nearly meets itself lies on it, but not at its level: not flat
+    spike = [(0, 0, 100), (10, 5, 100), (5, 2.5, 100.2)]
     for tri, flat, n_cross in ((on_line, True, 0), (densified, True, 0), (crossing, False, 2),
-                               (touching, False, 0), (through_vertex, False, 2), (along, False, 0)):
+                               (touching, False, 0), (through_vertex, False, 2), (along, False, 0),
+                               (spike, False, 0)):
         s = check(tri).summary()
         assert s["triangles_on_one_contour"] == int(flat), tri
         assert s["edges_crossing_contours"] == n_cross, tri

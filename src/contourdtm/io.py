@@ -20,7 +20,7 @@ from .spots import SpotHeights, from_points
 from .errors import InputError
 from .grid import NODATA, Grid, GridSpec
 
-__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_tin", "write_axis", "write_points",
+__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_tin", "read_tin", "write_axis", "write_points",
            "atomic_output", "check_output", "ELEVATION_NAMES"]
 
 log = logging.getLogger(__name__)
@@ -313,6 +313,44 @@ def write_tin(path, tin, overwrite: bool = False):
     geoms = shapely.polygons(ring)
     _write_vector(path, geoms, [], [], tin.crs, "Polygon Z", overwrite)
     log.info("wrote %s (%d triangles)", path, len(tri))
+
+
+def read_tin(path):
+    """Read the triangles of a TIN layer (as :func:`write_tin` writes them:
+    PolygonZ, one triangle each).
+
+    Returns
+    -------
+    ndarray (m, 3, 3)
+        Triangle corners in map coordinates (z NaN if the layer has none).
+    crs
+        The layer's CRS (None if it has none).
+    """
+    import pyogrio.raw
+
+    p, lyr = _open_layer(path, None, lambda t: "polygon" in t.lower())
+    meta, fids, geoms, _ = pyogrio.raw.read(p, layer=lyr, columns=[], return_fids=True)
+    g = shapely.from_wkb(geoms)
+    if len(g) == 0:
+        raise InputError(f"{p}: layer {lyr!r} has no features")
+    if fids is None:
+        fids = np.arange(len(g))
+    crs = _check_crs(meta.get("crs"), p, geoms)
+    parts, src = shapely.get_parts(g, return_index=True)
+    ok = (shapely.get_type_id(parts) == 3)
+    ring = shapely.get_exterior_ring(np.where(ok, parts, None))
+    ok &= shapely.get_num_coordinates(ring) == 4
+    ok &= shapely.get_num_interior_rings(np.where(ok, parts, None)) == 0
+    if len(parts) == 0 or not ok.all():
+        i = int(np.flatnonzero(~ok)[0]) if len(parts) else 0
+        gi = parts[i] if len(parts) else g[0]
+        raise InputError(f"{p}: not a triangle ({gi.geom_type if gi is not None else 'no geometry'}); --tin wants "
+                         f"the triangles as written by contourdtm build --tin", fid=int(fids[src[i]] if len(parts)
+                                                                                              else fids[0]))
+    c = shapely.get_coordinates(ring, include_z=True).reshape(-1, 4, 3)[:, :3]
+    if not shapely.has_z(parts).all():
+        c[:, :, 2] = np.nan
+    return c, crs
 
 
 def write_axis(path, tin, overwrite: bool = False):

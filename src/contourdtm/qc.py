@@ -873,8 +873,11 @@ def tin_checks(tin_triangles_xyz, contours: ContourSet, tol=None) -> TinChecks:
 
     * A vertex is *on* a contour line when it lies within ``tol`` of it (in
       the plane; densification points on a segment count, not only the
-      input vertices). A triangle is *on one contour* when one line has all
-      three of its vertices.
+      input vertices) and, when the corners have z, carries the line's level
+      (within 1e-6 of the largest |level|, at least 1e-9): an axis vertex that
+      only touches a contour where the source line nearly meets itself (a
+      spike, a neck) is not on it, and its triangle is not flat. A triangle is
+      *on one contour* when one line has all three of its vertices.
     * An edge *crosses* a contour when it and a contour segment cross
       properly: each one's ends strictly (by more than ``tol``) on opposite
       sides of the other's line; or when it passes through a contour vertex
@@ -911,7 +914,7 @@ def tin_checks(tin_triangles_xyz, contours: ContourSet, tol=None) -> TinChecks:
     if m == 0:
         return TinChecks(0, 0, np.zeros(0, bool), np.zeros((0, 2, 2)), np.zeros((0, 2)), tol, txy)
     # unique vertices and edges
-    vxy, inv = np.unique(txy.reshape(-1, 2), axis=0, return_inverse=True)
+    vxy, first, inv = np.unique(txy.reshape(-1, 2), axis=0, return_index=True, return_inverse=True)
     inv = inv.reshape(m, 3)
     e = np.sort(np.vstack([inv[:, [0, 1]], inv[:, [1, 2]], inv[:, [2, 0]]]), axis=1)
     e = np.unique(e, axis=0)
@@ -920,6 +923,12 @@ def tin_checks(tin_triangles_xyz, contours: ContourSet, tol=None) -> TinChecks:
     lines = contours.geometries()
     ltree = shapely.STRtree(lines)
     pv, pl = ltree.query(shapely.points(vxy), predicate="dwithin", distance=tol)
+    if tri.shape[2] >= 3 and len(pv):
+        vz = tri[:, :, 2].ravel()[first]
+        lev = contours.levels
+        ztol = max(1e-6 * float(np.abs(lev).max()), 1e-9)
+        same = np.abs(vz[pv] - lev[pl]) <= ztol
+        pv, pl = pv[same], pl[same]
     order = np.argsort(pv, kind="stable")
     pv, pl = pv[order], pl[order]
     cnt = np.bincount(pv, minlength=len(vxy))

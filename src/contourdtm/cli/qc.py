@@ -60,65 +60,12 @@ def read_raster(path, what="raster"):
     return a, spec
 
 
-def read_tin(path):
-    """Triangles of a TIN GeoPackage (as ``contourdtm build --tin`` writes:
-    PolygonZ, one triangle each): ndarray (m, 3, 3) in map coordinates, and
-    the layer's CRS."""
-    import numpy as np
-    import pyogrio.raw
-    import shapely
-
-    from ..errors import InputError
-    from ..io import _check_crs, _open_layer
-
-    p, lyr = _open_layer(path, None, lambda t: "polygon" in t.lower())
-    meta, fids, geoms, _ = pyogrio.raw.read(p, layer=lyr, columns=[], return_fids=True)
-    g = shapely.from_wkb(geoms)
-    if len(g) == 0:
-        raise InputError(f"{p}: layer {lyr!r} has no features")
-    if fids is None:
-        fids = np.arange(len(g))
-    crs = _check_crs(meta.get("crs"), p, geoms)
-    parts, src = shapely.get_parts(g, return_index=True)
-    ok = (shapely.get_type_id(parts) == 3)
-    ring = shapely.get_exterior_ring(np.where(ok, parts, None))
-    ok &= shapely.get_num_coordinates(ring) == 4
-    ok &= shapely.get_num_interior_rings(np.where(ok, parts, None)) == 0
-    if len(parts) == 0 or not ok.all():
-        i = int(np.flatnonzero(~ok)[0]) if len(parts) else 0
-        gi = parts[i] if len(parts) else g[0]
-        raise InputError(f"{p}: not a triangle ({gi.geom_type if gi is not None else 'no geometry'}); --tin wants "
-                         f"the triangles as written by contourdtm build --tin", fid=int(fids[src[i]] if len(parts)
-                                                                                              else fids[0]))
-    c = shapely.get_coordinates(ring, include_z=True).reshape(-1, 4, 3)[:, :3]
-    if not shapely.has_z(parts).all():
-        c[:, :, 2] = np.nan
-    return c, crs
-
-
 def _crs_name(c):
     try:
         from pyproj import CRS
         return CRS.from_user_input(c).name
     except Exception:  # noqa: BLE001
         return str(c)
-
-
-def clip_to(cs, bounds):
-    """The contours clipped to ``bounds`` (quietly; for the TIN checks)."""
-    import shapely
-
-    from ..contours import from_lines
-
-    xmin, ymin, xmax, ymax = bounds
-    c = cs.coords + cs.origin
-    if ((c[:, 0] >= xmin) & (c[:, 0] <= xmax) & (c[:, 1] >= ymin) & (c[:, 1] <= ymax)).all():
-        return cs
-    g = shapely.clip_by_rect(cs.geometries(), xmin, ymin, xmax, ymax)
-    keep = ~shapely.is_empty(g)
-    if not keep.any():
-        return None
-    return from_lines(g[keep], cs.levels[keep], fids=cs.fids[keep], crs=cs.crs, origin=cs.origin)
 
 
 # --------------------------------------------------------------------------- the report directory
@@ -577,7 +524,7 @@ def run_qc(dtm, contours_path, *, field=None, layer=None, tin_path=None, truth_p
     import numpy as np
 
     from .. import __version__, io, qc
-    from ..contours import detect_interval
+    from ..contours import clip_contours, detect_interval
     from ..errors import InputError
 
     report_dir = os.fspath(report_dir) if report_dir is not None else default_report_dir(dtm)
@@ -609,7 +556,7 @@ def run_qc(dtm, contours_path, *, field=None, layer=None, tin_path=None, truth_p
                              f"({_crs_name(spec.crs)})")
     tri = None
     if tin_path is not None:
-        tri, tcrs = read_tin(tin_path)
+        tri, tcrs = io.read_tin(tin_path)
         ref = cs.crs if cs.crs is not None else spec.crs
         if tcrs is not None and ref is not None and not io.same_crs(tcrs, ref):
             raise InputError(f"{tin_path}: the TIN's CRS ({_crs_name(tcrs)}) differs from the contours' "
@@ -637,9 +584,11 @@ def run_qc(dtm, contours_path, *, field=None, layer=None, tin_path=None, truth_p
     tru = qc.truth_errors(values, truth, interval) if truth is not None else None
     tinc = None
     if tri is not None:
-        clipped = clip_to(cs, spec.bounds)
-        if clipped is None:
+        x0, y0, x1, y1 = cs.bounds()
+        X0, Y0, X1, Y1 = spec.bounds
+        if x1 < X0 or x0 > X1 or y1 < Y0 or y0 > Y1:
             raise InputError(f"{contours_path}: no contour reaches into the DTM's extent")
+        clipped = clip_contours(cs, spec.bounds)
         tinc = qc.tin_checks(tri, clipped)
         lap("tin checks")
 
