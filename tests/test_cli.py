@@ -81,6 +81,22 @@ def test_build_end_to_end(runner, tmp_path):
     assert shapely.has_z(shapely.from_wkb(g)).all()
 
 
+def test_build_surface_linear_and_smooth(runner, tmp_path):
+    lin, smo, dflt = tmp_path / "lin.tif", tmp_path / "smo.tif", tmp_path / "default.tif"
+    tl, ts = tmp_path / "lin.gpkg", tmp_path / "smo.gpkg"
+    assert run(runner, "build", CONE, "-o", lin, "--resolution", 10, "--surface", "linear", "--tin", tl).exit_code == 0
+    assert run(runner, "build", CONE, "-o", smo, "--resolution", 10, "--surface", "smooth", "--tin", ts).exit_code == 0
+    assert run(runner, "build", CONE, "-o", dflt, "--resolution", 10).exit_code == 0
+    with rasterio.open(lin) as a, rasterio.open(smo) as b, rasterio.open(dflt) as c:
+        la, sb, dc = a.read(1), b.read(1), c.read(1)
+    np.testing.assert_array_equal(sb, dc)  # smooth is the default
+    assert 0 < np.abs(sb - la).max() < 5.0  # changed, by less than the interval
+    # the TIN written is the surface gridded: four triangles for each planar one
+    assert pyogrio.read_info(ts)["features"] > 3.5 * pyogrio.read_info(tl)["features"]
+    res = run(runner, "build", CONE, "-o", tmp_path / "x.tif", "--resolution", 10, "--surface", "cubic")
+    assert res.exit_code == 2 and "cubic" in res.output
+
+
 def test_build_like(runner, tmp_path):
     ref = tmp_path / "ref.tif"
     with rasterio.open(ref, "w", driver="GTiff", width=37, height=23, count=1, dtype="float32", crs="EPSG:32633",

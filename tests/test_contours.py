@@ -8,7 +8,7 @@ import shapely
 
 import contourdtm
 from contourdtm import InputError, detect_interval, from_lines
-from contourdtm.contours import clip_contours, sample_contours, snap_gaps
+from contourdtm.contours import clip_contours, extend_to_frame, sample_contours, snap_gaps
 
 MERGED = "duplicate or near-duplicate consecutive vertices merged"
 
@@ -360,3 +360,66 @@ def test_snap_gaps_is_deterministic():
     for f in ("coords", "offsets", "levels", "fids", "closed", "origin"):
         np.testing.assert_array_equal(getattr(r1, f), getattr(r2, f))
     assert r1.repairs == r2.repairs == {SNAPPED: 3}
+
+
+# --------------------------------------------------------------------------- ends short of the frame
+
+FRAME = (0.0, 0.0, 100.0, 100.0)
+
+
+def test_extend_to_frame_continues_a_line_straight_to_the_frame():
+    # a line traced from a grid stops half a cell inside the frame, at both ends
+    cs = from_lines([shapely.LineString([(2.5, 10.0), (50.0, 30.0), (97.5, 50.0)])], [10.0])
+    out = extend_to_frame(cs, 5.0, FRAME)
+    c = out.coords + out.origin
+    assert out.n_vertices == 5
+    np.testing.assert_allclose(c[[0, -1]], [[0.0, 10.0 - 2.5 * 20 / 47.5], [100.0, 50.0 + 2.5 * 20 / 47.5]])
+    # every input vertex kept, in order
+    np.testing.assert_allclose(c[1:-1], cs.coords + cs.origin)
+    assert out.repairs["line ends within 5 of the frame extended to it"] == 2
+
+
+def test_extend_to_frame_takes_the_nearest_frame_point_for_a_line_along_the_frame():
+    cs = from_lines([shapely.LineString([(50.0, 10.0), (60.0, 98.0), (90.0, 99.0)])], [10.0])
+    out = extend_to_frame(cs, 2.0, FRAME)
+    c = out.coords + out.origin
+    np.testing.assert_allclose(c[-1], [90.0, 100.0])  # straight on would be 30 m away
+    np.testing.assert_allclose(c[0], [50.0, 10.0])     # far from the frame: left alone
+
+
+def test_extend_to_frame_leaves_far_ends_ends_on_the_frame_and_blocked_ends():
+    far = shapely.LineString([(10.0, 10.0), (50.0, 50.0)])
+    on = shapely.LineString([(0.0, 60.0), (50.0, 70.0)])
+    blocked = shapely.LineString([(97.0, 20.0), (60.0, 20.0)])
+    wall = shapely.LineString([(98.5, 0.0), (98.5, 100.0)])  # another contour between the end and the frame
+    cs = from_lines([far, on, blocked, wall], [10.0, 20.0, 30.0, 40.0])
+    assert extend_to_frame(cs, 5.0, FRAME) is cs
+    assert extend_to_frame(cs, 0.0, FRAME) is cs
+
+
+def test_plane_traced_short_of_the_frame_is_replicated_up_to_it():
+    # a plane traced by contourpy from cell centres: every line stops half a
+    # cell inside the grid; extended, the map's border is as good as its middle
+    import contourpy
+
+    from contourdtm.grid import spec_from_bounds
+
+    cell, n = 5.0, 80
+    x = (np.arange(n) + 0.5) * cell
+    X, Y = np.meshgrid(x, x[::-1])
+    Z = 0.1 * X + 0.05 * Y
+    gen = contourpy.contour_generator(X, Y, Z)
+    lines, lv = [], []
+    for L in np.arange(5.0, 60.0, 5.0):
+        for ln in gen.lines(L):
+            lines.append(shapely.LineString(ln))
+            lv.append(L)
+    cs = from_lines(lines, lv)
+    spec = spec_from_bounds((0, 0, n * cell, n * cell), cell)
+    err = {}
+    for name, c in (("as traced", cs), ("extended", extend_to_frame(cs, cell, spec.bounds))):
+        tin = contourdtm.build_tin(c, frame=spec.bounds, spacing=cell, interval=5.0)
+        e = tin.grid(like=spec).values - Z
+        inner = (Z > 5) & (Z < 55)  # between the first and last contours (the corners beyond are extrapolated)
+        err[name] = np.abs(e[inner]).max()
+    assert err["extended"] < 0.01 * 5.0 < err["as traced"], err

@@ -214,7 +214,9 @@ def test_triangles_tile_the_box_counter_clockwise(cone_case):
 
 
 def test_every_triangle_has_an_axis_vertex(cone_case):
-    _, _, tin, _ = cone_case
+    geoms, levels, _, _ = cone_case
+    # the paper's triangulation, before any smoothing breaks its triangles
+    tin = contourdtm.build_tin(geoms, levels, frame=(0, 0, L, L), spacing=5.0, surface="linear")
     k = tin.vertex_kind[tin.triangles]
     assert ((k == AXIS_VERTEX).sum(axis=1) >= 1).all()
     assert set(np.unique(tin.vertex_kind).tolist()) == {CONTOUR_VERTEX, FRAME_VERTEX, AXIS_VERTEX}
@@ -234,13 +236,17 @@ def test_frame_helpers_and_stats(plane_case):
     st_ = tin.stats
     assert st_["interval"] == IV and st_["spacing"] == 5.0
     assert st_["n_input_vertices"] == tin.n_input and st_["n_triangles"] == len(tin.triangles)
-    assert set(st_["timings"]) == {"contours", "faces", "axis", "heights", "triangulation"}
+    assert set(st_["timings"]) == {"contours", "faces", "axis", "heights", "triangulation", "smoothing"}
 
 
 def test_stage_progress_callback():
     seen = []
     geoms = [shapely.LineString([(0, 3), (10, 3)]), shapely.LineString([(0, 7), (10, 7)])]
     contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10), spacing=1.0, progress=seen.append)
+    assert seen == ["contours", "faces", "axis", "heights", "triangulation", "smoothing"]
+    seen.clear()
+    contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10), spacing=1.0, progress=seen.append,
+                         surface="linear")
     assert seen == ["contours", "faces", "axis", "heights", "triangulation"]
 
 

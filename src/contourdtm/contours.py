@@ -22,7 +22,7 @@ import shapely
 from .errors import InputError
 
 __all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
-           "snap_gaps"]
+           "extend_to_frame", "snap_gaps"]
 
 log = logging.getLogger(__name__)
 
@@ -374,6 +374,86 @@ def snap_gaps(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
         return cs
     out, _ = _merge_per_level(cs, np.unique(owner[used]), segs, seg_levels)
     _count(out.repairs, f"gaps between line ends of one level snapped shut (<= {tolerance:g})", len(segs))
+    return out
+
+
+def extend_to_frame(contours: ContourSet, tolerance: float, frame) -> ContourSet:
+    """Extend the open lines that end just short of the map frame to it.
+
+    Contours traced from a grid end half a cell or so inside its extent
+    (contourpy, many vectorisers); the paper wants every contour "closed or
+    ending on the map frame" (section "Preprocessing of contours"), and a line
+    end left inside the map is a dangle the frame rule (Fig. 8) cannot close.
+    An open-line end at most ``tolerance`` from the frame (and not on it) gets
+    one more vertex on the frame: where its last segment, continued straight,
+    meets the frame, if that is within ``2 * tolerance``; else the nearest
+    point of the frame. No vertex is moved. An extension that would cross or
+    touch another contour (or another extension) is not made, and the end is
+    left to be reported as a dangle by :func:`contourdtm.checks.check_contours`.
+
+    Parameters
+    ----------
+    contours : ContourSet
+    tolerance : float
+        Largest distance from the frame bridged, in map units; ``<= 0``
+        returns ``contours``.
+    frame : (xmin, ymin, xmax, ymax)
+        The map frame, map coordinates.
+
+    Returns
+    -------
+    ContourSet
+        ``contours`` itself when nothing was extended; else a new set, with
+        ``repairs["line ends within TOL of the frame extended to it"]``.
+    """
+    cs = contours
+    op = np.flatnonzero(~cs.closed)
+    if not tolerance > 0 or not len(op):
+        return cs
+    x0, y0, x1, y1 = map(float, frame)
+    ftol = MERGE_TOL * np.hypot(x1 - x0, y1 - y0)
+    o = cs.offsets
+    c = cs.coords + cs.origin
+    last = np.r_[o[op], o[op + 1] - 1]             # the end vertex
+    prev = np.r_[o[op] + 1, o[op + 1] - 2]         # its neighbour on the line
+    owner = np.r_[op, op]
+    e, d = c[last], c[last] - c[prev]
+    dist = np.column_stack([e[:, 0] - x0, x1 - e[:, 0], e[:, 1] - y0, y1 - e[:, 1]])
+    near = (dist.min(axis=1) > ftol) & (dist.min(axis=1) <= tolerance) & (dist.min(axis=1) >= -ftol)
+    if not near.any():
+        return cs
+    # straight on: the smallest positive step to a side of the frame
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.column_stack([np.where(d[:, 0] < 0, -dist[:, 0] / d[:, 0], np.inf),
+                             np.where(d[:, 0] > 0, dist[:, 1] / d[:, 0], np.inf),
+                             np.where(d[:, 1] < 0, -dist[:, 2] / d[:, 1], np.inf),
+                             np.where(d[:, 1] > 0, dist[:, 3] / d[:, 1], np.inf)]).min(axis=1)
+    straight = e + d * np.where(np.isfinite(t), t, 0)[:, None]
+    foot = e.copy()
+    side = dist.argmin(axis=1)
+    foot[:, 0] = np.select([side == 0, side == 1], [x0, x1], e[:, 0])
+    foot[:, 1] = np.select([side == 2, side == 3], [y0, y1], e[:, 1])
+    ok_straight = np.isfinite(t) & (np.hypot(*(straight - e).T) <= 2 * tolerance)
+    target = np.where(ok_straight[:, None], straight, foot)
+    geoms = cs.geometries()
+    tree = shapely.STRtree(geoms)
+    segs, seg_levels, who = [], [], []
+    for k in np.flatnonzero(near):
+        seg = shapely.linestrings(np.stack([e[k], target[k]]))
+        hit = tree.query(seg, predicate="intersects")
+        own = hit == owner[k]
+        if (~own).any() or shapely.relate(seg, geoms[owner[k]])[:2] != "FF" or \
+                (segs and shapely.intersects(seg, segs).any()):
+            continue
+        segs.append(seg)
+        seg_levels.append(cs.levels[owner[k]])
+        who.append(owner[k])
+    if not segs:
+        return cs
+    log.info("contours: %d line ends within %g of the frame extended to it (e.g. feature %d at (%.3f, %.3f))",
+             len(segs), tolerance, cs.fids[who[0]], *shapely.get_coordinates(segs[0])[0])
+    out, _ = _merge_per_level(cs, np.unique(who), segs, seg_levels)
+    _count(out.repairs, f"line ends within {tolerance:g} of the frame extended to it", len(segs))
     return out
 
 

@@ -13,6 +13,7 @@ from .errors import InputError
 from .heights import TOP_CAP, axis_heights
 from .spots import contradictions
 from .spots import prepare as prepare_spots
+from .smooth import break_at_half_heights
 from .tin import TIN, assemble
 
 __all__ = ["build_tin", "map_faces"]
@@ -39,7 +40,7 @@ def map_faces(contours: ContourSet, local_frame, spacing: float, jobs=None, spot
 
 
 def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None, axis_heights_mode="linear",
-              top_cap=TOP_CAP, jobs=None, progress=None, spots=None, strict=False) -> TIN:
+              top_cap=TOP_CAP, jobs=None, progress=None, spots=None, strict=False, surface="smooth") -> TIN:
     """Fit a triangulation to contour lines (the paper's whole method).
 
     Parameters
@@ -76,11 +77,19 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     strict : bool
         A spot height that contradicts its face raises :class:`InputError`
         instead.
+    surface : {"smooth", "linear"}
+        Triangles broken at their half heights with breaks that follow the
+        curvature along the lines of maximum gradient (section "The Grid
+        from Triangles"; see :func:`contourdtm.smooth.break_at_half_heights`),
+        the default since it is the more accurate on every case of
+        ``benchmarks/accuracy.py``; or planar triangles (the paper's choice).
 
     Returns
     -------
     TIN
     """
+    if surface not in ("linear", "smooth"):
+        raise ValueError(f"surface must be 'linear' or 'smooth', not {surface!r}")
     t0 = time.perf_counter()
     timings = {}
 
@@ -147,6 +156,9 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
                               n_input_vertices=contours.n_vertices, repairs=dict(contours.repairs),
                               spots=spot_stats),
                    frame=local_frame)
+    if surface == "smooth":
+        stage("smoothing")
+        tin = break_at_half_heights(tin)
     stage(None)
     tin.stats["timings"] = timings
     log.info("TIN: %d triangles, %d vertices (%d axis), %d faces", tin.stats["n_triangles"],

@@ -32,11 +32,11 @@ from .axis import MedialAxis
 from .faces import SPOT, Faces
 from .heights import Heights
 
-__all__ = ["TIN", "assemble", "CONTOUR_VERTEX", "FRAME_VERTEX", "AXIS_VERTEX", "SPOT_VERTEX"]
+__all__ = ["TIN", "assemble", "CONTOUR_VERTEX", "FRAME_VERTEX", "AXIS_VERTEX", "SPOT_VERTEX", "BREAK_VERTEX"]
 
 log = logging.getLogger(__name__)
 
-CONTOUR_VERTEX, FRAME_VERTEX, AXIS_VERTEX, SPOT_VERTEX = 0, 1, 2, 3
+CONTOUR_VERTEX, FRAME_VERTEX, AXIS_VERTEX, SPOT_VERTEX, BREAK_VERTEX = 0, 1, 2, 3, 4
 
 
 @dataclass(frozen=True)
@@ -53,8 +53,9 @@ class TIN:
     triangles : ndarray (m, 3)
         Vertex indices, counter-clockwise.
     vertex_kind : ndarray (n,) of int8
-        ``CONTOUR_VERTEX``, ``FRAME_VERTEX``, ``AXIS_VERTEX`` or
-        ``SPOT_VERTEX`` (a spot height, carrying its value).
+        ``CONTOUR_VERTEX``, ``FRAME_VERTEX``, ``AXIS_VERTEX``,
+        ``SPOT_VERTEX`` (a spot height, carrying its value) or
+        ``BREAK_VERTEX`` (added by :func:`contourdtm.smooth.break_at_half_heights`).
     vertex_line : ndarray (n,)
         Contour line of contour vertices, -1 otherwise.
     origin : ndarray (2,)

@@ -16,7 +16,7 @@ STAGES = ("contours", "faces", "axis", "heights", "triangulation")
 def run_build(contours_path, output, *, field=None, layer=None, like=None, resolution=None, extent=None,
               tin_path=None, axis_path=None, jobs=None, overwrite=False, interval=None, spacing=None,
               axis_heights="linear", nodata=None, progress=True, spots_path=None, spot_field=None, spot_layer=None,
-              strict=False, snap_tolerance=None):
+              strict=False, snap_tolerance=None, surface="smooth"):
     """The build command's work, callable from Python (used by the demo)."""
     import numba
     import numpy as np
@@ -24,7 +24,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     from .. import io
     from ..errors import InputError
     from ..checks import check_faces
-    from ..contours import snap_gaps
+    from ..contours import extend_to_frame, snap_gaps
     from ..grid import NODATA, grid_tin, spec_from_bounds
     from ..pipeline import build_tin
 
@@ -61,16 +61,17 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
             raise InputError(f"--extent {' '.join(f'{v:g}' for v in extent)} is empty (give XMIN YMIN XMAX YMAX)")
         spec = spec_from_bounds(bounds, resolution, cs.crs)
     res = min(spec.resolution)
-    cs = snap_gaps(cs, res if snap_tolerance is None else snap_tolerance, frame=spec.bounds)
+    tol = res if snap_tolerance is None else snap_tolerance
+    cs = extend_to_frame(snap_gaps(cs, tol, frame=spec.bounds), tol, spec.bounds)
     _check_first(cs, interval, spec.bounds)
     bar = None
     if progress and sys.stderr.isatty() and not log.isEnabledFor(logging.DEBUG):
-        bar = click.progressbar(length=len(STAGES) + 1, label="building", file=sys.stderr)
+        bar = click.progressbar(length=len(STAGES) + 1 + (surface == "smooth"), label="building", file=sys.stderr)
         bar.__enter__()
     try:
         tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, interval=interval, jobs=jobs,
                         axis_heights_mode=axis_heights, progress=(lambda s: bar.update(1)) if bar else None,
-                        spots=spots, strict=strict)
+                        spots=spots, strict=strict, surface=surface)
         grid = grid_tin(tin, like=spec)
         if bar:
             bar.update(1)
@@ -140,6 +141,9 @@ def _is_geographic(crs):
               help="Densify contours to this spacing (default: the cell size).")
 @click.option("--axis-heights", type=click.Choice(["linear", "constant"]), default="linear", show_default=True,
               help="Branch elevations: varying along the branch (paper Fig. 7) or constant (Fig. 6).")
+@click.option("--surface", type=click.Choice(["linear", "smooth"]), default="smooth", show_default=True,
+              help="Planar triangles, or triangles broken at half height following the curvature along the "
+              "lines of maximum gradient (paper, 'The Grid from Triangles').")
 @click.option("--nodata", type=float, default=None, help="Nodata value (default -9999).")
 @click.option("--spot-heights", "spots_path", type=click.Path(dir_okay=False), default=None,
               help="Spot heights (points, any OGR format): each is a TIN vertex with its value.")
@@ -148,14 +152,15 @@ def _is_geographic(crs):
 @click.option("--strict", is_flag=True, help="Stop at a spot height that contradicts its face (default: skip it "
               "with a warning).")
 @click.option("--snap-tolerance", type=float, default=None,
-              help="Join line ends of one level closer than this (default: the cell size; 0: never).")
+              help="Join line ends of one level closer than this, and extend ends this close to the frame to it "
+              "(default: the cell size; 0: never).")
 @click.option("-j", "--jobs", type=int, default=None,
               help="Processes for the faces and threads for the grid (default: all cores).")
 @overwrite_opt
 @verbosity
 @handle_errors
 def build(contours, output, field, layer, like, resolution, extent, tin_path, axis_path, interval, spacing,
-          axis_heights, nodata, spots_path, spot_field, spot_layer, strict, snap_tolerance, jobs, overwrite, verbose,
+          axis_heights, surface, nodata, spots_path, spot_field, spot_layer, strict, snap_tolerance, jobs, overwrite, verbose,
           quiet):
     """Build a DTM (and optionally its TIN and medial axis) from CONTOURS."""
     setup_logging(verbose, quiet)
@@ -163,6 +168,6 @@ def build(contours, output, field, layer, like, resolution, extent, tin_path, ax
         raise click.UsageError("give either --like or --resolution/--extent, not both")
     run_build(contours, output, field=field, layer=layer, like=like, resolution=resolution,
               extent=tuple(extent) if extent else None, tin_path=tin_path, axis_path=axis_path, jobs=jobs,
-              overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata,
+              overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata, surface=surface,
               spots_path=spots_path, spot_field=spot_field, spot_layer=spot_layer, strict=strict,
               snap_tolerance=snap_tolerance)

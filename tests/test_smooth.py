@@ -1,0 +1,168 @@
+"""The optional smoothing (section "The Grid from Triangles"): triangles broken
+at their half heights, breaks on a monotone cubic along the lines of maximum
+gradient; exact through the contours, no new extrema, more accurate on curved
+surfaces, unchanged on planes."""
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import contourdtm
+from contourdtm.smooth import _triangle_in_direction, break_at_half_heights
+from contourdtm.tin import BREAK_VERTEX, CONTOUR_VERTEX, FRAME_VERTEX
+
+from conftest import check_invariants, contour_surface, tin_edges
+
+L = 1000.0
+
+
+def build(f, n=100, interval=10.0, surface="linear"):
+    geoms, levels, frame = contour_surface(f, n, L, interval)
+    tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=L / n, surface=surface)
+    return geoms, levels, tin
+
+
+def gauss(X, Y):
+    return 150 * np.exp(-((X - 500) ** 2 + (Y - 480) ** 2) / (2 * 250 ** 2))
+
+
+def bowl(X, Y):
+    return ((X - 510) ** 2 + (Y - 490) ** 2) / 2000
+
+
+def rmse(tin, f, levels, res=10.0):
+    g = tin.grid(resolution=res, bounds=(0, 0, L, L))
+    xs, ys = g.spec.centres()
+    X, Y = np.meshgrid(xs, ys)
+    Z = f(X, Y)
+    inner = (Z > levels.min()) & (Z < levels.max())  # between the contours (not the tops' extrapolation)
+    return float(np.sqrt(np.mean((g.values - Z)[inner] ** 2)))
+
+
+def test_triangle_in_direction_fan():
+    # a vertex with a full fan of 6 triangles, and one on the boundary
+    t = np.linspace(0, 2 * np.pi, 7)[:-1]
+    xy = np.vstack([[0, 0], np.column_stack([np.cos(t), np.sin(t)])])
+    tri = np.array([[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)])
+    ang = np.array([0.1, 1.2, 2.2, 3.3, 4.3, 5.5, 0.0])
+    got = _triangle_in_direction(xy, tri, np.zeros(len(ang), np.int64), np.column_stack([np.cos(ang), np.sin(ang)]))
+    np.testing.assert_array_equal(got[:6], (ang[:6] // (np.pi / 3)).astype(int))
+    assert got[6] in (0, 5)  # along an edge: either triangle (they agree along it)
+    # vertex 1 is on the boundary: outward there is no triangle
+    out = _triangle_in_direction(xy, tri, np.array([1]), np.array([[1.0, 0.0]]))
+    assert out[0] == -1
+
+
+@pytest.fixture(scope="module")
+def hill():
+    geoms, levels, tin = build(gauss)
+    return geoms, levels, tin, break_at_half_heights(tin)
+
+
+def test_breaks_keep_contours_and_old_vertices(hill):
+    geoms, levels, tin, sm = hill
+    n = len(tin.xy)
+    assert len(sm.triangles) == 4 * len(tin.triangles)
+    assert sm.stats["n_breaks"] == len(sm.xy) - n == len(tin_edges(tin))
+    np.testing.assert_array_equal(sm.xy[:n], tin.xy)
+    np.testing.assert_array_equal(sm.z[:n], tin.z)
+    # a contour segment's break is a contour vertex at the contour's level, exactly
+    new = np.arange(n, len(sm.xy))
+    on = new[sm.vertex_kind[new] == CONTOUR_VERTEX]
+    assert len(on) > 100
+    lv = contourdtm.from_lines(geoms, levels).levels
+    np.testing.assert_array_equal(sm.z[on], lv[sm.vertex_line[on]])
+    assert set(np.unique(sm.vertex_kind[new])) <= {CONTOUR_VERTEX, BREAK_VERTEX, FRAME_VERTEX}
+    check_invariants(sm, geoms, levels)
+
+
+def test_breaks_lie_between_their_ends_no_new_extrema(hill):
+    _, _, tin, sm = hill
+    n = len(tin.xy)
+    e = tin_edges(tin)
+    za, zb = tin.z[e[:, 0]], tin.z[e[:, 1]]
+    # break of edge (a, b) is the vertex at its midpoint
+    mid = 0.5 * (tin.xy[e[:, 0]] + tin.xy[e[:, 1]])
+    order = np.lexsort(sm.xy[n:].T[::-1])
+    k = np.lexsort(mid.T[::-1])
+    zm = np.empty(len(e))
+    zm[k] = sm.z[n:][order]
+    lo, hi = np.minimum(za, zb), np.maximum(za, zb)
+    level = za == zb
+    np.testing.assert_array_equal(zm[level], za[level])
+    d = hi - lo
+    assert ((zm[~level] >= lo[~level] + 0.25 * d[~level] - 1e-9) &
+            (zm[~level] <= hi[~level] - 0.25 * d[~level] + 1e-9)).all()
+    # so the local extrema of the broken TIN are vertices of the planar one
+    assert set(_extrema(sm)) <= set(_extrema(tin))
+
+
+def _extrema(tin):
+    """Vertices strictly above or below all their neighbours."""
+    e = tin_edges(tin)
+    nv = len(tin.xy)
+    hi = np.full(nv, -np.inf)
+    lo = np.full(nv, np.inf)
+    for a, b in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
+        np.maximum.at(hi, a, tin.z[b])
+        np.minimum.at(lo, a, tin.z[b])
+    return np.flatnonzero((tin.z > hi) | (tin.z < lo))
+
+
+def test_plane_is_unchanged():
+    # where the planar TIN is the plane (an edge whose ends and their neighbours
+    # lie on it), the breaks lie on it too: a straight profile has no curvature
+    def plane(X, Y):
+        return 0.08 * X + 0.03 * Y
+    geoms, levels, tin = build(plane)
+    sm = break_at_half_heights(tin)
+    n = len(tin.xy)
+    e = tin_edges(tin)
+    exact = np.abs(tin.z - plane(*(tin.xy + tin.origin).T)) < 1e-9
+    clean = exact.copy()
+    for a, b in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
+        np.logical_and.at(clean, a, exact[b])
+    mid = 0.5 * tin.xy[e].sum(axis=1)
+    k = np.lexsort(mid.T[::-1])
+    order = np.lexsort(sm.xy[n:].T[::-1])
+    zm = np.empty(len(e))
+    zm[k] = sm.z[n:][order]
+    sel = clean[e[:, 0]] & clean[e[:, 1]]
+    assert sel.mean() > 0.5
+    np.testing.assert_allclose(zm[sel], plane(*(0.5 * (tin.xy[e[sel, 0]] + tin.xy[e[sel, 1]]) + tin.origin).T),
+                               rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("f", [gauss, bowl], ids=["gaussian-hill", "bowl"])
+def test_smooth_is_more_accurate_on_curved_surfaces(f):
+    geoms, levels, tin = build(f)
+    lin = rmse(tin, f, levels)
+    smo = rmse(break_at_half_heights(tin), f, levels)
+    assert smo < 0.95 * lin, (lin, smo)
+
+
+def test_build_tin_surface_option():
+    geoms, levels, frame = contour_surface(gauss, 40, L, 20.0)
+    tin = contourdtm.build_tin(geoms, levels, frame=frame, surface="smooth")
+    assert (tin.vertex_kind == BREAK_VERTEX).any() and "smoothing" in tin.stats["timings"]
+    with pytest.raises(ValueError, match="surface"):
+        contourdtm.build_tin(geoms, levels, frame=frame, surface="cubic")
+
+
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2 ** 31 - 1))
+def test_random_surfaces_keep_the_invariants(seed):
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(150, 850, (4, 2))
+    s = rng.uniform(80, 250, 4)
+    a = rng.uniform(-60, 100, 4)
+
+    def f(X, Y):
+        return sum(a[i] * np.exp(-((X - c[i, 0]) ** 2 + (Y - c[i, 1]) ** 2) / (2 * s[i] ** 2)) for i in range(4))
+    geoms, levels, frame = contour_surface(f, 60, L, 10.0)
+    if len(geoms) == 0:
+        return
+    lin = contourdtm.build_tin(geoms, levels, frame=frame)
+    sm = break_at_half_heights(lin)
+    check_invariants(sm, geoms, levels)
+    assert set(_extrema(sm)) <= set(_extrema(lin))
