@@ -12,6 +12,7 @@ import rasterio
 import shapely
 from click.testing import CliRunner
 
+import contourdtm
 from contourdtm.cli.main import cli
 
 DATA = Path(__file__).parent / "data"
@@ -95,6 +96,23 @@ def test_build_surface_linear_and_smooth(runner, tmp_path):
     assert pyogrio.read_info(ts)["features"] > 3.5 * pyogrio.read_info(tl)["features"]
     res = run(runner, "build", CONE, "-o", tmp_path / "x.tif", "--resolution", 10, "--surface", "cubic")
     assert res.exit_code == 2 and "cubic" in res.output
+
+
+def test_build_grid_adjustments_can_be_turned_off(runner, tmp_path):
+    raw, dflt, tl = tmp_path / "raw.tif", tmp_path / "default.tif", tmp_path / "tin.gpkg"
+    assert run(runner, "build", CONE, "-o", raw, "--resolution", 10, "--no-contour-fit", "--no-drainage",
+               "--tin", tl).exit_code == 0
+    assert run(runner, "build", CONE, "-o", dflt, "--resolution", 10).exit_code == 0
+    with rasterio.open(raw) as a, rasterio.open(dflt) as b:
+        ra, db, tr = a.read(1).astype(float), b.read(1).astype(float), a.transform
+    assert 0 < np.abs(ra - db).max() < 5.0
+    # without them, a cell is the TIN at its centre: the rasterizer on the written triangles gives it back
+    _, _, g, _ = pyogrio.raw.read(tl)
+    c = shapely.get_coordinates(shapely.get_exterior_ring(shapely.from_wkb(g)), include_z=True).reshape(-1, 4, 3)
+    xy, z = c[:, :3, :2].reshape(-1, 2), c[:, :3, 2].ravel()
+    spec = contourdtm.grid.GridSpec(tr, ra.shape)
+    v = contourdtm.grid.rasterize(xy, z, np.arange(len(xy)).reshape(-1, 3), spec)
+    np.testing.assert_allclose(ra, v.astype(np.float32), rtol=0, atol=1e-3)
 
 
 def test_build_like(runner, tmp_path):

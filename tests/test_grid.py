@@ -174,3 +174,208 @@ def test_grid_tin_ways_to_give_the_grid():
     assert np.isfinite(a.values).all()
     with pytest.raises(ValueError):
         grid_tin(tin)
+
+
+# ---------------------------------------------------------- drainage enforcement
+
+def _filled(z, outlet=None):
+    """Priority-flood fill (8-connected), the border and ``outlet`` cells draining (the harness's rule)."""
+    from skimage.morphology import reconstruction
+
+    seed = np.full_like(z, np.nanmax(z) + 1.0)
+    out = np.zeros(z.shape, bool) if outlet is None else outlet.copy()
+    out[0, :] = out[-1, :] = out[:, 0] = out[:, -1] = True
+    seed[out] = z[out]
+    return reconstruction(seed, z, method="erosion", footprint=np.ones((3, 3)))
+
+
+def v_valley(side=1.0, down=0.2, ang=0.3, x0=30.0, interval=2.0, size=100.0):
+    """Contours of z = down * y + side * |x - (x0 + ang * y)|: a V-shaped valley, skewed to the grid,
+    whose floor is a crease; each contour is two straight arms meeting at the valley floor."""
+    geoms, levels = [], []
+    for k in range(1, 40):
+        lev = k * interval
+        yb, yt = -10.0, min(lev / down, size + 10.0)
+        arm = [(x0 + ang * yb - (lev - down * yb) / side, yb), (x0 + ang * yt - (lev - down * yt) / side, yt)]
+        other = [(x0 + ang * yt + (lev - down * yt) / side, yt), (x0 + ang * yb + (lev - down * yb) / side, yb)]
+        lines = [arm + other] if lev / down <= size + 10.0 else [arm, other]
+        for line in lines:
+            for part in shapely.get_parts(shapely.clip_by_rect(shapely.LineString(line), 0, 0, size, size)):
+                if not part.is_empty and part.length > 0:
+                    geoms.append(part)
+                    levels.append(lev)
+    return geoms, np.array(levels), (0.0, 0.0, size, size)
+
+
+def test_enforce_drainage_removes_sampling_pits_in_a_narrow_valley():
+    """A valley narrower than a cell: its crease runs between the cell centres, which sample its side
+    slopes, so the grid has closed depressions the TIN does not have. Drained, none is left outside the
+    face below the lowest contour (the valley's outlet at the frame, a one-level face), the values stay
+    between the levels of their faces, and only few cells change, by less than an interval."""
+    from conftest import check_invariants
+
+    geoms, levels, frame = v_valley()
+    tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=1.0)
+    g = tin.grid(resolution=4.0, bounds=frame, fit_contours=False, drainage=False)
+    v = g.values
+    low = v < levels.min()  # the face below the lowest contour: a legitimate outlet
+    assert ((_filled(v, low) - v) > 1e-9).sum() >= 3
+    d, st = contourdtm.grid.enforce_drainage(g, tin, report=True)
+    w = d.values
+    assert d.spec == g.spec and np.isfinite(w).all()
+    assert not ((_filled(w, low) - w) > 1e-9).any()
+    assert st["residual_cells"] == 0 and st["depressions"] >= 1
+    changed = w != v
+    assert 0 < changed.sum() < 0.01 * v.size
+    assert np.abs(w - v).max() < 2.0
+    check_invariants(tin, geoms, levels, grid=d)
+    # every value is one the TIN takes inside the cell
+    t = g.spec.transform
+    lo, hi = contourdtm.grid._footprint_range(tin.xy, tin.z, tin.triangles, t.c - tin.origin[0], t.a,
+                                              t.f - tin.origin[1], t.e, *g.spec.shape)
+    assert (w >= lo.reshape(w.shape) - 1e-9).all() and (w <= hi.reshape(w.shape) + 1e-9).all()
+    # drained once is drained: a second pass changes nothing
+    again = contourdtm.grid.enforce_drainage(d, tin)
+    np.testing.assert_array_equal(again.values, w)
+
+
+def test_enforce_drainage_keeps_a_real_depression():
+    """Closed contours with the lower side inside (a hollow in a slope) are a depression of the TIN:
+    it stays, as deep as before, and its cells keep their values."""
+    from conftest import check_invariants, contour_surface
+
+    def f(x, y):
+        return 0.1 * x + 0.05 * y - 12.0 * np.exp(-((x - 50.0) ** 2 + (y - 50.0) ** 2) / 200.0)
+
+    geoms, levels, frame = contour_surface(f, 200, 100.0, 2.0)
+    tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=1.0)
+    assert (tin.axis_kind == contourdtm.axis.DEPRESSION).any()
+    g = tin.grid(resolution=2.0, bounds=frame, fit_contours=False, drainage=False)
+    v = g.values
+    d = contourdtm.grid.enforce_drainage(g, tin)
+    w = d.values
+    depth0, depth1 = _filled(v) - v, _filled(w) - w
+    i, j = np.unravel_index(np.argmax(depth0), v.shape)
+    assert depth0[i, j] > 2.0  # the hollow, more than an interval deep
+    assert abs(i - 25) <= 3 and abs(j - 25) <= 3
+    assert depth1[i, j] == pytest.approx(depth0[i, j], abs=1e-9)
+    hollow = depth0 > 1e-9
+    np.testing.assert_array_equal(w[hollow], v[hollow])
+    check_invariants(tin, geoms, levels, grid=d)
+
+
+def test_enforce_drainage_options_and_nodata():
+    geoms, levels, frame = v_valley()
+    tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=1.0)
+    g = tin.grid(resolution=4.0, bounds=frame, fit_contours=False, drainage=False)
+    with pytest.raises(ValueError, match="keep"):
+        contourdtm.grid.enforce_drainage(g, tin, keep="all")
+    d, st = contourdtm.grid.enforce_drainage(g, tin, keep="grid", report=True)
+    assert set(st) >= {"depressions", "carved", "filled", "lowered", "raised", "max_lowering", "max_raising",
+                       "residual_cells", "seconds"}
+    assert st["max_lowering"] == pytest.approx(max(0.0, float((g.values - d.values).max())))
+    # nodata cells stay nodata and act as outlets
+    v = g.values.copy()
+    v[10:14, 3:8] = np.nan
+    d = contourdtm.grid.enforce_drainage(Grid(values=v, spec=g.spec), tin)
+    np.testing.assert_array_equal(np.isnan(d.values), np.isnan(v))
+    empty = Grid(values=np.full(g.spec.shape, np.nan), spec=g.spec)
+    assert np.isnan(contourdtm.grid.enforce_drainage(empty, tin).values).all()
+
+
+def test_footprint_range_is_exact():
+    """The TIN's minimum and maximum over each cell's square, against shapely clipping of every
+    triangle with every cell."""
+    from scipy.spatial import Delaunay
+
+    from contourdtm.grid import _footprint_range
+
+    rng = np.random.default_rng(3)
+    xy = np.vstack([rng.uniform(0, 10, (40, 2)), [[-1, -1], [11, -1], [11, 11], [-1, 11]]])
+    z = rng.normal(size=len(xy))
+    tri = Delaunay(xy).simplices
+    spec = GridSpec(Affine(1.7, 0, 0.3, 0, -1.3, 9.6), (7, 5))
+    rows, cols = spec.shape
+    lo, hi = _footprint_range(xy, z, tri.astype(np.int64), 0.3, 1.7, 9.6, -1.3, rows, cols)
+    for i in range(rows):
+        for j in range(cols):
+            box = shapely.box(0.3 + 1.7 * j, 9.6 - 1.3 * (i + 1), 0.3 + 1.7 * (j + 1), 9.6 - 1.3 * i)
+            vals = []
+            for t in tri:
+                part = shapely.intersection(shapely.Polygon(xy[t]), box)
+                if part.is_empty or part.area == 0:
+                    continue
+                p = shapely.get_coordinates(part)
+                a, b, c = xy[t]
+                m = np.column_stack([b - a, c - a])
+                lam = np.linalg.solve(m, (p - a).T).T
+                vals.append(z[t[0]] + lam @ (z[t[1:]] - z[t[0]]))
+            vals = np.concatenate(vals)
+            assert lo[i * cols + j] == pytest.approx(vals.min(), abs=1e-9)
+            assert hi[i * cols + j] == pytest.approx(vals.max(), abs=1e-9)
+
+
+# --------------------------------------------------------------------------- the fit to the contours
+
+def _bowl_case(interval=10.0, cell=10.0):
+    """A bowl (its slope changes at every contour): contours from contourpy, the TIN, a grid spec."""
+    import sys
+    sys.path.insert(0, __file__.rsplit("/", 1)[0])
+    from conftest import contour_surface
+
+    def bowl(X, Y):
+        return ((X - 503.0) ** 2 + (Y - 497.0) ** 2) / 1500.0
+    geoms, levels, frame = contour_surface(bowl, 100, 1000.0, interval)
+    cs = contourdtm.from_lines(geoms, levels)
+    tin = contourdtm.build_tin(cs, frame=frame, spacing=cell / 2, surface="linear")
+    return cs, tin, spec_from_bounds(frame, cell)
+
+
+def _vertex_misfit(values, spec, cs):
+    from contourdtm.qc import sample_bilinear
+    xy = cs.coords + cs.origin
+    v = sample_bilinear(values, spec, xy[:, 0], xy[:, 1])
+    return np.abs(v - cs.levels[cs.line_of_vertex()])
+
+
+def test_fit_to_contours_replicates_them_and_changes_only_cells_next_to_them():
+    from contourdtm.grid import cell_range, fit_to_contours
+
+    cs, tin, spec = _bowl_case()
+    raw = grid_tin(tin, like=spec, fit_contours=False, drainage=False).values
+    lo, hi, _ = cell_range(tin, spec)
+    xy = cs.coords + cs.origin
+    fit = fit_to_contours(raw, spec, xy, cs.levels[cs.line_of_vertex()], bounds=(lo, hi))
+    before, after = _vertex_misfit(raw, spec, cs), _vertex_misfit(fit, spec, cs)
+    ok = np.isfinite(before)
+    # the bowl bends at every contour: sampled at centres the grid misses its contours
+    assert np.mean(before[ok] > 0.005 * 10) > 0.3
+    assert np.mean(after[ok] > 0.005 * 10) < 0.01 and np.nanmax(after) < np.nanmax(before)
+    # cells that no contour vertex leans on are not changed
+    col, row = ~spec.transform @ (xy[:, 0], xy[:, 1])
+    near = np.zeros(spec.shape, bool)
+    for dr in (-0.5, 0.5):
+        for dc in (-0.5, 0.5):
+            r = np.clip(np.floor(row + dr).astype(int), 0, spec.shape[0] - 1)
+            c = np.clip(np.floor(col + dc).astype(int), 0, spec.shape[1] - 1)
+            near[r, c] = True
+    np.testing.assert_array_equal(fit[~near], raw[~near])
+    assert ((fit >= lo - 1e-12) & (fit <= hi + 1e-12)).all()
+
+
+def test_a_cell_centred_on_a_contour_keeps_its_level():
+    from contourdtm.grid import cell_range
+
+    # contours on the lines x = 15, 35, ... through cell centres (10 m cells), a kinked profile
+    xs = np.arange(15.0, 100.0, 20.0)
+    geoms = [shapely.LineString([(x, -5.0), (x, 105.0)]) for x in xs]
+    levels = np.array([10.0, 20.0, 40.0, 50.0, 70.0])
+    tin = contourdtm.build_tin(geoms, levels, frame=(0, 0, 100, 100), spacing=5.0)
+    spec = spec_from_bounds((0, 0, 100, 100), 10.0)
+    lo, hi, _ = cell_range(tin, spec)
+    g = grid_tin(tin, like=spec).values
+    X, _ = centres(spec)
+    for x, lv in zip(xs, levels):
+        on = np.isclose(X, x)
+        assert (lo[on] == lv).all() and (hi[on] == lv).all()
+        np.testing.assert_allclose(g[on], lv, rtol=0, atol=1e-12)

@@ -120,7 +120,8 @@ def test_a_spot_height_in_a_band_changes_the_surface_only_around_it():
     diff = np.abs(g.values - g0.values)
     width = 10.0 / (55.0 * r55 / 300 ** 2)  # band width there: interval / gradient
     assert diff[d < 5].max() > 1.0
-    assert diff[d > 2 * width].max() < 1e-9
+    # beyond, only the iterative solution of the fit to the contours differs (rounding, 1e-9 m)
+    assert diff[d > 2 * width].max() < 1e-6 * IV
     check_invariants(tin, geoms, levels, grid=g)
 
 

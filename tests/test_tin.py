@@ -52,8 +52,11 @@ def test_tilted_plane_is_reproduced_exactly(plane_case):
     X, Y = cell_centres(grid)
     inside = hull_mask(geoms, X, Y)
     assert inside.sum() > 0.9 * inside.size
-    err = np.abs(grid.values - f(X, Y))[inside]
-    assert err.max() <= 1e-6 * IV  # measured: 6e-14
+    raw = tin.grid(resolution=5.0, bounds=frame, fit_contours=False, drainage=False)
+    assert np.abs(raw.values - f(X, Y))[inside].max() <= 1e-6 * IV  # measured: 6e-14
+    # the fit to the contours moves the cells whose contour vertices also lean on a cell beyond the
+    # last contour (extrapolated): by 0.065 % of the interval at most
+    assert np.abs(grid.values - f(X, Y))[inside].max() <= 1e-3 * IV
 
 
 def test_tilted_plane_in_utm_coordinates():
@@ -66,7 +69,7 @@ def test_tilted_plane_in_utm_coordinates():
     frame = (E, N, E + L, N + L)
     tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=5.0)
     np.testing.assert_array_equal(tin.origin, [E, N])
-    grid = tin.grid(resolution=5.0, bounds=frame)
+    grid = tin.grid(resolution=5.0, bounds=frame, fit_contours=False, drainage=False)
     X, Y = cell_centres(grid)
     inside = hull_mask(geoms, X, Y)
     assert np.abs(grid.values - f(X - E, Y - N))[inside].max() <= 1e-6 * IV  # measured: 2e-11

@@ -7,20 +7,34 @@ convention: values are for cell centres). The rasterizer is a compiled numba
 kernel, parallel over strips of rows; a cell on an edge shared by two
 triangles gets the same value from both, and the order in which triangles are
 visited is fixed, so the result does not depend on the number of threads.
+
+:func:`enforce_drainage` then removes the closed depressions that sampling
+at cell centres makes in valleys narrower than a cell (the TIN itself has
+none outside its depression faces), within the range of the TIN over each
+cell and the levels of the cell's face.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import heapq
+import logging
+import time
+
 import numba
 import numpy as np
 from affine import Affine
 
-__all__ = ["GridSpec", "Grid", "rasterize", "grid_tin", "spec_from_bounds", "NODATA"]
+__all__ = ["GridSpec", "Grid", "rasterize", "grid_tin", "spec_from_bounds", "enforce_drainage", "fit_to_contours", "cell_range",
+           "NODATA"]
+
+log = logging.getLogger(__name__)
 
 #: Value of cells no triangle reaches.
 NODATA = -9999.0
 _STRIP = 32
+#: Damping of :func:`fit_to_contours` (changes against misfit; the bilinear weights sum to 1).
+FIT_DAMP = 0.1
 
 
 @dataclass(frozen=True)
@@ -185,12 +199,25 @@ def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None) -> 
     return out
 
 
-def grid_tin(tin, like=None, *, transform=None, shape=None, crs=None, resolution=None, bounds=None) -> Grid:
+def grid_tin(tin, like=None, *, transform=None, shape=None, crs=None, resolution=None, bounds=None,
+             fit_contours=True, drainage=True) -> Grid:
     """Grid a :class:`~contourdtm.tin.TIN`.
 
     Give one of: ``like`` (a :class:`GridSpec`, or a path to a raster whose
     CRS, transform and shape are taken), ``transform`` and ``shape``, or
     ``resolution`` (with optional ``bounds``, default the TIN's bounds).
+
+    Each cell takes the TIN at its centre; then, by default, the cells next
+    to the contours are adjusted so that the grid replicates them
+    (:func:`fit_to_contours`), spot heights are burnt in, and the closed
+    depressions that sampling makes are drained (:func:`enforce_drainage`).
+    Every change keeps a cell within the range of the TIN over the cell's
+    square and within the levels of its face (:func:`cell_range`).
+
+    Parameters
+    ----------
+    fit_contours, drainage : bool
+        The two adjustments (both off: the TIN sampled at cell centres).
 
     Returns
     -------
@@ -210,8 +237,15 @@ def grid_tin(tin, like=None, *, transform=None, shape=None, crs=None, resolution
     else:
         raise ValueError("give like=, transform= and shape=, or resolution=")
     vals = rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin)
+    ranges = cell_range(tin, spec) if (fit_contours or drainage) else None
+    if fit_contours:
+        n = tin.n_input
+        vals = fit_to_contours(vals, spec, tin.xy[:n] + tin.origin, tin.z[:n], bounds=ranges[:2])
     _burn_spots(vals, spec, tin)
-    return Grid(values=vals, spec=spec)
+    grid = Grid(values=vals, spec=spec)
+    if drainage:
+        grid = enforce_drainage(grid, tin, ranges=ranges)
+    return grid
 
 
 def _burn_spots(vals, spec, tin):
@@ -260,3 +294,608 @@ def _crosses(a, b, p, q):
 
     a, b = np.broadcast_to(a, p.shape), np.broadcast_to(b, p.shape)
     return (orient(a, b, p) * orient(a, b, q) <= 0) & (orient(p, q, a) * orient(p, q, b) <= 0)
+
+
+# --------------------------------------------------------------------------- drainage
+
+def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = False, ranges=None):
+    """Remove the closed depressions that sampling the TIN at cell centres makes.
+
+    The TIN has no pit outside its depression faces (closed contours with
+    the lower side inside), but its values at cell centres can have one: in
+    a valley narrower than a cell the crease of the valley floor runs
+    between the centres, which sample its side slopes, so a cell downstream
+    can be higher than one upstream. Each such depression is drained by one
+    of two changes, both within the values the TIN takes inside the cells
+    changed:
+
+    * **carving** (the default): the cells on a drainage path out of the
+      depression are lowered to the depression's level (stream burning /
+      breaching). The path follows the TIN's own drainage: every cell may be
+      lowered down to ``B``, the minimum of the TIN over the cell's square
+      (kept within the levels of the face that holds the cell's centre);
+      ``B`` has no pit wherever the TIN has none, and the paths are those of
+      a priority flood on ``B``, each cell draining to its lowest neighbour
+      (by value) among those already flooded, so that ``B`` never rises
+      along a path and no cell goes below its ``B``;
+    * **filling**: the cells of the depression are raised to its spill
+      level, only where that stays below ``U``, the maximum of the TIN over
+      each cell's square (within the face's levels), and only where it
+      replicates the contours better than carving (the summed squared misfit
+      of the grid, bilinearly sampled at the contour vertices near the
+      changed cells, is smaller), or as well with a smaller change (summed
+      squares).
+
+    Cells whose centre lies in a depression face, and the cells that hold
+    the axis of a depression face that holds no cell centre (a depression
+    smaller than a cell), are outlets: real depressions stay. So are the
+    grid's border and the cells next to nodata (as for a priority flood),
+    and cells that hold a spot height keep its value. A depression that
+    cannot be drained within these bounds (a sliver of a band narrower than
+    a cell, between cells of the next band) stays as it is; ``report``
+    counts its cells.
+
+    Parameters
+    ----------
+    grid : Grid
+        The grid of ``tin`` (:func:`grid_tin`).
+    tin : TIN
+        The TIN it was computed from.
+    keep : {"faces", "grid"}
+        Which depression faces are outlets: all of them (``"faces"``), or
+        only those that are still a pit of ``B`` at the grid's resolution
+        (``"grid"``): a depression contour smaller than a cell next to a
+        lower face of its own level (where the contours leave open whether
+        the two connect) then drains like any other depression.
+    report : bool
+        Also return a dict of counts.
+    ranges : tuple, optional
+        :func:`cell_range` of ``tin`` on this grid, if already computed.
+
+    Returns
+    -------
+    Grid
+        A new grid; with ``report``, ``(grid, dict)``: ``depressions`` (the
+        8-connected depressed regions of the input that can be drained, of
+        any depth), of which ``carved`` / ``filled``,
+        ``lowered`` / ``raised`` (cells), ``max_lowering`` / ``max_raising``
+        (map units), ``residual_cells`` (depressed cells left, none drainable
+        within the bounds), ``seconds``.
+    """
+    if keep not in ("faces", "grid"):
+        raise ValueError(f"keep must be 'faces' or 'grid', not {keep!r}")
+    t0 = time.perf_counter()
+    spec = grid.spec
+    V = np.asarray(grid.values, dtype=np.float64)
+    rows, cols = spec.shape
+    valid = np.isfinite(V)
+    stats = dict(depressions=0, carved=0, filled=0, lowered=0, raised=0, max_lowering=0.0, max_raising=0.0,
+                 residual_cells=0, seconds=0.0)
+    if not valid.any():
+        out = Grid(values=V.copy(), spec=spec)
+        return (out, stats) if report else out
+    t = spec.transform
+    X0, Y0 = t.c - tin.origin[0], t.f - tin.origin[1]
+    B, U, dep = ranges if ranges is not None else cell_range(tin, spec)
+    spot = _spot_cells(tin, spec, V, X0, Y0)
+    B = np.where(valid, np.where(spot, V, np.minimum(B, V)), np.nan)
+    U = np.where(spot, V, np.maximum(U, V))
+    if keep == "grid":
+        _, _, FB0 = _flood(B, np.zeros(V.shape, np.bool_), B)
+        dep &= FB0 > B
+    guide = np.where(valid, V, np.inf)
+    order, parent, FB = _flood(B, dep, guide)
+    _, _, FV = _flood(V, dep, guide)
+    # depressed cells that can drain without going below B (FB: the lowest level B lets them drain at)
+    depressed = valid & (FV > V) & (FB <= V)
+    lab, nreg = _label8(depressed)
+    stats["depressions"] = int(nreg)
+    V1 = V
+    if nreg:
+        flat = lab.ravel()
+        cells = np.flatnonzero(flat)
+        cells = cells[np.argsort(flat[cells], kind="stable")]
+        start = np.searchsorted(flat[cells], np.arange(1, nreg + 2))
+        cost = _option_costs(cells, start, parent, guide.ravel(), depressed.ravel(),
+                             np.where(valid, FV, np.inf).ravel(), *_vertex_support(tin, spec, X0, Y0), cols)
+        from scipy import ndimage
+        idx = np.arange(1, nreg + 1)
+        feasible = np.asarray(ndimage.maximum((FV > U).astype(np.int8), lab, idx)) == 0
+        # fill where it replicates the contours better, or as well with a smaller change
+        eps = 1e-9 * (1.0 + np.abs(cost[:, 1]))
+        tie = np.abs(cost[:, 3] - cost[:, 1]) <= eps
+        better = (cost[:, 3] < cost[:, 1] - eps) | (tie & (cost[:, 2] < cost[:, 0]))
+        fill = np.r_[False, feasible & better]
+        stats["filled"] = int(fill.sum())
+        stats["carved"] = int(nreg - fill.sum())
+        V1 = np.where(fill[lab], FV, V)
+        _, _, FV = _flood(V1, dep, guide)
+        depressed = valid & (FV > V1) & (FB <= V1)
+    src = np.where(depressed, V1, np.inf).ravel()
+    M = _carve_min(order, parent, src, np.where(valid, V1, np.inf).ravel(), depressed.ravel()).reshape(V.shape)
+    W = np.where(valid, np.maximum(np.minimum(V1, M), B), V)
+    d = W - V
+    stats.update(lowered=int((d < 0).sum()), raised=int((d > 0).sum()),
+                 max_lowering=float(max(0.0, -np.nanmin(d))), max_raising=float(max(0.0, np.nanmax(d))))
+    if report or log.isEnabledFor(logging.INFO):
+        _, _, FW = _flood(W, dep, np.where(valid, W, np.inf))
+        stats["residual_cells"] = int((valid & (FW > W)).sum())
+    stats["seconds"] = time.perf_counter() - t0
+    log.info("drainage: %d depressions, %d carved, %d filled (%d cells lowered, by %.3g at most; %d raised, by %.3g "
+             "at most), %d cells left depressed, %.2f s", stats["depressions"], stats["carved"], stats["filled"],
+             stats["lowered"], stats["max_lowering"], stats["raised"], stats["max_raising"],
+             stats["residual_cells"], stats["seconds"])
+    out = Grid(values=W, spec=spec)
+    return (out, stats) if report else out
+
+
+def _label8(mask):
+    from scipy import ndimage
+    return ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
+
+
+# --------------------------------------------------------------------------- replication
+
+def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAMP, bounds=None):
+    """Adjust the cells next to the contours so that the grid, read the way
+    GIS software reads a grid (bilinear interpolation between cell centres),
+    gives back every contour vertex at its level.
+
+    The paper's first test of a DTM is that it replicates its source contours
+    (section "Quality control"). Sampled at cell centres, a TIN that bends at
+    a contour (the bands on either side have different slopes) does not: the
+    bilinear value at the contour is off by up to a quarter of the cell size
+    times the change of slope. Here every contour vertex inside the grid of
+    centres gives one equation (the bilinear weights of its four cells, its
+    level), and the changes ``dz`` of the cell values solve
+
+        min ||A dz - r||^2 + damp^2 ||dz||^2,    r = levels - A values
+
+    (damped least squares, scipy's LSQR): the smallest changes that replicate
+    the contours, confined to the cells around them (a cell no vertex uses
+    keeps its value). Where contours are closer than a cell the equations
+    conflict and are met in the least-squares sense. The result is clipped
+    to ``bounds`` (per-cell lower and upper limits: the levels of the face
+    that holds the cell's centre; see :func:`cell_range`).
+
+    Parameters
+    ----------
+    values : ndarray (rows, cols)
+        The grid (NaN: nodata, left alone, and no equation uses it).
+    spec : GridSpec
+    xy : ndarray (n, 2)
+        The contour vertices, map coordinates.
+    levels : ndarray (n,)
+        Their levels.
+    damp : float
+        Weight of the changes against the misfit (the equations' weights sum
+        to 1); 0 gives the minimum-norm exact fit, which converges slowly.
+    bounds : (ndarray, ndarray), optional
+        Lower and upper limits per cell.
+
+    Returns
+    -------
+    ndarray
+        The adjusted grid (a new array).
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import lsqr
+
+    rows, cols = values.shape
+    out = values.copy()
+    xy, lv = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(levels, dtype=np.float64)
+    if rows < 2 or cols < 2 or len(lv) == 0:
+        return out
+    t = spec.transform
+    col = (xy[:, 0] - t.c) / t.a - 0.5
+    row = (xy[:, 1] - t.f) / t.e - 0.5
+    ok = (col >= 0) & (row >= 0) & (col <= cols - 1) & (row <= rows - 1)
+    col, row, lv = col[ok], row[ok], lv[ok]
+    c0 = np.minimum(np.floor(col).astype(np.int64), cols - 2)
+    r0 = np.minimum(np.floor(row).astype(np.int64), rows - 2)
+    fc, fr = col - c0, row - r0
+    cells = np.column_stack([r0 * cols + c0, r0 * cols + c0 + 1, (r0 + 1) * cols + c0, (r0 + 1) * cols + c0 + 1])
+    w = np.column_stack([(1 - fc) * (1 - fr), fc * (1 - fr), (1 - fc) * fr, fc * fr])
+    flat = values.ravel()
+    use = np.isfinite(flat[cells]).all(axis=1)
+    cells, w, lv = cells[use], w[use], lv[use]
+    if not len(lv):
+        return out
+    # unknowns: only the cells some equation uses
+    used, inv = np.unique(cells.ravel(), return_inverse=True)
+    a = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(len(lv)), 4), inv.ravel())), shape=(len(lv), len(used)))
+    r = lv - (flat[cells] * w).sum(axis=1)
+    dz = lsqr(a, r, damp=damp, atol=1e-10, btol=1e-10, iter_lim=4 * len(used) + 100)[0]
+    z = flat[used] + dz
+    if bounds is not None:
+        z = np.clip(z, bounds[0].ravel()[used], bounds[1].ravel()[used])
+    out.ravel()[used] = z
+    return out
+
+
+def cell_range(tin, spec: GridSpec):
+    """What a cell may take: the minimum and the maximum of the TIN over the
+    cell's square, kept within the levels of the face that holds the cell's
+    centre (a cell centred on a contour: its level); and the depression
+    outlets (see :func:`enforce_drainage`).
+
+    Returns
+    -------
+    (ndarray, ndarray, ndarray of bool), each of ``spec.shape``
+    """
+    rows, cols = spec.shape
+    t = spec.transform
+    X0, Y0 = t.c - tin.origin[0], t.f - tin.origin[1]
+    fmin, fmax = _footprint_range(np.ascontiguousarray(tin.xy, dtype=np.float64),
+                                  np.ascontiguousarray(tin.z, dtype=np.float64),
+                                  np.ascontiguousarray(tin.triangles, dtype=np.int64), X0, t.a, Y0, t.e, rows, cols)
+    blo, bhi, dep = _cell_bounds(tin, spec, X0, Y0)
+    lo, hi = np.fmax(fmin.reshape(rows, cols), blo), np.fmin(fmax.reshape(rows, cols), bhi)
+    # a cell centred on a contour lies in both faces: it keeps the contour's level
+    r, c, level = _centres_on_contours(tin, spec)
+    lo[r, c] = hi[r, c] = level
+    return lo, hi, dep
+
+
+def _centres_on_contours(tin, spec: GridSpec):
+    """Cells whose centre lies on a contour segment (within 1e-9 of the cell
+    size): rows, columns, levels. Each segment tests the centres around it."""
+    f = tin.faces
+    seg = f.seg[(f.line[f.seg[:, 0]] >= 0) & (f.line[f.seg[:, 0]] == f.line[f.seg[:, 1]])]
+    rows, cols = spec.shape
+    t = spec.transform
+    p, q = f.points[seg[:, 0]] + tin.origin, f.points[seg[:, 1]] + tin.origin
+    # cell coordinates of the ends; a segment longer than a cell is not expected (densified), but is covered
+    cp, rp = ~t @ (p[:, 0], p[:, 1])
+    cq, rq = ~t @ (q[:, 0], q[:, 1])
+    span = int(np.ceil(max(np.abs(cq - cp).max(initial=0), np.abs(rq - rp).max(initial=0)))) + 1
+    c0 = np.floor(np.minimum(cp, cq) - 0.5).astype(np.int64)
+    r0 = np.floor(np.minimum(rp, rq) - 0.5).astype(np.int64)
+    out_r, out_c, out_l = [], [], []
+    tol = 1e-9 * min(spec.resolution)
+    d = q - p
+    l2 = (d ** 2).sum(axis=1)
+    for di in range(span + 1):
+        for dj in range(span + 1):
+            r, c = r0 + di, c0 + dj
+            ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+            x, y = t @ (c + 0.5, r + 0.5)
+            u = np.clip(((x - p[:, 0]) * d[:, 0] + (y - p[:, 1]) * d[:, 1]) / np.where(l2 > 0, l2, 1), 0, 1)
+            on = ok & (np.hypot(p[:, 0] + u * d[:, 0] - x, p[:, 1] + u * d[:, 1] - y) <= tol)
+            out_r.append(r[on])
+            out_c.append(c[on])
+            out_l.append(f.level[seg[on, 0]])
+    return np.concatenate(out_r), np.concatenate(out_c), np.concatenate(out_l)
+
+
+def _cell_bounds(tin, spec, X0, Y0):
+    """Bounds of each cell from the face that holds its centre (lo, hi; -inf / inf where none), and the
+    depression outlets: cells whose centre lies in a depression face, and the cells that hold the axis
+    vertices of a depression face that holds no cell centre."""
+    from .axis import DEPRESSION, TOP
+
+    rows, cols = spec.shape
+    t = spec.transform
+    faces = tin.faces
+    loc = _locate(np.ascontiguousarray(faces.points, dtype=np.float64),
+                  np.ascontiguousarray(faces.simplices, dtype=np.int64), X0, t.a, Y0, t.e, rows, cols)
+    nf = faces.n_faces
+    cf = np.where(loc >= 0, np.r_[faces.face, -1][loc], -1).reshape(rows, cols)
+    cf = np.where(cf >= 0, cf, nf)  # nf: no face
+    sign = np.zeros(nf + 1, np.int8)
+    sign[np.unique(tin.axis.face[tin.axis_kind == DEPRESSION])] = -1
+    sign[np.unique(tin.axis.face[tin.axis_kind == TOP])] = 1
+    interval = float(tin.stats.get("interval", np.nan))
+    lo = np.r_[faces.face_lo, np.nan]
+    hi = np.r_[faces.face_hi, np.nan]
+    one = lo == hi
+    reach = interval if np.isfinite(interval) else np.inf
+    flo = np.where(one & (sign < 0), lo - reach, lo)  # a depression goes below its level, a top above
+    fhi = np.where(one & (sign > 0), hi + reach, hi)
+    flo = np.where(np.isfinite(flo), flo, -np.inf)
+    fhi = np.where(np.isfinite(fhi), fhi, np.inf)
+    dep = sign[cf] < 0
+    # a depression smaller than a cell, whose face holds no cell centre: the cells that hold its axis
+    has_centre = np.zeros(nf + 1, bool)
+    has_centre[cf[dep]] = True
+    av = (tin.axis_kind == DEPRESSION) & ~has_centre[tin.axis.face]
+    if av.any():
+        xy = tin.axis.xy[av]
+        c = np.floor((xy[:, 0] - X0) / t.a).astype(np.int64)
+        r = np.floor((xy[:, 1] - Y0) / t.e).astype(np.int64)
+        ok = (c >= 0) & (c < cols) & (r >= 0) & (r < rows)
+        dep[r[ok], c[ok]] = True
+    return flo[cf], fhi[cf], dep
+
+
+def _spot_cells(tin, spec, V, X0, Y0):
+    """Cells that hold a spot height with its value (see :func:`_burn_spots`)."""
+    from .tin import SPOT_VERTEX
+
+    out = np.zeros(spec.shape, bool)
+    sp = np.flatnonzero(tin.vertex_kind == SPOT_VERTEX)
+    if not len(sp):
+        return out
+    t = spec.transform
+    c = np.floor((tin.xy[sp, 0] - X0) / t.a).astype(np.int64)
+    r = np.floor((tin.xy[sp, 1] - Y0) / t.e).astype(np.int64)
+    ok = (c >= 0) & (c < spec.shape[1]) & (r >= 0) & (r < spec.shape[0])
+    r, c, z = r[ok], c[ok], tin.z[sp[ok]]
+    held = V[r, c] == z
+    out[r[held], c[held]] = True
+    return out
+
+
+def _vertex_support(tin, spec, X0, Y0):
+    """The input contour vertices that bilinear interpolation between cell centres reaches, with their
+    four cells: (per cell CSR start, vertex list, row, col, row and col fractions, level)."""
+    t = spec.transform
+    rows, cols = spec.shape
+    n = int(tin.n_input)
+    xy = tin.xy[:n]
+    col = (xy[:, 0] - X0) / t.a - 0.5
+    row = (xy[:, 1] - Y0) / t.e - 0.5
+    ok = (col >= 0) & (row >= 0) & (col <= cols - 1) & (row <= rows - 1) & (rows > 1) & (cols > 1)
+    k = np.flatnonzero(ok)
+    c0 = np.clip(np.floor(col[k]).astype(np.int64), 0, max(cols - 2, 0))
+    r0 = np.clip(np.floor(row[k]).astype(np.int64), 0, max(rows - 2, 0))
+    base = r0 * cols + c0
+    cell = np.concatenate([base, base + 1, base + cols, base + cols + 1])
+    vid = np.tile(np.arange(len(k)), 4)
+    o = np.argsort(cell, kind="stable")
+    start = np.searchsorted(cell[o], np.arange(rows * cols + 1))
+    return (start, vid[o], r0, c0, row[k] - r0, col[k] - c0, np.ascontiguousarray(tin.z[:n][k], dtype=np.float64))
+
+
+@numba.njit(cache=True)
+def _locate(xy, tri, X0, ax, Y0, ey, rows, cols):
+    """Index of the triangle that holds each cell centre (-1: none; the last one on a shared edge)."""
+    out = np.full(rows * cols, -1, np.int64)
+    for t in range(len(tri)):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        x1, y1, x2, y2, x3, y3 = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
+        d = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3)
+        if d == 0.0:
+            continue
+        u0 = (min(x1, x2, x3) - X0) / ax - 0.5
+        u1 = (max(x1, x2, x3) - X0) / ax - 0.5
+        va, vb, vc = (y1 - Y0) / ey - 0.5, (y2 - Y0) / ey - 0.5, (y3 - Y0) / ey - 0.5
+        j0 = max(int(np.ceil(u0 - 1e-9)), 0)
+        j1 = min(int(np.floor(u1 + 1e-9)), cols - 1)
+        i0 = max(int(np.ceil(min(va, vb, vc) - 1e-9)), 0)
+        i1 = min(int(np.floor(max(va, vb, vc) + 1e-9)), rows - 1)
+        for i in range(i0, i1 + 1):
+            py = Y0 + ey * (i + 0.5)
+            for j in range(j0, j1 + 1):
+                px = X0 + ax * (j + 0.5)
+                l1 = ((y2 - y3) * (px - x3) + (x3 - x2) * (py - y3)) / d
+                l2 = ((y3 - y1) * (px - x3) + (x1 - x3) * (py - y3)) / d
+                if l1 >= -1e-9 and l2 >= -1e-9 and 1.0 - l1 - l2 >= -1e-9:
+                    out[i * cols + j] = t
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _widen(lo, hi, rows, cols, i, j, v):
+    if 0 <= i < rows and 0 <= j < cols:
+        k = i * cols + j
+        if v < lo[k]:
+            lo[k] = v
+        if v > hi[k]:
+            hi[k] = v
+
+
+@numba.njit(cache=True)
+def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols):
+    """Minimum and maximum of the TIN over each cell's square (flat arrays, +inf / -inf where no
+    triangle reaches).
+
+    A plane's extremes over a convex polygon are at its vertices, so those
+    over a triangle clipped to a cell are among the triangle's vertices in
+    the cell, its edges' crossings of the cell's sides, and the cell's
+    corners inside the triangle. Serial: the triangles that reach beyond the
+    map are few but long, which would make strips of rows (as in
+    :func:`rasterize`) rescan most triangles."""
+    lo = np.full(rows * cols, np.inf)
+    hi = np.full(rows * cols, -np.inf)
+    U = np.empty(3)
+    V = np.empty(3)
+    Z = np.empty(3)
+    for t in range(len(tri)):
+        for k in range(3):
+            p = tri[t, k]
+            U[k] = (xy[p, 0] - X0) / ax  # column coordinate of the cell edges
+            V[k] = (xy[p, 1] - Y0) / ey
+            Z[k] = z[p]
+        if not (np.isfinite(Z[0]) and np.isfinite(Z[1]) and np.isfinite(Z[2])):
+            continue
+        umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
+        vmin, vmax = min(V[0], V[1], V[2]), max(V[0], V[1], V[2])
+        if umax < 0 or vmax < 0 or umin > cols or vmin > rows:
+            continue
+        for k in range(3):
+            _widen(lo, hi, rows, cols, int(np.floor(V[k])), int(np.floor(U[k])), Z[k])
+        for k in range(3):
+            ua, va, za = U[k], V[k], Z[k]
+            ub, vb, zb = U[(k + 1) % 3], V[(k + 1) % 3], Z[(k + 1) % 3]
+            if ua != ub:
+                for g in range(max(int(np.ceil(min(ua, ub))), 0), min(int(np.floor(max(ua, ub))), cols) + 1):
+                    f = (g - ua) / (ub - ua)
+                    i = int(np.floor(va + f * (vb - va)))
+                    zz = za + f * (zb - za)
+                    _widen(lo, hi, rows, cols, i, g - 1, zz)
+                    _widen(lo, hi, rows, cols, i, g, zz)
+            if va != vb:
+                for g in range(max(int(np.ceil(min(va, vb))), 0), min(int(np.floor(max(va, vb))), rows) + 1):
+                    f = (g - va) / (vb - va)
+                    j = int(np.floor(ua + f * (ub - ua)))
+                    zz = za + f * (zb - za)
+                    _widen(lo, hi, rows, cols, g - 1, j, zz)
+                    _widen(lo, hi, rows, cols, g, j, zz)
+        d = (V[1] - V[2]) * (U[0] - U[2]) + (U[2] - U[1]) * (V[0] - V[2])
+        if d == 0.0:
+            continue
+        for gv in range(max(int(np.ceil(vmin)), 0), min(int(np.floor(vmax)), rows) + 1):
+            for gu in range(max(int(np.ceil(umin)), 0), min(int(np.floor(umax)), cols) + 1):
+                l1 = ((V[1] - V[2]) * (gu - U[2]) + (U[2] - U[1]) * (gv - V[2])) / d
+                l2 = ((V[2] - V[0]) * (gu - U[2]) + (U[0] - U[2]) * (gv - V[2])) / d
+                l3 = 1.0 - l1 - l2
+                if l1 >= -1e-12 and l2 >= -1e-12 and l3 >= -1e-12:
+                    zz = l1 * Z[0] + l2 * Z[1] + l3 * Z[2]
+                    _widen(lo, hi, rows, cols, gv - 1, gu - 1, zz)
+                    _widen(lo, hi, rows, cols, gv - 1, gu, zz)
+                    _widen(lo, hi, rows, cols, gv, gu - 1, zz)
+                    _widen(lo, hi, rows, cols, gv, gu, zz)
+    return lo, hi
+
+
+@numba.njit(cache=True)
+def _flood(key, seed, guide):
+    """Priority flood (8-connected) on ``key`` from the seed cells, the border and the cells next to NaN
+    (NaN cells are skipped). Returns the cells in the order flooded, each cell's parent (-1 for the
+    seeds): among its neighbours flooded before it, the one with the lowest ``guide``, and the filled
+    key (the lowest level each cell drains at). Ties are broken by cell index: deterministic."""
+    rows, cols = key.shape
+    n = rows * cols
+    k = key.ravel()
+    g = guide.ravel()
+    sd = seed.ravel().copy()
+    pushed = np.zeros(n, np.bool_)
+    popped = np.zeros(n, np.bool_)
+    parent = np.full(n, -1, np.int64)
+    filled = k.copy()
+    order = np.empty(n, np.int64)
+    heap = [(0.0, np.int64(0))]
+    heap.pop()
+    for i in range(n):
+        if np.isnan(k[i]):
+            pushed[i] = True
+    for i in range(n):
+        if pushed[i]:
+            continue
+        r, c = i // cols, i % cols
+        s = sd[i] or r == 0 or c == 0 or r == rows - 1 or c == cols - 1
+        if not s:
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    if np.isnan(k[(r + dr) * cols + c + dc]):
+                        s = True
+        if s:
+            sd[i] = True
+            pushed[i] = True
+            heapq.heappush(heap, (k[i], np.int64(i)))
+    m = 0
+    while len(heap):
+        _, i = heapq.heappop(heap)
+        order[m] = i
+        m += 1
+        popped[i] = True
+        r, c = i // cols, i % cols
+        best = np.inf
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                rr, cc = r + dr, c + dc
+                if (dr == 0 and dc == 0) or rr < 0 or cc < 0 or rr >= rows or cc >= cols:
+                    continue
+                j = rr * cols + cc
+                if popped[j] and not sd[i] and (g[j] < best or parent[i] < 0):
+                    best = g[j]
+                    parent[i] = j
+                if not pushed[j]:
+                    pushed[j] = True
+                    filled[j] = max(k[j], filled[i])
+                    heapq.heappush(heap, (filled[j], np.int64(j)))
+    return order[:m], parent, filled.reshape(rows, cols)
+
+
+@numba.njit(cache=True)
+def _carve_min(order, parent, src, v, depressed):
+    """The lowest ``src`` upstream of each cell along the flood's tree, passed on from a cell to its
+    parent while the cell is depressed or lowered by it (a cell that drains at its own value stops it)."""
+    M = src.copy()
+    for ii in range(len(order) - 1, -1, -1):
+        i = order[ii]
+        p = parent[i]
+        if p >= 0 and (depressed[i] or M[i] < v[i]) and M[i] < M[p]:
+            M[p] = M[i]
+    return M
+
+
+@numba.njit(cache=True)
+def _misfit_change(cells, vals, n, w, v, vstart, vlist, vr, vc, vfr, vfc, vz, cols, mark):
+    """Change of the summed squared misfit at the contour vertices when ``cells[:n]`` take ``vals[:n]``
+    (``w``: a scratch copy of ``v``, restored on return)."""
+    for k in range(n):
+        w[cells[k]] = vals[k]
+    d = 0.0
+    for k in range(n):
+        for q in range(vstart[cells[k]], vstart[cells[k] + 1]):
+            p = vlist[q]
+            if mark[p]:
+                continue
+            mark[p] = True
+            i = vr[p] * cols + vc[p]
+            a, b = vfr[p], vfc[p]
+            s1 = w[i] * (1 - a) * (1 - b) + w[i + 1] * (1 - a) * b + w[i + cols] * a * (1 - b) + w[i + cols + 1] * a * b
+            s0 = v[i] * (1 - a) * (1 - b) + v[i + 1] * (1 - a) * b + v[i + cols] * a * (1 - b) + v[i + cols + 1] * a * b
+            d += (s1 - vz[p]) ** 2 - (s0 - vz[p]) ** 2
+    for k in range(n):
+        w[cells[k]] = v[cells[k]]
+        for q in range(vstart[cells[k]], vstart[cells[k] + 1]):
+            mark[vlist[q]] = False
+    return d
+
+
+@numba.njit(cache=True)
+def _option_costs(region_cells, region_start, parent, v, depressed, fv, vstart, vlist, vr, vc, vfr, vfc, vz, cols):
+    """For each depression (cells ``region_cells[region_start[r]:region_start[r + 1]]``) alone: summed
+    squared change and contour-vertex misfit change of carving it (columns 0, 1) and of filling it
+    (2, 3)."""
+    nreg = len(region_start) - 1
+    out = np.zeros((nreg, 4))
+    low = np.full(len(v), np.inf)
+    touched = np.empty(len(v), np.int64)
+    vals = np.empty(len(v))
+    w = v.copy()
+    mark = np.zeros(len(vz), np.bool_)
+    for r in range(nreg):
+        nt = 0
+        for q in range(region_start[r], region_start[r + 1]):
+            s = region_cells[q]
+            m = v[s]
+            x = parent[s]
+            while x >= 0:
+                if v[x] <= m and not depressed[x]:
+                    break  # drains at its own value
+                if low[x] <= m:
+                    break  # carved at least this low from here on already
+                if low[x] == np.inf:
+                    touched[nt] = x
+                    nt += 1
+                low[x] = m
+                m = min(m, v[x])
+                x = parent[x]
+        c = 0.0
+        n = 0
+        for k in range(nt):
+            x = touched[k]
+            lx = low[x]
+            low[x] = np.inf
+            if v[x] > lx:
+                c += (v[x] - lx) ** 2
+                touched[n] = x
+                vals[n] = lx
+                n += 1
+        out[r, 0] = c
+        out[r, 1] = _misfit_change(touched, vals, n, w, v, vstart, vlist, vr, vc, vfr, vfc, vz, cols, mark)
+        n = 0
+        c = 0.0
+        for q in range(region_start[r], region_start[r + 1]):
+            s = region_cells[q]
+            touched[n] = s
+            vals[n] = fv[s]
+            c += (fv[s] - v[s]) ** 2
+            n += 1
+        out[r, 2] = c
+        out[r, 3] = _misfit_change(touched, vals, n, w, v, vstart, vlist, vr, vc, vfr, vfc, vz, cols, mark)
+    return out

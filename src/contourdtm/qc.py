@@ -919,10 +919,17 @@ def tin_checks(tin_triangles_xyz, contours: ContourSet, tol=None) -> TinChecks:
     e = np.sort(np.vstack([inv[:, [0, 1]], inv[:, [1, 2]], inv[:, [2, 0]]]), axis=1)
     e = np.unique(e, axis=0)
 
-    # (1) triangles with three vertices on one contour line
-    lines = contours.geometries()
-    ltree = shapely.STRtree(lines)
-    pv, pl = ltree.query(shapely.points(vxy), predicate="dwithin", distance=tol)
+    # (1) triangles with three vertices on one contour line (vertex-segment pairs: short segments make
+    # a tight tree, where whole lines would pair every vertex in a line's bounding box)
+    seg = contours.segments()
+    a, b = cxy[seg[:, 0]], cxy[seg[:, 1]]
+    seg_line = contours.line_of_vertex()[seg[:, 0]]
+    stree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1))) if len(seg) else None
+    if stree is not None:
+        pv, ps = stree.query(shapely.points(vxy), predicate="dwithin", distance=tol)
+        pv, pl = np.unique(np.column_stack([pv, seg_line[ps]]), axis=0).T.reshape(2, -1)
+    else:
+        pv, pl = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if tri.shape[2] >= 3 and len(pv):
         vz = tri[:, :, 2].ravel()[first]
         lev = contours.levels
@@ -946,13 +953,10 @@ def tin_checks(tin_triangles_xyz, contours: ContourSet, tol=None) -> TinChecks:
     on_one[tl[n3 == 3, 0]] = True
 
     # (2) edges crossing contours
-    seg = contours.segments()
-    a, b = cxy[seg[:, 0]], cxy[seg[:, 1]]
     p, q = vxy[e[:, 0]], vxy[e[:, 1]]
     crossing = np.zeros(len(e), bool)
     where = np.full((len(e), 2), np.nan)
     if len(seg):
-        stree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
         ie, isg = stree.query(shapely.linestrings(np.stack([p, q], axis=1)), predicate="intersects")
         if len(ie):
             P, Q, A, B = p[ie], q[ie], a[isg], b[isg]

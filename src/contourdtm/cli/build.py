@@ -16,7 +16,7 @@ STAGES = ("contours", "faces", "axis", "heights", "triangulation")
 def run_build(contours_path, output, *, field=None, layer=None, like=None, resolution=None, extent=None,
               tin_path=None, axis_path=None, jobs=None, overwrite=False, interval=None, spacing=None,
               axis_heights="linear", nodata=None, progress=True, spots_path=None, spot_field=None, spot_layer=None,
-              strict=False, snap_tolerance=None, surface="smooth"):
+              strict=False, snap_tolerance=None, surface="smooth", fit_contours=True, drainage=True):
     """The build command's work, callable from Python (used by the demo)."""
     import numba
     import numpy as np
@@ -72,7 +72,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
         tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, interval=interval, jobs=jobs,
                         axis_heights_mode=axis_heights, progress=(lambda s: bar.update(1)) if bar else None,
                         spots=spots, strict=strict, surface=surface)
-        grid = grid_tin(tin, like=spec)
+        grid = grid_tin(tin, like=spec, fit_contours=fit_contours, drainage=drainage)
         if bar:
             bar.update(1)
     finally:
@@ -144,6 +144,12 @@ def _is_geographic(crs):
 @click.option("--surface", type=click.Choice(["linear", "smooth"]), default="smooth", show_default=True,
               help="Planar triangles, or triangles broken at half height following the curvature along the "
               "lines of maximum gradient (paper, 'The Grid from Triangles').")
+@click.option("--no-contour-fit", "fit_contours", flag_value=False, default=True,
+              help="Keep the TIN's value at every cell centre (default: the cells next to the contours are adjusted "
+              "so that the grid, interpolated bilinearly, replicates them).")
+@click.option("--no-drainage", "drainage", flag_value=False, default=True,
+              help="Keep the closed depressions that sampling the TIN at cell centres makes in valleys narrower than "
+              "a cell (default: drained, within the TIN's range over each cell).")
 @click.option("--nodata", type=float, default=None, help="Nodata value (default -9999).")
 @click.option("--spot-heights", "spots_path", type=click.Path(dir_okay=False), default=None,
               help="Spot heights (points, any OGR format): each is a TIN vertex with its value.")
@@ -160,8 +166,8 @@ def _is_geographic(crs):
 @verbosity
 @handle_errors
 def build(contours, output, field, layer, like, resolution, extent, tin_path, axis_path, interval, spacing,
-          axis_heights, surface, nodata, spots_path, spot_field, spot_layer, strict, snap_tolerance, jobs, overwrite, verbose,
-          quiet):
+          axis_heights, surface, fit_contours, drainage, nodata, spots_path, spot_field, spot_layer, strict,
+          snap_tolerance, jobs, overwrite, verbose, quiet):
     """Build a DTM (and optionally its TIN and medial axis) from CONTOURS."""
     setup_logging(verbose, quiet)
     if like is not None and (resolution is not None or extent):
@@ -169,5 +175,6 @@ def build(contours, output, field, layer, like, resolution, extent, tin_path, ax
     run_build(contours, output, field=field, layer=layer, like=like, resolution=resolution,
               extent=tuple(extent) if extent else None, tin_path=tin_path, axis_path=axis_path, jobs=jobs,
               overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata, surface=surface,
+              fit_contours=fit_contours, drainage=drainage,
               spots_path=spots_path, spot_field=spot_field, spot_layer=spot_layer, strict=strict,
               snap_tolerance=snap_tolerance)
