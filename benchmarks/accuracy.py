@@ -39,14 +39,15 @@ Usage::
     python benchmarks/accuracy.py --markdown --json acc.json --out /tmp/acc \\
         --figure franke.png franke --compare /work/eval-results/results.jsonl
 
-Methods: contourdtm-linear, contourdtm-smooth (``--surface smooth``),
-contourdtm-spots (linear with the case's spot heights; only cases that have
+Methods: contourdtm (the defaults), contourdtm-linear (``--surface linear``),
+contourdtm-tin (``--surface linear --no-contour-fit --no-drainage``: the
+paper's planar TIN sampled at cell centres), contourdtm-spots (the defaults
+with the case's spot heights; only cases that have
 them), scipy_linear_tin, grass_r.surf.contour, grass_v.surf.rst.
 """
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import logging
 import math
@@ -75,10 +76,18 @@ NODATA = -99999.0
 REPLICATE = 0.005
 #: A vertex is free when the nearest other contour is more than this many cells away.
 FREE_CELLS = 2.0
-METHODS = ("contourdtm-linear", "contourdtm-smooth", "contourdtm-spots", "scipy_linear_tin",
+#: contourdtm's variants: (build options, the same as run_build keywords)
+VARIANTS = {
+    "contourdtm": ([], {}),                                       # the defaults
+    "contourdtm-linear": (["--surface", "linear"], dict(surface="linear")),
+    "contourdtm-tin": (["--surface", "linear", "--no-contour-fit", "--no-drainage"],  # the paper's TIN at centres
+                       dict(surface="linear", fit_contours=False, drainage=False)),
+    "contourdtm-spots": ([], {}),                                 # the defaults, with the case's spot heights
+}
+METHODS = ("contourdtm", "contourdtm-linear", "contourdtm-tin", "contourdtm-spots", "scipy_linear_tin",
            "grass_r.surf.contour", "grass_v.surf.rst")
 #: Harness method names, for --compare.
-HARNESS_NAME = {"contourdtm-linear": "contourdtm", "contourdtm-smooth": "contourdtm_smooth"}
+HARNESS_NAME = {"contourdtm": "contourdtm"}
 
 # The harness's GRASS session (../shared/eval/methods.py), unchanged.
 GRASS_SCRIPT = """\
@@ -369,20 +378,11 @@ def run_command(cmd, timeout, cwd):
         return status, wall, out.read()
 
 
-def _has_surface():
-    """Whether this contourdtm has ``build --surface`` (before it, builds were linear)."""
-    from contourdtm.cli.build import run_build
-    return "surface" in inspect.signature(run_build).parameters
-
-
 def contourdtm_options(method, case):
     """Extra ``contourdtm build`` options of a variant, and the same as
-    ``run_build`` keywords (for the in-process TIN checks). The spots variant
-    is linear, to compare with contourdtm-linear."""
-    surface = "smooth" if method == "contourdtm-smooth" else "linear"
-    args, kw = [], {}
-    if surface == "smooth" or _has_surface():
-        args, kw = ["--surface", surface], dict(surface=surface)
+    ``run_build`` keywords (for the in-process TIN checks)."""
+    args, kw = VARIANTS[method]
+    args, kw = list(args), dict(kw)
     if method == "contourdtm-spots":
         src, layer = case.spots
         args += ["--spot-heights", str(src), "--spot-layer", layer]

@@ -539,33 +539,32 @@ def cell_range(tin, spec: GridSpec):
 
 def _centres_on_contours(tin, spec: GridSpec):
     """Cells whose centre lies on a contour segment (within 1e-9 of the cell
-    size): rows, columns, levels. Each segment tests the centres around it."""
+    size): rows, columns, levels. Each segment in the grid is sampled every
+    half cell; a centre on the segment is the centre nearest to one of its
+    samples."""
     f = tin.faces
     seg = f.seg[(f.line[f.seg[:, 0]] >= 0) & (f.line[f.seg[:, 0]] == f.line[f.seg[:, 1]])]
     rows, cols = spec.shape
     t = spec.transform
     p, q = f.points[seg[:, 0]] + tin.origin, f.points[seg[:, 1]] + tin.origin
-    # cell coordinates of the ends; a segment longer than a cell is not expected (densified), but is covered
-    cp, rp = ~t @ (p[:, 0], p[:, 1])
-    cq, rq = ~t @ (q[:, 0], q[:, 1])
-    span = int(np.ceil(max(np.abs(cq - cp).max(initial=0), np.abs(rq - rp).max(initial=0)))) + 1
-    c0 = np.floor(np.minimum(cp, cq) - 0.5).astype(np.int64)
-    r0 = np.floor(np.minimum(rp, rq) - 0.5).astype(np.int64)
-    out_r, out_c, out_l = [], [], []
-    tol = 1e-9 * min(spec.resolution)
+    x0, y0, x1, y1 = spec.bounds
+    inside = ((np.maximum(p[:, 0], q[:, 0]) >= x0) & (np.minimum(p[:, 0], q[:, 0]) <= x1) &
+              (np.maximum(p[:, 1], q[:, 1]) >= y0) & (np.minimum(p[:, 1], q[:, 1]) <= y1))
+    seg, p, q = seg[inside], p[inside], q[inside]
     d = q - p
-    l2 = (d ** 2).sum(axis=1)
-    for di in range(span + 1):
-        for dj in range(span + 1):
-            r, c = r0 + di, c0 + dj
-            ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-            x, y = t @ (c + 0.5, r + 0.5)
-            u = np.clip(((x - p[:, 0]) * d[:, 0] + (y - p[:, 1]) * d[:, 1]) / np.where(l2 > 0, l2, 1), 0, 1)
-            on = ok & (np.hypot(p[:, 0] + u * d[:, 0] - x, p[:, 1] + u * d[:, 1] - y) <= tol)
-            out_r.append(r[on])
-            out_c.append(c[on])
-            out_l.append(f.level[seg[on, 0]])
-    return np.concatenate(out_r), np.concatenate(out_c), np.concatenate(out_l)
+    n = np.ceil(np.hypot(d[:, 0], d[:, 1]) / (0.5 * min(spec.resolution))).astype(np.int64) + 1
+    k = np.repeat(np.arange(len(seg)), n)
+    u = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(np.maximum(n - 1, 1), n)
+    col, row = ~t @ (p[k, 0] + u * d[k, 0], p[k, 1] + u * d[k, 1])
+    c, r = np.floor(col).astype(np.int64), np.floor(row).astype(np.int64)
+    ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+    key = np.unique(np.column_stack([k[ok], r[ok], c[ok]]), axis=0)
+    k, r, c = key.T
+    x, y = t @ (c + 0.5, r + 0.5)
+    l2 = (d[k] ** 2).sum(axis=1)
+    w = np.clip(((x - p[k, 0]) * d[k, 0] + (y - p[k, 1]) * d[k, 1]) / np.where(l2 > 0, l2, 1), 0, 1)
+    on = np.hypot(p[k, 0] + w * d[k, 0] - x, p[k, 1] + w * d[k, 1] - y) <= 1e-9 * min(spec.resolution)
+    return r[on], c[on], f.level[seg[k[on], 0]]
 
 
 def _cell_bounds(tin, spec, X0, Y0):
