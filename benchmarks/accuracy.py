@@ -35,7 +35,7 @@ that are free.
 Usage::
 
     python benchmarks/accuracy.py                      # every case, every method
-    python benchmarks/accuracy.py --cases franke,pit --methods contourdtm-linear,scipy_linear_tin
+    python benchmarks/accuracy.py --cases franke,pit --methods contourdtm,contourdtm-tin,scipy_linear_tin
     python benchmarks/accuracy.py --markdown --json acc.json --out /tmp/acc \\
         --figure franke.png franke --compare /work/eval-results/results.jsonl
 
