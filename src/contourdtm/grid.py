@@ -25,8 +25,8 @@ import numba
 import numpy as np
 from affine import Affine
 
-__all__ = ["GridSpec", "Grid", "rasterize", "grid_tin", "spec_from_bounds", "enforce_drainage", "fit_to_contours", "cell_range",
-           "NODATA"]
+__all__ = ["GridSpec", "Grid", "rasterize", "grid_tin", "spec_from_bounds", "enforce_drainage", "fit_to_contours",
+           "cell_range", "NODATA"]
 
 log = logging.getLogger(__name__)
 

@@ -20,8 +20,8 @@ from .spots import SpotHeights, from_points
 from .errors import InputError
 from .grid import NODATA, Grid, GridSpec
 
-__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_tin", "read_tin", "write_axis", "write_points",
-           "atomic_output", "check_output", "ELEVATION_NAMES"]
+__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_tin", "read_tin",
+           "write_axis", "write_points", "atomic_output", "check_output", "ELEVATION_NAMES"]
 
 log = logging.getLogger(__name__)
 

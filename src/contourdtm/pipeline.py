@@ -11,9 +11,9 @@ from .contours import ContourSet, clip_contours, detect_interval, from_lines, re
 from .faces import close_beyond_frame, decompose
 from .errors import InputError
 from .heights import TOP_CAP, axis_heights
+from .smooth import break_at_half_heights
 from .spots import contradictions
 from .spots import prepare as prepare_spots
-from .smooth import break_at_half_heights
 from .tin import TIN, assemble
 
 __all__ = ["build_tin", "map_faces"]

@@ -174,7 +174,7 @@ def build(contours, output, field, layer, like, resolution, extent, tin_path, ax
         raise click.UsageError("give either --like or --resolution/--extent, not both")
     run_build(contours, output, field=field, layer=layer, like=like, resolution=resolution,
               extent=tuple(extent) if extent else None, tin_path=tin_path, axis_path=axis_path, jobs=jobs,
-              overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata, surface=surface,
-              fit_contours=fit_contours, drainage=drainage,
+              overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata,
+              surface=surface, fit_contours=fit_contours, drainage=drainage,
               spots_path=spots_path, spot_field=spot_field, spot_layer=spot_layer, strict=strict,
               snap_tolerance=snap_tolerance)
