@@ -45,6 +45,7 @@ from .tin import BREAK_VERTEX, TIN
 
 __all__ = ["break_at_half_heights"]
 
+
 def _gradients(xy, z, tri):
     """Gradient (dz/dx, dz/dy) of each triangle's plane."""
     p = xy[tri]
