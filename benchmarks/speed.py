@@ -1,0 +1,565 @@
+"""Speed of contourdtm against a Delaunay linear TIN and GRASS r.surf.contour (issue 5, point 1).
+
+Synthetic fractal terrains (fixed seeds) are contoured to about 10^4, 10^5, 10^6 (and, on
+request, 10^7) contour vertices and gridded onto 10^6 to 10^8 cells. For each size, in the
+same run, on the same contours and grid template, it times:
+
+* ``contourdtm`` stage by stage (read, the TIN's own stages from ``tin.stats["timings"]``,
+  grid, write), in a fresh subprocess (``--one contourdtm``) so that the peak RSS is per run;
+* ``contourdtm-cli``: the whole ``contourdtm build CONTOURS --field ELEV --like TEMPLATE -o OUT``
+  call (the shared harness's command);
+* ``scipy_linear_tin``: ``scipy.interpolate.griddata(method="linear")`` on the deduplicated
+  contour vertices at the cell centres, read to write, in a fresh subprocess (``--one scipy``);
+* ``grass_r.surf.contour``: the harness's ``grass --tmp-location EPSG:<epsg> --exec`` session
+  (``v.in.ogr``, ``g.region`` from numbers, ``v.to.rast use=attr``, ``r.surf.contour``,
+  ``r.out.gdal``), skipped with a note when ``grass`` is absent.
+
+Every method runs in its own process under a timeout; its peak RSS is the ``ru_maxrss`` that
+``os.wait4`` reports for it (the largest of the process and the children it waited for).
+The ratio column is contourdtm's end-to-end CLI wall time divided by the method's
+(whole-process wall times for all, so the comparison is like for like).
+
+The terrain recipe is the shared harness's (``../shared/eval/dem_io.py``, ``fractal`` and
+``synthetic``): spectral synthesis with random phases and amplitude |k|^-1.8 (Hurst 0.8), a
+fixed seed, an n x n grid of 10 m cells, scaled to 300 m of relief above 100 m, placed at
+(500000, 4000000) in EPSG:32633. It is contoured with ``gdal_contour -a ELEV -i CI -f GPKG``
+(the harness's call; contourpy when ``gdal_contour`` is missing), CI chosen (with contourpy's
+vertex count) so that the contours have about the target number of vertices.
+
+    python benchmarks/speed.py                                # 1e4, 1e5, 1e6 vertices
+    python benchmarks/speed.py --sizes 1e4,1e5 --markdown --json speed.json --plot speed.png
+    python benchmarks/speed.py --sizes 1e7 --cells 1e8 --timeout 3600
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve()
+EPSG = 32633
+X0, Y0 = 500000.0, 4000000.0  # the harness's invented UTM 33N placement
+CELL = 10.0  # terrain cell, m (the harness's)
+RELIEF = 300.0  # m (the harness's)
+NODATA = -9999.0
+METHODS = ("contourdtm", "contourdtm-cli", "scipy_linear_tin", "grass_r.surf.contour")
+
+# The harness's GRASS session (../shared/eval/methods.py), as benchmarks/accuracy.py runs it.
+GRASS_SCRIPT = """\
+set -e
+export GRASS_OVERWRITE=1
+v.in.ogr -o --quiet input={contours} layer=contour output=contours
+g.region n={n} s={s} e={e} w={w} rows={rows} cols={cols}
+v.to.rast --quiet input=contours type=line output=crast use=attr attribute_column=ELEV
+r.surf.contour input=crast output=dem
+r.out.gdal -c -f --quiet input=dem output={out} format=GTiff type=Float32 nodata={nodata} createopt=COMPRESS=DEFLATE
+"""
+
+STAGES = ("read", "prepare", "contours", "faces", "axis", "heights", "triangulation", "smoothing", "grid", "write")
+
+
+# --------------------------------------------------------------------------- terrain and contours
+
+def fractal(n: int, seed: int = 1, hurst: float = 0.8):
+    """The shared harness's ``dem_io.fractal``: spectral synthesis, random phases, amplitude
+    |k|^-(H+1) = |k|^-1.8, fixed seed; unscaled, periodic."""
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    kx = np.fft.rfftfreq(n)
+    ky = np.fft.fftfreq(n)
+    k = np.hypot(ky[:, None], kx[None, :])
+    k[0, 0] = 1.0
+    amp = k ** -(hurst + 1.0)
+    amp[0, 0] = 0.0
+    spec = amp * (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape))
+    return np.fft.irfft2(spec, s=(n, n))
+
+
+def terrain(n, seed):
+    """The harness's ``synthetic("fractal", n, cell=10, relief=300, seed)`` scaling."""
+    z = fractal(n, seed)
+    return (z - z.min()) / (z.max() - z.min()) * RELIEF + 100.0
+
+
+def terrain_side(vertices):
+    """Terrain cells a side for a target vertex count (a power of two, about 1.3 sqrt(V):
+    128, 512, 1024, 4096 for 1e4 .. 1e7), so that the contours are some tens to hundreds of levels."""
+    return int(2 ** round(math.log2(1.3 * math.sqrt(vertices))))
+
+
+def count_vertices(gen, zmin, zmax, ci):
+    import numpy as np
+    levels = np.arange(math.ceil(zmin / ci) * ci, zmax, ci)
+    return sum(sum(len(a) for a in gen.lines(v)) for v in levels), len(levels)
+
+
+def choose_interval(z, target):
+    """CI whose contours (multiples of CI, contourpy's vertex count) have about ``target`` vertices."""
+    import contourpy
+    gen = contourpy.contour_generator(z=z, line_type="Separate")
+    zmin, zmax = float(z.min()), float(z.max())
+    n = z.shape[0]
+    ci = (zmax - zmin) * 6.0 * n / target  # about 6 vertices per level and terrain cell a side
+    for _ in range(4):
+        nv, _ = count_vertices(gen, zmin, zmax, ci)
+        if nv == 0:
+            ci /= 4
+            continue
+        if abs(nv / target - 1) < 0.03:
+            break
+        ci *= nv / target
+    return ci
+
+
+def write_tif(path, z, transform, nodata=None):
+    import numpy as np
+    import rasterio
+    prof = dict(driver="GTiff", height=z.shape[0], width=z.shape[1], count=1, dtype="float32",
+                crs=f"EPSG:{EPSG}", transform=transform, compress="deflate", tiled=True)
+    if nodata is not None:
+        prof["nodata"] = nodata
+        z = np.where(np.isfinite(z), z, nodata)
+    with rasterio.open(path, "w", **prof) as ds:
+        ds.write(z.astype(np.float32), 1)
+
+
+def write_template(path, side, L):
+    """A zero grid of side x side cells over the terrain's extent, written in strips."""
+    import numpy as np
+    import rasterio
+    from affine import Affine
+    res = L / side
+    prof = dict(driver="GTiff", height=side, width=side, count=1, dtype="float32", crs=f"EPSG:{EPSG}",
+                transform=Affine(res, 0, X0, 0, -res, Y0 + L), compress="deflate", tiled=True,
+                BIGTIFF="IF_SAFER")
+    with rasterio.open(path, "w", **prof) as ds:
+        step = max(1, min(side, 2 ** 24 // side))
+        for r in range(0, side, step):
+            h = min(step, side - r)
+            ds.write(np.zeros((h, side), np.float32), 1, window=rasterio.windows.Window(0, r, side, h))
+
+
+def make_case(target, cells, seed, d: Path, notes):
+    """Terrain, contours and grid template of one size; returns the case's description."""
+    import numpy as np
+    import contourpy
+    import pyogrio
+    import shapely
+    from affine import Affine
+    d.mkdir(parents=True, exist_ok=True)
+    n = terrain_side(target)
+    L = n * CELL
+    side = int(round(math.sqrt(cells)))
+    t0 = time.perf_counter()
+    z = terrain(n, seed)
+    ci = choose_interval(z, target)
+    truth = d / "terrain.tif"
+    write_tif(truth, z, Affine(CELL, 0, X0, 0, -CELL, Y0 + L))
+    gpkg = d / "contours.gpkg"
+    if gpkg.exists():
+        gpkg.unlink()
+    if shutil.which("gdal_contour"):
+        subprocess.run(["gdal_contour", "-q", "-a", "ELEV", "-i", repr(float(ci)), "-f", "GPKG", str(truth), str(gpkg)],
+                       check=True, capture_output=True)
+        how = "gdal_contour"
+    else:
+        note = "gdal_contour is missing: contours by contourpy on the terrain's cell centres"
+        if note not in notes:
+            notes.append(note)
+        gen = contourpy.contour_generator(z=z, line_type="Separate")
+        geoms, elev = [], []
+        for v in np.arange(math.ceil(z.min() / ci) * ci, z.max(), ci):
+            for a in gen.lines(v):
+                if len(a) >= 2:
+                    xy = np.column_stack([X0 + (a[:, 0] + 0.5) * CELL, Y0 + L - (a[:, 1] + 0.5) * CELL])
+                    geoms.append(shapely.linestrings(xy))
+                    elev.append(float(v))
+        pyogrio.raw.write(str(gpkg), shapely.to_wkb(np.array(geoms, dtype=object)), [np.array(elev)], ["ELEV"],
+                          layer="contour", driver="GPKG", geometry_type="LineString", crs=f"EPSG:{EPSG}")
+        how = "contourpy"
+    _, _, geoms, _ = pyogrio.raw.read(str(gpkg), columns=["ELEV"])
+    g = shapely.from_wkb(geoms)
+    nv = int(shapely.get_num_coordinates(g).sum())
+    template = d / "template.tif"
+    write_template(template, side, L)
+    return dict(target=target, seed=seed, terrain_n=n, terrain_cell=CELL, relief=RELIEF, interval=ci,
+                contoured_by=how, n_lines=int(len(g)), n_vertices=nv, grid_side=side, cells=side * side,
+                resolution=L / side, extent=[X0, Y0, X0 + L, Y0 + L], contours=str(gpkg), template=str(template),
+                dir=str(d), prepare_seconds=time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------- one method, in its own process
+
+def peak_rss_mib():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def one_contourdtm(contours, template, out):
+    """The CLI's build, stage by stage (read, prepare, the TIN's stages, grid, write)."""
+    import numpy as np
+    t_start = time.perf_counter()
+    import contourdtm
+    from contourdtm import io
+    from contourdtm.contours import extend_to_frame, snap_gaps
+    from contourdtm.grid import NODATA as CNODATA, grid_tin
+    from contourdtm.pipeline import build_tin
+    t_import = time.perf_counter() - t_start
+    st = {}
+    t = time.perf_counter()
+    cs = contourdtm.read_contours(contours, field="ELEV")
+    spec = io.read_grid_spec(template)
+    st["read"] = time.perf_counter() - t
+    t = time.perf_counter()
+    res = min(spec.resolution)
+    cs = extend_to_frame(snap_gaps(cs, res, frame=spec.bounds), res, spec.bounds)  # as the CLI does
+    st["prepare"] = time.perf_counter() - t
+    def progress(name):  # on stderr as it goes, so that a run killed at the timeout tells how far it got
+        print(f"stage {name} started at {time.perf_counter() - t_start:.2f} s", file=sys.stderr, flush=True)
+    progress("faces..smoothing (build_tin)")
+    tin = build_tin(cs, frame=spec.bounds, spacing=res, progress=progress)
+    progress("grid")
+    st.update(tin.stats["timings"])
+    t = time.perf_counter()
+    grid = grid_tin(tin, like=spec)
+    st["grid"] = time.perf_counter() - t
+    t = time.perf_counter()
+    io.write_geotiff(out, grid, nodata=CNODATA, overwrite=True)
+    st["write"] = time.perf_counter() - t
+    return dict(stages=st, import_seconds=t_import, seconds=sum(st.values()),
+                n_input_vertices=int(tin.stats["n_input_vertices"]), n_tin_vertices=int(tin.stats["n_vertices"]),
+                n_triangles=int(tin.stats["n_triangles"]), n_faces=int(tin.stats["n_faces"]),
+                nan_cells=int(np.isnan(grid.values).sum()))
+
+
+def one_scipy(contours, template, out):
+    """Delaunay TIN of the deduplicated contour vertices, griddata(linear) at the cell centres."""
+    import numpy as np
+    import pyogrio
+    import rasterio
+    import shapely
+    from scipy.interpolate import griddata
+    st = {}
+    t = time.perf_counter()
+    _, _, geoms, fields = pyogrio.raw.read(str(contours), columns=["ELEV"])
+    xy, idx = shapely.get_coordinates(shapely.from_wkb(geoms), return_index=True)
+    z = np.asarray(fields[0], dtype=np.float64)[idx]
+    with rasterio.open(template) as ds:
+        transform, shape = ds.transform, ds.shape
+    st["read"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _, keep = np.unique(np.round(xy, 6), axis=0, return_index=True)
+    rows, cols = shape
+    xs = transform.c + (np.arange(cols) + 0.5) * transform.a
+    ys = transform.f + (np.arange(rows) + 0.5) * transform.e
+    zi = griddata(xy[keep], z[keep], tuple(np.meshgrid(xs, ys)), method="linear")
+    st["griddata"] = time.perf_counter() - t
+    t = time.perf_counter()
+    write_tif(out, zi, transform, nodata=NODATA)
+    st["write"] = time.perf_counter() - t
+    return dict(stages=st, seconds=sum(st.values()), n_unique_vertices=int(len(keep)))
+
+
+# --------------------------------------------------------------------------- running and timing processes
+
+def run_timed(cmd, timeout, cwd=None, env=None):
+    """Run ``cmd`` in a new session; (status, wall seconds, peak RSS MiB, stdout, stderr)."""
+    with tempfile.TemporaryFile() as fo, tempfile.TemporaryFile() as fe:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, stdout=fo, stderr=fe, cwd=cwd, env=env, start_new_session=True)
+        status = None
+        while True:
+            pid, code, ru = os.wait4(p.pid, os.WNOHANG)
+            if pid:
+                wall = time.perf_counter() - t0
+                p.returncode = os.waitstatus_to_exitcode(code)
+                status = status or ("ok" if p.returncode == 0 else f"failed ({p.returncode})")
+                break
+            if time.perf_counter() - t0 > timeout and status is None:
+                status = "timeout"
+                with _quiet():
+                    os.killpg(p.pid, signal.SIGKILL)
+            time.sleep(0.02)
+        fo.seek(0)
+        fe.seek(0)
+        out, err = fo.read().decode(errors="replace"), fe.read().decode(errors="replace")
+    return status, wall, ru.ru_maxrss / 1024.0, out, err
+
+
+class _quiet:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return exc[0] is ProcessLookupError or exc[0] is None
+
+
+def run_method(method, case, timeout):
+    d = Path(case["dir"])
+    out = d / f"{method}.tif"
+    rec = dict(method=method, target=case["target"], n_vertices=case["n_vertices"], cells=case["cells"])
+    if method in ("contourdtm", "scipy_linear_tin"):
+        cmd = [sys.executable, str(HERE), "--one", method, case["contours"], case["template"], str(out)]
+    elif method == "contourdtm-cli":
+        exe = shutil.which("contourdtm") or "contourdtm"
+        cmd = [exe, "build", case["contours"], "--field", "ELEV", "--like", case["template"], "-o", str(out),
+               "--overwrite", "-q"]
+    elif method == "grass_r.surf.contour":
+        xmin, ymin, xmax, ymax = case["extent"]
+        script = d / "grass_r.surf.contour.sh"
+        script.write_text(GRASS_SCRIPT.format(contours=case["contours"], n=repr(ymax), s=repr(ymin), e=repr(xmax),
+                                              w=repr(xmin), rows=case["grid_side"], cols=case["grid_side"],
+                                              out=out, nodata=NODATA))
+        cmd = ["grass", "--tmp-location", f"EPSG:{EPSG}", "--exec", "bash", str(script)]
+    else:
+        raise ValueError(f"unknown method {method!r}")
+    status, wall, rss, so, se = run_timed(cmd, timeout, cwd=str(d))
+    rec.update(status=status, wall=wall, peak_rss_mib=rss)
+    if status == "ok" and method in ("contourdtm", "scipy_linear_tin"):
+        rec.update(json.loads(so.strip().splitlines()[-1]))
+    elif status != "ok":
+        rec["log"] = (se or so)[-2000:]
+        reached = [ln for ln in se.splitlines() if ln.startswith("stage ")]
+        if reached:
+            rec["last_stage"] = reached[-1]
+    return rec
+
+
+# --------------------------------------------------------------------------- machine, versions, report
+
+def _first_line(cmd):
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
+        return ((p.stdout or "") + (p.stderr or "")).strip().splitlines()[0]
+    except (OSError, IndexError, subprocess.SubprocessError):
+        return "not available"
+
+
+def machine():
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
+    except (OSError, StopIteration):
+        model = platform.processor() or "unknown CPU"
+    ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    return dict(cores=os.cpu_count(), cpu=model, ram_gib=round(ram, 1), load_average=load,
+                system=f"{platform.system()} {platform.release()} {platform.machine()}")
+
+
+def versions():
+    import numpy as np
+    import contourdtm
+    import numba
+    import scipy
+    import shapely
+    root = HERE.parents[1]
+    sha = _first_line(["git", "-C", str(root), "rev-parse", "--short", "HEAD"])
+    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "src"], capture_output=True,
+                           text=True, check=False).stdout.strip()
+    return dict(contourdtm=f"{contourdtm.__version__} (git {sha}{', src/ modified' if dirty else ''})",
+                gdal=_first_line(["gdalinfo", "--version"]),
+                grass=_first_line(["grass", "--version"]) if shutil.which("grass") else "not installed",
+                python=platform.python_version(), numpy=np.__version__, scipy=scipy.__version__,
+                shapely=shapely.__version__, numba=numba.__version__,
+                numba_threads=int(numba.config.NUMBA_NUM_THREADS))
+
+
+def fmt_s(v):
+    return "—" if v is None else (f"{v:.2f}" if v < 100 else f"{v:.0f}")
+
+
+def tables(cases, records, markdown):
+    """The methods table and contourdtm's stage table, as lines."""
+    lines = []
+    head = ["vertices (target)", "vertices", "cells", "method", "status", "wall s", "peak RSS MiB",
+            "contourdtm / method"]
+    rows = []
+    for c in cases:
+        recs = [r for r in records if r["target"] == c["target"]]
+        ref = next((r for r in recs if r["method"] == "contourdtm-cli" and r["status"] == "ok"), None)
+        if ref is None:  # without the CLI run, the stage-by-stage run's whole process
+            ref = next((r for r in recs if r["method"] == "contourdtm" and r["status"] == "ok"), None)
+        for r in recs:
+            ratio = "—"
+            if ref is not None and r["status"] == "ok" and r["wall"] > 0:
+                ratio = f"{ref['wall'] / r['wall']:.2f}"
+            elif ref is not None and r["status"] == "timeout":
+                ratio = f"< {ref['wall'] / r['wall']:.2f}"
+            rows.append([f"{c['target']:.0e}", f"{c['n_vertices']:,}", f"{c['cells']:,}", r["method"], r["status"],
+                         fmt_s(r["wall"]) if r["status"] != "timeout" else f"> {fmt_s(r['wall'])}",
+                         f"{r['peak_rss_mib']:.0f}", ratio])
+    lines += _render(head, rows, markdown)
+    lines.append("")
+    shead = ["vertices", "cells"] + list(STAGES) + ["in-process", "import", "TIN vertices", "triangles"]
+    srows = []
+    for c in cases:
+        r = next((r for r in records if r["target"] == c["target"] and r["method"] == "contourdtm"
+                  and r["status"] == "ok"), None)
+        if r is None:
+            continue
+        srows.append([f"{c['n_vertices']:,}", f"{c['cells']:,}"] + [fmt_s(r["stages"].get(s)) for s in STAGES]
+                     + [fmt_s(r["seconds"]), fmt_s(r["import_seconds"]), f"{r['n_tin_vertices']:,}",
+                        f"{r['n_triangles']:,}"])
+    if srows:
+        lines.append("contourdtm per stage, seconds:" if not markdown else "contourdtm per stage, seconds:\n")
+        lines += _render(shead, srows, markdown)
+    return lines
+
+
+def _render(head, rows, markdown):
+    if markdown:
+        return (["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+                + ["| " + " | ".join(r) + " |" for r in rows])
+    w = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
+    return ["  ".join(str(x).rjust(k) for x, k in zip(r, w)) for r in [head] + rows]
+
+
+def plot(path, cases, records):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for m in METHODS:
+        pts = [(r["n_vertices"], r["wall"], r["status"]) for r in records if r["method"] == m]
+        if not pts:
+            continue
+        ok = [(v, t) for v, t, s in pts if s == "ok"]
+        line = None
+        if ok:
+            line, = ax.plot(*zip(*ok), "o-", label=m)
+        to = [(v, t) for v, t, s in pts if s == "timeout"]
+        if to:
+            ax.plot(*zip(*to), "^", color=line.get_color() if line else None, label=None if line else f"{m} (timeout)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("contour vertices")
+    ax.set_ylabel("wall time, s (whole process)")
+    ax.set_title("contourdtm speed (cells: " + ", ".join(f"{c['cells']:.0e}" for c in cases) + ")", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+# --------------------------------------------------------------------------- main
+
+def default_cells(v):
+    """1e6 cells up to 1e5 vertices, 16e6 (4000 x 4000) for 1e6, 1e8 (10000 x 10000) for 1e7."""
+    if v <= 2e5:
+        return 1e6
+    if v <= 2e6:
+        return 16e6
+    return 1e8
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", default="1e4,1e5,1e6", help="target contour vertices (default 1e4,1e5,1e6)")
+    ap.add_argument("--cells", default=None,
+                    help="grid cells, one for all sizes or one per size (default 1e6 up to 1e5 vertices, "
+                         "16e6 for 1e6, 1e8 for 1e7)")
+    ap.add_argument("--methods", default=",".join(METHODS), help=f"default {','.join(METHODS)}")
+    ap.add_argument("--seed", type=int, default=1, help="terrain seed (default 1)")
+    ap.add_argument("--timeout", type=float, default=600.0, help="seconds per method call (default 600)")
+    ap.add_argument("--out", default=None, help="work folder (default a new temporary folder; kept)")
+    ap.add_argument("--json", default=None, help="write every record, the machine and versions here")
+    ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
+    ap.add_argument("--plot", default=None, metavar="PNG", help="time vs vertices, log-log, per method")
+    ap.add_argument("--one", nargs=4, metavar=("METHOD", "CONTOURS", "TEMPLATE", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--make", nargs=4, metavar=("VERTICES", "CELLS", "SEED", "DIR"), help=argparse.SUPPRESS)
+    ap.add_argument("--info", action="store_true", help=argparse.SUPPRESS)
+    return ap.parse_args(argv)
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    if a.one:
+        method, contours, template, out = a.one
+        rec = (one_contourdtm if method == "contourdtm" else one_scipy)(contours, template, out)
+        rec["peak_rss_mib_self"] = peak_rss_mib()
+        print(json.dumps(rec))
+        return 0
+    if a.make:  # the case, made in its own process so that this one stays small (see below)
+        notes = []
+        case = make_case(float(a.make[0]), float(a.make[1]), int(a.make[2]), Path(a.make[3]), notes)
+        case["notes"] = notes
+        print(json.dumps(case))
+        return 0
+    if a.info:
+        print(json.dumps(dict(machine=machine(), versions=versions())))
+        return 0
+    # This process only starts and times the others, and imports nothing heavy: Linux keeps a
+    # process's peak RSS across exec, and a forked child starts with its parent's RSS, so the
+    # children's ru_maxrss include this process's RSS (reported as "driver RSS").
+    sizes = [float(s) for s in a.sizes.split(",") if s.strip()]
+    if a.cells is None:
+        cells = [default_cells(v) for v in sizes]
+    else:
+        cl = [float(s) for s in a.cells.split(",") if s.strip()]
+        cells = cl * len(sizes) if len(cl) == 1 else cl
+        if len(cells) != len(sizes):
+            sys.exit("--cells: give one value, or one per size")
+    methods = [m.strip() for m in a.methods.split(",") if m.strip()]
+    for m in methods:
+        if m not in METHODS:
+            sys.exit(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+    notes = []
+    if "grass_r.surf.contour" in methods and shutil.which("grass") is None:
+        notes.append("GRASS (grass-core) is not installed: grass_r.surf.contour is skipped")
+        methods.remove("grass_r.surf.contour")
+    out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="contourdtm-speed-"))
+    info = json.loads(subprocess.run([sys.executable, str(HERE), "--info"], capture_output=True, text=True,
+                                     check=True).stdout)
+    mach, vers = info["machine"], info["versions"]
+    print(f"machine: {mach['cores']} cores ({mach['cpu']}), {mach['ram_gib']:.0f} GiB RAM, {mach['system']}, "
+          f"load average at start {mach['load_average']}")
+    print("versions: " + ", ".join(f"{k} {v}" for k, v in vers.items()))
+    print(f"work folder: {out}")
+    sys.stdout.flush()
+    cases, records = [], []
+    for v, c in zip(sizes, cells):
+        p = subprocess.run([sys.executable, str(HERE), "--make", repr(v), repr(c), str(a.seed), str(out / f"v{v:.0e}")],
+                           capture_output=True, text=True)
+        if p.returncode:
+            sys.exit(f"making the {v:.0e} case failed:\n{p.stderr[-3000:]}")
+        case = json.loads(p.stdout.strip().splitlines()[-1])
+        notes += [n for n in case.pop("notes") if n not in notes]
+        cases.append(case)
+        print(f"\n{v:.0e} vertices: terrain {case['terrain_n']}² × {CELL:g} m, CI {case['interval']:.3f} m "
+              f"({case['contoured_by']}), {case['n_lines']:,} lines, {case['n_vertices']:,} vertices; grid "
+              f"{case['grid_side']}² at {case['resolution']:.3g} m ({case['prepare_seconds']:.1f} s to make)",
+              flush=True)
+        for m in methods:
+            rec = run_method(m, case, a.timeout)
+            records.append(rec)
+            print(f"  {m:22s} {rec['status']:10s} {rec['wall']:8.2f} s  {rec['peak_rss_mib']:8.0f} MiB"
+                  + (f"  (last: {rec['last_stage']})" if rec.get("last_stage") else ""), flush=True)
+    driver = peak_rss_mib()
+    print(f"\ndriver RSS (included in every peak RSS): {driver:.0f} MiB")
+    print(f"load average at end {', '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    for ln in tables(cases, records, a.markdown):
+        print(ln)
+    for n in notes:
+        print(f"note: {n}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(dict(machine=mach, versions=vers, notes=notes, cases=cases,
+                                                records=records, driver_rss_mib=driver,
+                                                load_average_end=os.getloadavg()), indent=1))
+    if a.plot:
+        plot(a.plot, cases, records)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
