@@ -52,7 +52,6 @@ import json
 import logging
 import math
 import os
-import platform
 import shutil
 import signal
 import subprocess
@@ -62,6 +61,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import _machine  # this folder (the script's) is on sys.path
 import contourdtm
 import numpy as np
 import rasterio
@@ -691,40 +691,16 @@ def compare(records, jsonl):
     return "\n".join(out)
 
 
-def _first_line(cmd):
-    try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
-        return ((p.stdout or "") + (p.stderr or "")).strip().splitlines()[0]
-    except (OSError, IndexError, subprocess.SubprocessError):
-        return "not available"
-
-
 def machine():
     """Cores, RAM, CPU model and load of this machine."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        model = platform.processor() or "unknown CPU"
-    ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30
-    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
-    return f"{os.cpu_count()} cores ({model}), {ram:.0f} GiB RAM, load average {load}"
+    m = _machine.machine()
+    return f"{m['cores']} cores ({m['cpu']}), {m['ram_gib']:.0f} GiB RAM, load average {m['load_average']}"
 
 
 def versions():
     """Versions of contourdtm (with its git commit) and of the tools compared."""
     import matplotlib
-    import scipy
-    import shapely
-    root = Path(__file__).resolve().parents[1]
-    sha = _first_line(["git", "-C", str(root), "rev-parse", "--short", "HEAD"])
-    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "src"], capture_output=True,
-                           text=True, check=False).stdout.strip()
-    return dict(contourdtm=f"{contourdtm.__version__} (git {sha}{', src/ modified' if dirty else ''})",
-                gdal=_first_line(["gdalinfo", "--version"]),
-                grass=_first_line(["grass", "--version"]) if shutil.which("grass") else "not installed",
-                python=platform.python_version(), numpy=np.__version__, scipy=scipy.__version__,
-                shapely=shapely.__version__, rasterio=rasterio.__version__, matplotlib=matplotlib.__version__)
+    return dict(_machine.versions(), rasterio=rasterio.__version__, matplotlib=matplotlib.__version__)
 
 
 def parse_args(argv=None):

@@ -36,7 +36,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import resource
 import shutil
 import signal
@@ -45,6 +44,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import _machine  # this folder (the script's) is on sys.path
 
 HERE = Path(__file__).resolve()
 EPSG = 32633
@@ -336,42 +337,9 @@ def run_method(method, case, timeout):
 
 # --------------------------------------------------------------------------- machine, versions, report
 
-def _first_line(cmd):
-    try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
-        return ((p.stdout or "") + (p.stderr or "")).strip().splitlines()[0]
-    except (OSError, IndexError, subprocess.SubprocessError):
-        return "not available"
-
-
-def machine():
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        model = platform.processor() or "unknown CPU"
-    ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30
-    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
-    return dict(cores=os.cpu_count(), cpu=model, ram_gib=round(ram, 1), load_average=load,
-                system=f"{platform.system()} {platform.release()} {platform.machine()}")
-
-
 def versions():
-    import numpy as np
-    import contourdtm
     import numba
-    import scipy
-    import shapely
-    root = HERE.parents[1]
-    sha = _first_line(["git", "-C", str(root), "rev-parse", "--short", "HEAD"])
-    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "src"], capture_output=True,
-                           text=True, check=False).stdout.strip()
-    return dict(contourdtm=f"{contourdtm.__version__} (git {sha}{', src/ modified' if dirty else ''})",
-                gdal=_first_line(["gdalinfo", "--version"]),
-                grass=_first_line(["grass", "--version"]) if shutil.which("grass") else "not installed",
-                python=platform.python_version(), numpy=np.__version__, scipy=scipy.__version__,
-                shapely=shapely.__version__, numba=numba.__version__,
-                numba_threads=int(numba.config.NUMBA_NUM_THREADS))
+    return dict(_machine.versions(), numba=numba.__version__, numba_threads=int(numba.config.NUMBA_NUM_THREADS))
 
 
 def fmt_s(v):
@@ -497,7 +465,7 @@ def main(argv=None):
         print(json.dumps(case))
         return 0
     if a.info:
-        print(json.dumps(dict(machine=machine(), versions=versions())))
+        print(json.dumps(dict(machine=_machine.machine(), versions=versions())))
         return 0
     # This process only starts and times the others, and imports nothing heavy: Linux keeps a
     # process's peak RSS across exec, and a forked child starts with its parent's RSS, so the
