@@ -397,7 +397,7 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
         cells = cells[np.argsort(flat[cells], kind="stable")]
         start = np.searchsorted(flat[cells], np.arange(1, nreg + 2))
         cost = _option_costs(cells, start, parent, guide.ravel(), depressed.ravel(),
-                             np.where(valid, FV, np.inf).ravel(), *_vertex_support(tin, spec, X0, Y0), cols)
+                             np.where(valid, FV, np.inf).ravel(), *_vertex_support(tin, spec), cols)
         from scipy import ndimage
         idx = np.arange(1, nreg + 1)
         feasible = np.asarray(ndimage.maximum((FV > U).astype(np.int8), lab, idx)) == 0
@@ -486,14 +486,8 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
     xy, lv = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(levels, dtype=np.float64)
     if rows < 2 or cols < 2 or len(lv) == 0:
         return out
-    t = spec.transform
-    col = (xy[:, 0] - t.c) / t.a - 0.5
-    row = (xy[:, 1] - t.f) / t.e - 0.5
-    ok = (col >= 0) & (row >= 0) & (col <= cols - 1) & (row <= rows - 1)
-    col, row, lv = col[ok], row[ok], lv[ok]
-    c0 = np.minimum(np.floor(col).astype(np.int64), cols - 2)
-    r0 = np.minimum(np.floor(row).astype(np.int64), rows - 2)
-    fc, fr = col - c0, row - r0
+    k, r0, c0, fr, fc = _bilinear_support(spec, xy)
+    lv = lv[k]
     cells = np.column_stack([r0 * cols + c0, r0 * cols + c0 + 1, (r0 + 1) * cols + c0, (r0 + 1) * cols + c0 + 1])
     w = np.column_stack([(1 - fc) * (1 - fr), fc * (1 - fr), (1 - fc) * fr, fc * fr])
     flat = values.ravel()
@@ -625,25 +619,34 @@ def _spot_cells(tin, spec, V, X0, Y0):
     return out
 
 
-def _vertex_support(tin, spec, X0, Y0):
+def _vertex_support(tin, spec):
     """The input contour vertices that bilinear interpolation between cell centres reaches, with their
     four cells: (per cell CSR start, vertex list, row, col, row and col fractions, level)."""
-    t = spec.transform
     rows, cols = spec.shape
     n = int(tin.n_input)
-    xy = tin.xy[:n]
-    col = (xy[:, 0] - X0) / t.a - 0.5
-    row = (xy[:, 1] - Y0) / t.e - 0.5
-    ok = (col >= 0) & (row >= 0) & (col <= cols - 1) & (row <= rows - 1) & (rows > 1) & (cols > 1)
-    k = np.flatnonzero(ok)
-    c0 = np.clip(np.floor(col[k]).astype(np.int64), 0, max(cols - 2, 0))
-    r0 = np.clip(np.floor(row[k]).astype(np.int64), 0, max(rows - 2, 0))
+    k, r0, c0, fr, fc = _bilinear_support(spec, tin.xy[:n] + tin.origin)
     base = r0 * cols + c0
     cell = np.concatenate([base, base + 1, base + cols, base + cols + 1])
     vid = np.tile(np.arange(len(k)), 4)
     o = np.argsort(cell, kind="stable")
     start = np.searchsorted(cell[o], np.arange(rows * cols + 1))
-    return (start, vid[o], r0, c0, row[k] - r0, col[k] - c0, np.ascontiguousarray(tin.z[:n][k], dtype=np.float64))
+    return (start, vid[o], r0, c0, fr, fc, np.ascontiguousarray(tin.z[:n][k], dtype=np.float64))
+
+
+def _bilinear_support(spec: GridSpec, xy):
+    """Of the map points ``xy``, those inside the grid of cell centres (where
+    bilinear interpolation reaches them): their indices, the row and column
+    of the first of their four cells, and their fractions towards the next
+    row and column."""
+    rows, cols = spec.shape
+    t = spec.transform
+    col = (xy[:, 0] - t.c) / t.a - 0.5
+    row = (xy[:, 1] - t.f) / t.e - 0.5
+    ok = (col >= 0) & (row >= 0) & (col <= cols - 1) & (row <= rows - 1) & (rows > 1) & (cols > 1)
+    k = np.flatnonzero(ok)
+    c0 = np.minimum(np.floor(col[k]).astype(np.int64), cols - 2)
+    r0 = np.minimum(np.floor(row[k]).astype(np.int64), rows - 2)
+    return k, r0, c0, row[k] - r0, col[k] - c0
 
 
 @numba.njit(cache=True)
