@@ -536,6 +536,8 @@ def _centres_on_contours(tin, spec: GridSpec):
     size): rows, columns, levels. Each segment in the grid is sampled every
     half cell; a centre on the segment is the centre nearest to one of its
     samples."""
+    from .heights import _segment_distance
+
     f = tin.faces
     seg = f.seg[(f.line[f.seg[:, 0]] >= 0) & (f.line[f.seg[:, 0]] == f.line[f.seg[:, 1]])]
     rows, cols = spec.shape
@@ -555,9 +557,7 @@ def _centres_on_contours(tin, spec: GridSpec):
     key = np.unique(np.column_stack([k[ok], r[ok], c[ok]]), axis=0)
     k, r, c = key.T
     x, y = t @ (c + 0.5, r + 0.5)
-    l2 = (d[k] ** 2).sum(axis=1)
-    w = np.clip(((x - p[k, 0]) * d[k, 0] + (y - p[k, 1]) * d[k, 1]) / np.where(l2 > 0, l2, 1), 0, 1)
-    on = np.hypot(p[k, 0] + w * d[k, 0] - x, p[k, 1] + w * d[k, 1] - y) <= 1e-9 * min(spec.resolution)
+    on = _segment_distance(np.column_stack([x, y]), p[k], q[k]) <= 1e-9 * min(spec.resolution)
     return r[on], c[on], f.level[seg[k[on], 0]]
 
 

@@ -6,7 +6,7 @@ import sys
 
 import click
 
-from .options import field_opt, handle_errors, layer_opt, overwrite_opt, setup_logging, verbosity
+from .options import field_opt, handle_errors, interval_opt, layer_opt, overwrite_opt, setup_logging, verbosity
 
 log = logging.getLogger("contourdtm")
 
@@ -136,7 +136,7 @@ def _is_geographic(crs):
               help="Also write the triangles (GeoPackage, PolygonZ).")
 @click.option("--axis", "axis_path", type=click.Path(dir_okay=False), default=None,
               help="Also write the medial axis (GeoPackage, LineStringZ with 'kind').")
-@click.option("--interval", type=float, default=None, help="Contour interval (default: detected).")
+@interval_opt
 @click.option("--spacing", type=float, default=None,
               help="Densify contours to this spacing (default: the cell size).")
 @click.option("--axis-heights", type=click.Choice(["linear", "constant"]), default="linear", show_default=True,

@@ -5,7 +5,7 @@ import sys
 
 import click
 
-from .options import field_opt, handle_errors, layer_opt, overwrite_opt, setup_logging, verbosity
+from .options import field_opt, handle_errors, interval_opt, layer_opt, overwrite_opt, setup_logging, verbosity
 
 
 @click.command()
@@ -16,7 +16,7 @@ from .options import field_opt, handle_errors, layer_opt, overwrite_opt, setup_l
               help="Write the problems as points to this GeoPackage.")
 @click.option("--snap-tolerance", type=float, default=0.0, show_default=True,
               help="Line ends of one level closer than this are a gap.")
-@click.option("--interval", type=float, default=None, help="Contour interval (default: detected).")
+@interval_opt
 @overwrite_opt
 @verbosity
 @handle_errors

@@ -35,6 +35,7 @@ field_opt = click.option("--field", "field", default=None, metavar="NAME",
                               "height, CONTOUR, propertyValue; else the Z of 3D lines).")
 layer_opt = click.option("--layer", default=None, metavar="NAME", help="Layer of a file with several layers.")
 overwrite_opt = click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+interval_opt = click.option("--interval", type=float, default=None, help="Contour interval (default: detected).")
 
 
 def handle_errors(f):

@@ -17,7 +17,7 @@ import time
 
 import click
 
-from .options import field_opt, handle_errors, layer_opt, overwrite_opt, setup_logging, verbosity
+from .options import field_opt, handle_errors, interval_opt, layer_opt, overwrite_opt, setup_logging, verbosity
 
 log = logging.getLogger("contourdtm")
 
@@ -666,7 +666,7 @@ def summary_lines(report, report_dir):
               help="Reference DTM on the same grid: error statistics and an error map.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
               help="Report directory to write (default: <DTM without extension>-qc beside the DTM).")
-@click.option("--interval", type=float, default=None, help="Contour interval (default: detected).")
+@interval_opt
 @overwrite_opt
 @verbosity
 @handle_errors
