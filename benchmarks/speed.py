@@ -213,7 +213,7 @@ def one_contourdtm(contours, template, out):
     from contourdtm import io
     from contourdtm.contours import extend_to_frame, snap_gaps
     from contourdtm.grid import NODATA as CNODATA, grid_tin
-    from contourdtm.pipeline import build_tin
+    from contourdtm.pipeline import build_tin, default_spacing
     t_import = time.perf_counter() - t_start
     st = {}
     t = time.perf_counter()
@@ -227,7 +227,7 @@ def one_contourdtm(contours, template, out):
     def progress(name):  # on stderr as it goes, so that a run killed at the timeout tells how far it got
         print(f"stage {name} started at {time.perf_counter() - t_start:.2f} s", file=sys.stderr, flush=True)
     progress("faces..smoothing (build_tin)")
-    tin = build_tin(cs, frame=spec.bounds, spacing=res, progress=progress)
+    tin = build_tin(cs, frame=spec.bounds, spacing=default_spacing(cs, res), progress=progress)  # as the CLI
     progress("grid")
     st.update(tin.stats["timings"])
     t = time.perf_counter()

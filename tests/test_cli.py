@@ -73,7 +73,8 @@ def test_build_end_to_end(runner, tmp_path):
         a = ds.read(1, masked=True)
         assert ds.res == (10.0, 10.0)
     assert not a.mask.any()  # the TIN covers the whole frame
-    assert 150 - 0.9 * 5 <= a.min() and a.max() < 200.0  # lowest contour 150, interval 5
+    # lowest contour 150, interval 5: the frame's corners, extrapolated beyond it, stay within one interval
+    assert 150 - 5 <= a.min() and a.max() < 200.0
     info = pyogrio.read_info(tin)
     assert info["geometry_type"] == "Polygon Z" and info["features"] > 1000
     assert pyogrio.read_info(tin)["crs"] == "EPSG:32633"
@@ -375,3 +376,46 @@ def test_build_snaps_small_gaps(runner, tmp_path):
         np.testing.assert_array_equal(a.read(1), b.read(1))
     chk = run(runner, "check", p, "--snap-tolerance", 30)
     assert chk.exit_code == 1 and "gap: a gap of" in chk.output
+
+
+# --------------------------------------------------------------------------- large grids: tiles, COG, memory
+
+def test_build_tile_by_tile_is_byte_identical_across_jobs(runner, tmp_path):
+    """A grid of several tiles (--tile-size 32 on the 100 x 100 cone) is written window by window;
+    the file does not depend on the number of processes, and equals the whole grid to LSQR's tolerance."""
+    outs = []
+    for jobs in (1, 2):
+        out = tmp_path / f"j{jobs}.tif"
+        res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--tile-size", 32, "-j", jobs)
+        assert res.exit_code == 0, res.output
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+    whole = tmp_path / "whole.tif"
+    assert run(runner, "build", CONE, "-o", whole, "--resolution", 10).exit_code == 0
+    with rasterio.open(tmp_path / "j1.tif") as a, rasterio.open(whole) as b:
+        assert a.profile["tiled"] and np.abs(a.read(1) - b.read(1)).max() < 1e-4
+
+
+def test_build_cog(runner, tmp_path):
+    out = tmp_path / "dtm.tif"
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 1, "--tile-size", 512, "--cog")
+    assert res.exit_code == 0, res.output
+    with rasterio.open(out) as ds:
+        assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
+        assert ds.overviews(1) == [2] and ds.block_shapes[0] == (512, 512) and ds.shape == (1000, 1000)
+        assert ds.read(1, out_shape=(500, 500)).min() > 140  # the overview: averages, no nodata
+    assert [p.name for p in tmp_path.iterdir()] == ["dtm.tif"]
+
+
+def test_build_memory_limit(runner, tmp_path):
+    out = tmp_path / "dtm.tif"
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--tile-size", 32, "--memory-limit", "1MB")
+    assert res.exit_code == 0 and "below the TIN" in res.output  # one tile at a time, with a warning
+    ref = tmp_path / "ref.tif"
+    assert run(runner, "build", CONE, "-o", ref, "--resolution", 10, "--tile-size", 32).exit_code == 0
+    assert out.read_bytes() == ref.read_bytes()
+    for bad in ("lots", "-1GB", "4 XB"):
+        assert_clean_error(run(runner, "build", CONE, "-o", tmp_path / "x.tif", "--resolution", 10,
+                               "--memory-limit", bad), "--memory-limit", outputs=[tmp_path / "x.tif"])
+    assert_clean_error(run(runner, "build", CONE, "-o", tmp_path / "x.tif", "--resolution", 10, "--tile-size", 4),
+                       "--tile-size", outputs=[tmp_path / "x.tif"])

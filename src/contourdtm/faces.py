@@ -441,7 +441,7 @@ def _frame_points(samples_xy, frame, spacing):
 
 
 def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max_iter: int = 8,
-              min_split: float = 0.0, near=None, jobs=None, spots=None) -> Faces:
+              min_split: float = 0.0, near=None, jobs=None, spots=None, executor=None) -> Faces:
     """Triangulate the contour sample and the frame, and split it into faces.
 
     Parameters
@@ -466,6 +466,9 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         Processes for the faces that need splitting (default: all cores).
         Each face is refined on its own, so the result does not depend on
         ``jobs``.
+    executor : optional
+        Where to refine the faces instead (anything with ``submit``: a
+        ``dask.distributed.Client``, each face a task carrying its data).
     spots : (ndarray (S, 2), ndarray (S,)), optional
         Spot heights (local coordinates, values): free vertices of the
         triangulation, inside their face (see :mod:`contourdtm.spots`).
@@ -515,7 +518,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         # then every face with segments to split, on its own (in parallel)
         simplices, neighbors, constrained, face, pts, line, contour_seg, n_split = _refine_faces(
             pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, min_len, max_iter,
-            jobs)
+            jobs, executor)
     neighbors = np.where(constrained, -1, neighbors)  # faces meet only across contours and the box
     if n_split:
         log.info("faces: split %d segments to make the triangulation conforming", n_split)
@@ -565,7 +568,7 @@ _SHARED: dict = {}
 
 
 def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, min_len,
-                  max_iter, jobs):
+                  max_iter, jobs, executor=None):
     """Make every face whose segments are encroached conforming, face by face:
     its own constrained Delaunay triangulation of its own points and segments
     (which is the whole map's, restricted to the face), split until Gabriel.
@@ -574,6 +577,8 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     import concurrent.futures
     import multiprocessing
     import os
+
+    from .parallel import map_ordered
 
     n = len(pts)
     ek = _edge_keys(simplices, n)
@@ -590,18 +595,22 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
         keys = np.unique(ek[tri][con])
         rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
         tasks.append((int(f), np.unique(simplices[tri]), rows))
-    _SHARED.update(pts=pts, line=line, seg=seg, segframe=segframe, segnear=segnear, min_len=min_len,
-                   max_iter=max_iter)
-    jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
-    try:
-        if jobs > 1 and len(tasks) > 1:
-            ctx = multiprocessing.get_context("fork")
-            with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
-                results = list(ex.map(_refine_face, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
-        else:
-            results = [_refine_face(tk) for tk in tasks]
-    finally:
-        _SHARED.clear()
+    if executor is not None:  # each task carries its face's data (a Dask cluster's workers share nothing)
+        results = map_ordered(executor, _refine_face, [_face_data(tk, pts, line, seg, segframe, segnear, min_len,
+                                                                   max_iter) for tk in tasks])
+    else:
+        _SHARED.update(pts=pts, line=line, seg=seg, segframe=segframe, segnear=segnear, min_len=min_len,
+                       max_iter=max_iter)
+        jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
+        try:
+            if jobs > 1 and len(tasks) > 1:
+                ctx = multiprocessing.get_context("fork")
+                with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
+                    results = list(ex.map(_refine_face, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
+            else:
+                results = [_refine_face(tk) for tk in tasks]
+        finally:
+            _SHARED.clear()
     # put the refined faces in place of their first triangulation
     keep = ~np.isin(face, todo)
     new_simp, new_nb, new_con, new_face = [simplices[keep]], [], [constrained[keep]], [face[keep]]
@@ -634,20 +643,23 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
             contour_seg, n_split)
 
 
-def _refine_face(task):
-    """One face, on its own: see :func:`_refine_faces`. Returns its new points
-    (coordinates and lines), triangles, neighbours and constrained flags in
-    local numbering (its old points first, then the new ones), its contour
-    segments, and how many it split."""
+def _face_data(task, pts, line, seg, segframe, segnear, min_len, max_iter):
+    """A face's task with its own data (see :func:`_refine_face`)."""
     f, verts, rows = task
-    g = _SHARED
-    loc = np.full(len(g["pts"]), -1, dtype=np.int64)
+    loc = np.full(len(pts), -1, dtype=np.int64)
     loc[verts] = np.arange(len(verts))
-    pts = g["pts"][verts]
-    line = g["line"][verts]
-    seg = loc[g["seg"][rows]]
-    segframe = g["segframe"][rows]
-    segnear = g["segnear"][rows]
+    return dict(pts=pts[verts], line=line[verts], seg=loc[seg[rows]], segframe=segframe[rows],
+                segnear=segnear[rows], min_len=min_len, max_iter=max_iter)
+
+
+def _refine_face(task):
+    """One face, on its own: see :func:`_refine_faces`. ``task``: its data
+    (:func:`_face_data`), or (face, vertices, segment rows) of the data in
+    ``_SHARED``. Returns its new points (coordinates and lines), triangles,
+    neighbours and constrained flags in local numbering (its old points
+    first, then the new ones), its contour segments, and how many it split."""
+    g = task if isinstance(task, dict) else _face_data(task, **_SHARED)
+    pts, line, seg, segframe, segnear = g["pts"], g["line"], g["seg"], g["segframe"], g["segnear"]
     n0 = len(pts)
     n_initial = n0
     n_split = 0
@@ -685,8 +697,9 @@ def _cdt(pts, seg, holes=False):
 
     t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
                                 pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
-    t.insert_vertices(np.ascontiguousarray(pts, dtype=np.float64))
-    t.insert_edges(np.ascontiguousarray(seg, dtype=np.uint32))
+    # copies: pythoncdt refuses the arrays a Dask worker receives (their buffer format is '<d', not 'd')
+    t.insert_vertices(np.array(pts, dtype=np.float64, order="C"))
+    t.insert_edges(np.array(seg, dtype=np.uint32, order="C"))
     if holes:
         t.erase_outer_triangles_and_holes()
     else:

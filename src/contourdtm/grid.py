@@ -214,6 +214,10 @@ def grid_tin(tin, like=None, *, transform=None, shape=None, crs=None, resolution
     Every change keeps a cell within the range of the TIN over the cell's
     square and within the levels of its face (:func:`cell_range`).
 
+    A grid larger than :data:`contourdtm.tiles.TILE` cells a side is computed
+    tile by tile (:func:`contourdtm.tiles.grid_tiles`, which also yields the
+    tiles one by one, for a writer) and assembled here.
+
     Parameters
     ----------
     fit_contours, drainage : bool
@@ -236,6 +240,18 @@ def grid_tin(tin, like=None, *, transform=None, shape=None, crs=None, resolution
                                 crs if crs is not None else tin.crs)
     else:
         raise ValueError("give like=, transform= and shape=, or resolution=")
+    from .tiles import TILE, grid_tiles
+
+    if max(spec.shape) <= TILE:
+        return _grid_whole(tin, spec, fit_contours, drainage)
+    vals = np.empty(spec.shape)
+    for (r, c, nr, nc), v in grid_tiles(tin, spec, fit_contours=fit_contours, drainage=drainage):
+        vals[r:r + nr, c:c + nc] = v
+    return Grid(values=vals, spec=spec)
+
+
+def _grid_whole(tin, spec, fit_contours=True, drainage=True) -> Grid:
+    """:func:`grid_tin` of one window, computed whole."""
     vals = rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin)
     ranges = cell_range(tin, spec) if (fit_contours or drainage) else None
     if fit_contours:

@@ -20,7 +20,7 @@ from .spots import SpotHeights, from_points
 from .errors import InputError
 from .grid import NODATA, Grid, GridSpec
 
-__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_tin", "read_tin",
+__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_geotiff_tiles", "write_tin", "read_tin",
            "write_axis", "write_points", "atomic_output", "check_output", "ELEVATION_NAMES"]
 
 log = logging.getLogger(__name__)
@@ -271,20 +271,58 @@ def atomic_output(path, overwrite=False):
                 os.unlink(f)
 
 
-def write_geotiff(path, grid: Grid, nodata: float = NODATA, overwrite: bool = False):
-    """Write a grid as a Float32 GeoTIFF: tiled 256 x 256, DEFLATE with the
-    floating point predictor, ``nodata`` set where the grid is NaN."""
-    import rasterio
-
+def write_geotiff(path, grid: Grid, nodata: float = NODATA, overwrite: bool = False, cog: bool = False):
+    """Write a grid as a Float32 GeoTIFF (see :func:`write_geotiff_tiles`)."""
     rows, cols = grid.spec.shape
-    vals = np.where(np.isfinite(grid.values), grid.values, nodata).astype(np.float32)
-    profile = dict(driver="GTiff", height=rows, width=cols, count=1, dtype="float32", crs=grid.spec.crs,
-                   transform=grid.spec.transform, nodata=nodata, tiled=True, blockxsize=256, blockysize=256,
-                   compress="deflate", predictor=3)
+    return write_geotiff_tiles(path, grid.spec, [((0, 0, rows, cols), grid.values)], nodata=nodata,
+                               overwrite=overwrite, cog=cog)
+
+
+def write_geotiff_tiles(path, spec: GridSpec, tiles, nodata: float = NODATA, overwrite: bool = False,
+                        cog: bool = False) -> int:
+    """Write a grid window by window as a Float32 GeoTIFF: tiled 256 x 256,
+    DEFLATE with the floating point predictor, BigTIFF when needed, ``nodata``
+    set where a value is NaN. Only one window is held at a time.
+
+    Parameters
+    ----------
+    tiles : iterable of ((row, col, rows, cols), ndarray)
+        The windows (as :func:`contourdtm.tiles.grid_tiles` yields them).
+    cog : bool
+        A Cloud-Optimized GeoTIFF: the file is then copied by GDAL's COG
+        driver (512 x 512 blocks, overviews by averaging, down to one block),
+        which streams it block by block.
+
+    Returns
+    -------
+    int
+        How many cells are nodata.
+    """
+    import rasterio
+    import rasterio.shutil
+    from rasterio.windows import Window
+
+    rows, cols = spec.shape
+    profile = dict(driver="GTiff", height=rows, width=cols, count=1, dtype="float32", crs=spec.crs,
+                   transform=spec.transform, nodata=nodata, tiled=True, blockxsize=256, blockysize=256,
+                   compress="deflate", predictor=3, BIGTIFF="IF_SAFER")
+    missing = 0
     with atomic_output(path, overwrite) as tmp:
-        with rasterio.open(tmp, "w", **profile) as ds:
-            ds.write(vals, 1)
-    log.info("wrote %s (%d x %d)", path, cols, rows)
+        first = tmp + ".tiles.tif" if cog else tmp
+        try:
+            with rasterio.open(first, "w", **profile) as ds:
+                for (r, c, nr, nc), v in tiles:
+                    bad = ~np.isfinite(v)
+                    missing += int(bad.sum())
+                    ds.write(np.where(bad, nodata, v).astype(np.float32), 1, window=Window(c, r, nc, nr))
+            if cog:
+                rasterio.shutil.copy(first, tmp, driver="COG", COMPRESS="DEFLATE", PREDICTOR="FLOATING_POINT",
+                                     BLOCKSIZE=512, OVERVIEWS="AUTO", RESAMPLING="AVERAGE", BIGTIFF="IF_SAFER")
+        finally:
+            if cog and os.path.exists(first):
+                os.unlink(first)
+    log.info("wrote %s (%d x %d%s)", path, cols, rows, ", COG" if cog else "")
+    return missing
 
 
 def _write_vector(path, geoms, fields, names, crs, geometry_type, overwrite):

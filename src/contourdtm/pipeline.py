@@ -21,14 +21,23 @@ __all__ = ["build_tin", "map_faces"]
 log = logging.getLogger(__name__)
 
 
-def default_spacing(contours: ContourSet) -> float:
-    """The median length of the input segments."""
+def default_spacing(contours: ContourSet, resolution: float = 0.0) -> float:
+    """The median length of the input segments, and at least ``resolution``
+    (the output's cell size).
+
+    Densifying a contour adds no information about it (its vertices are kept
+    as they are): the samples are there for the medial axis, and the faces'
+    refinement (:func:`contourdtm.faces.decompose`) already splits every
+    segment the axis needs split. Densifying to a cell finer than the input
+    made the TIN follow the grid: on ``benchmarks/speed.py``'s 1e5-vertex
+    terrain, 5.12 m cells, 8.9 m median segment, spacing 5.12 m gave 2.52 M
+    TIN vertices and RMSE 1.521 m, 8.9 m gave 1.93 M and 1.520 m."""
     seg = contours.segments()
     lens = np.hypot(*(contours.coords[seg[:, 1]] - contours.coords[seg[:, 0]]).T)
-    return float(np.median(lens)) if len(lens) else 1.0
+    return max(float(np.median(lens)) if len(lens) else 1.0, float(resolution))
 
 
-def map_faces(contours: ContourSet, local_frame, spacing: float, jobs=None, spots=None):
+def map_faces(contours: ContourSet, local_frame, spacing: float, jobs=None, spots=None, executor=None):
     """The faces of a map (contours clipped to the frame, local coordinates):
     sample, continue beyond the frame, refine, triangulate (see
     :mod:`contourdtm.faces`); ``spots`` are (local xy, values) of spot heights."""
@@ -36,11 +45,13 @@ def map_faces(contours: ContourSet, local_frame, spacing: float, jobs=None, spot
     samples, box, box_spacing, near = close_beyond_frame(contours, samples, local_frame, spacing)
     min_split = spacing / 8
     samples, near = refine_samples(samples, min_piece=min_split, near=near)
-    return decompose(contours, samples, box, box_spacing, min_split=min_split, near=near, jobs=jobs, spots=spots)
+    return decompose(contours, samples, box, box_spacing, min_split=min_split, near=near, jobs=jobs, spots=spots,
+                     executor=executor)
 
 
 def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None, axis_heights_mode="linear",
-              top_cap=TOP_CAP, jobs=None, progress=None, spots=None, strict=False, surface="smooth") -> TIN:
+              top_cap=TOP_CAP, jobs=None, progress=None, spots=None, strict=False, surface="smooth",
+              executor=None) -> TIN:
     """Fit a triangulation to contour lines (the paper's whole method).
 
     Parameters
@@ -67,6 +78,10 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     jobs : int, optional
         Processes for the faces that need refining (default: all cores);
         faces are refined independently, so the result does not depend on it.
+    executor : optional
+        Refine the faces there instead (a ``dask.distributed.Client``, or any
+        executor with ``submit``; see :mod:`contourdtm.parallel`). The
+        result is the same.
     progress : callable, optional
         Called with the name of each stage as it starts.
     spots : SpotHeights, optional
@@ -128,7 +143,7 @@ def build_tin(contours, levels=None, *, frame=None, spacing=None, interval=None,
     else:
         keep, skipped = np.zeros(0, np.int64), []
     while True:  # twice at most: the faces do not depend on the spot heights, nor the contradictions
-        faces = map_faces(contours, local_frame, spacing, jobs=jobs,
+        faces = map_faces(contours, local_frame, spacing, jobs=jobs, executor=executor,
                           spots=(spots.xy[keep] - contours.origin, spots.z[keep]) if len(keep) else None)
         bad = contradictions(faces, contours, interval) if len(keep) else []
         if not bad:

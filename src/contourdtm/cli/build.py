@@ -1,6 +1,7 @@
 """``contourdtm build``: contours -> DTM GeoTIFF (+ TIN and axis)."""
 from __future__ import annotations
 
+import contextlib
 import logging
 import sys
 
@@ -16,17 +17,25 @@ STAGES = ("contours", "faces", "axis", "heights", "triangulation")
 def run_build(contours_path, output, *, field=None, layer=None, like=None, resolution=None, extent=None,
               tin_path=None, axis_path=None, jobs=None, overwrite=False, interval=None, spacing=None,
               axis_heights="linear", nodata=None, progress=True, spots_path=None, spot_field=None, spot_layer=None,
-              strict=False, snap_tolerance=None, surface="smooth", fit_contours=True, drainage=True):
-    """The build command's work, callable from Python (used by the demo)."""
+              strict=False, snap_tolerance=None, surface="smooth", fit_contours=True, drainage=True,
+              memory_limit=None, cog=False, executor=None, tile=None):
+    """The build command's work, callable from Python (used by the demo).
+
+    ``executor``: where the per-face and per-tile tasks run (a
+    ``dask.distributed.Client``; see :mod:`contourdtm.parallel`); default:
+    here, the faces in ``jobs`` processes, the tiles in as many processes as
+    ``memory_limit`` lets in flight. Returns ``(tin, grid, written)``;
+    ``grid`` is None when the grid was written tile by tile (larger than one
+    tile, :data:`contourdtm.tiles.TILE`)."""
     import numba
-    import numpy as np
 
     from .. import io
     from ..errors import InputError
     from ..checks import check_faces
     from ..contours import extend_to_frame, snap_gaps
-    from ..grid import NODATA, grid_tin, spec_from_bounds
-    from ..pipeline import build_tin
+    from ..grid import NODATA, Grid, spec_from_bounds
+    from ..pipeline import build_tin, default_spacing
+    from ..tiles import TILE, grid_tiles, tile_windows
 
     outs = [p for p in (output, tin_path, axis_path) if p is not None]
     if len(set(map(str, outs))) != len(outs):
@@ -66,15 +75,13 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     _check_first(cs, interval, spec.bounds)
     bar = None
     if progress and sys.stderr.isatty() and not log.isEnabledFor(logging.DEBUG):
-        bar = click.progressbar(length=len(STAGES) + 1 + (surface == "smooth"), label="building", file=sys.stderr)
+        bar = click.progressbar(length=len(STAGES) + (surface == "smooth"), label="building", file=sys.stderr)
         bar.__enter__()
     try:
-        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, interval=interval, jobs=jobs,
-                        axis_heights_mode=axis_heights, progress=(lambda s: bar.update(1)) if bar else None,
-                        spots=spots, strict=strict, surface=surface)
-        grid = grid_tin(tin, like=spec, fit_contours=fit_contours, drainage=drainage)
-        if bar:
-            bar.update(1)
+        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or default_spacing(cs, res), interval=interval,
+                        jobs=jobs, axis_heights_mode=axis_heights,
+                        progress=(lambda s: bar.update(1)) if bar else None, spots=spots, strict=strict,
+                        surface=surface, executor=executor)
     finally:
         if bar:
             bar.__exit__(None, None, None)
@@ -82,10 +89,24 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     if jumps:
         log.warning("%d faces are bounded by levels more than one interval apart: %s%s (contourdtm check lists "
                     "them)", len(jumps), jumps[0], "; ..." if len(jumps) > 1 else "")
-    missing = int(np.isnan(grid.values).sum())
+    tile = TILE if tile is None else int(tile)
+    if tile < 16:
+        raise InputError(f"--tile-size must be at least 16 cells, not {tile}")
+    windows = tile_windows(spec.shape, tile)
+    show = progress and sys.stderr.isatty() and not log.isEnabledFor(logging.DEBUG) and len(windows) > 1
+    kept = []
+    with _tile_executor(executor, jobs, memory_limit, tin, len(windows), tile) as (ex, in_flight):
+        tiles = grid_tiles(tin, spec, fit_contours=fit_contours, drainage=drainage, tile=tile, executor=ex,
+                           in_flight=in_flight)
+        if len(windows) == 1:  # one tile: the grid is small, keep it for the caller
+            tiles = kept = list(tiles)
+        with (click.progressbar(tiles, length=len(windows), label="gridding", file=sys.stderr) if show
+              else contextlib.nullcontext(tiles)) as it:
+            missing = io.write_geotiff_tiles(output, spec, it, nodata=NODATA if nodata is None else nodata,
+                                             overwrite=overwrite, cog=cog)
+    grid = Grid(values=kept[0][1], spec=spec) if kept else None
     if missing:
         log.warning("%d cells are not covered by the TIN and are nodata", missing)
-    io.write_geotiff(output, grid, nodata=NODATA if nodata is None else nodata, overwrite=overwrite)
     written = [output]
     if tin_path:
         io.write_tin(tin_path, tin, overwrite=overwrite)
@@ -97,6 +118,62 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
         log.warning("repaired: %s: %d", k, v)
     log.info("timings: %s", ", ".join(f"{k} {v:.2f}s" for k, v in tin.stats["timings"].items()))
     return tin, grid, written
+
+
+@contextlib.contextmanager
+def _tile_executor(executor, jobs, memory_limit, tin, n_tiles, tile):
+    """Where the tiles are gridded, and how many at once: the given executor,
+    else a pool of ``jobs`` processes (started by a fork server: forking
+    after numba's OpenMP threads ran is unsafe; each tile carries its part of
+    the TIN), as many tiles in flight as the memory limit holds beside the
+    TIN."""
+    import concurrent.futures
+    import multiprocessing
+    import os
+
+    from ..tiles import tile_bytes
+
+    limit = memory_limit if memory_limit is not None else default_memory_limit()
+    tin_bytes = sum(a.nbytes for a in (tin.xy, tin.z, tin.triangles, tin.faces.points, tin.faces.simplices))
+    fit = int((limit - tin_bytes) // tile_bytes(tile))
+    if n_tiles > 1 and fit < 1:
+        log.warning("the memory limit (%s) is below the TIN (%s) and one tile (%s): gridding one tile at a time",
+                    _fmt_bytes(limit), _fmt_bytes(tin_bytes), _fmt_bytes(tile_bytes(tile)))
+    in_flight = max(1, fit)
+    if executor is not None or n_tiles == 1:
+        yield executor, in_flight
+        return
+    workers = min((os.cpu_count() or 1) if jobs is None else max(1, int(jobs)), in_flight, n_tiles)
+    if workers == 1:
+        yield None, 1
+        return
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers,
+                                                mp_context=multiprocessing.get_context("forkserver")) as ex:
+        yield ex, workers
+
+
+def default_memory_limit() -> int:
+    """Half the machine's physical memory."""
+    import os
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+
+
+_UNITS = {"": 1, "b": 1, "k": 1e3, "kb": 1e3, "m": 1e6, "mb": 1e6, "g": 1e9, "gb": 1e9, "t": 1e12, "tb": 1e12,
+          "kib": 2 ** 10, "mib": 2 ** 20, "gib": 2 ** 30, "tib": 2 ** 40}
+
+
+def parse_bytes(text: str) -> int:
+    """'4GB', '500 MiB', '2e9' -> bytes (decimal and binary units, as dask reads them)."""
+    import re
+    from ..errors import InputError
+    m = re.fullmatch(r"\s*([0-9.]+(?:e[0-9]+)?)\s*([a-z]*)\s*", str(text).lower())
+    if not m or m.group(2) not in _UNITS or float(m.group(1)) <= 0:
+        raise InputError(f"--memory-limit {text!r}: give a size such as 4GB, 512MiB or 2e9")
+    return int(float(m.group(1)) * _UNITS[m.group(2)])
+
+
+def _fmt_bytes(n):
+    return f"{n / 2 ** 30:.1f} GiB" if n >= 2 ** 30 else f"{n / 2 ** 20:.0f} MiB"
 
 
 def _check_first(cs, interval, frame):
@@ -138,7 +215,7 @@ def _is_geographic(crs):
               help="Also write the medial axis (GeoPackage, LineStringZ with 'kind').")
 @interval_opt
 @click.option("--spacing", type=float, default=None,
-              help="Densify contours to this spacing (default: the cell size).")
+              help="Densify contours to this spacing (default: the median input segment, at least the cell size).")
 @click.option("--axis-heights", type=click.Choice(["linear", "constant"]), default="linear", show_default=True,
               help="Branch elevations: varying along the branch (paper Fig. 7) or constant (Fig. 6).")
 @click.option("--surface", type=click.Choice(["linear", "smooth"]), default="smooth", show_default=True,
@@ -161,20 +238,39 @@ def _is_geographic(crs):
               help="Join line ends of one level closer than this, and extend ends this close to the frame to it "
               "(default: the cell size; 0: never).")
 @click.option("-j", "--jobs", type=int, default=None,
-              help="Processes for the faces and threads for the grid (default: all cores).")
+              help="Processes for the faces and the grid's tiles, threads for the rasterizer (default: all cores).")
+@click.option("--memory-limit", default=None, metavar="SIZE",
+              help="Memory for the grid's tiles in flight beside the TIN (e.g. 4GB, 512MiB; default: half the RAM). "
+              "A grid larger than one tile (2048 x 2048) is always computed and written tile by tile.")
+@click.option("--tile-size", "tile", type=int, default=None, metavar="CELLS",
+              help="Cells a side of the tiles a larger grid is computed in (default 2048). The result depends on it "
+              "(the contour fit and the drainage see a tile and 64 cells around it), on nothing else of the run's.")
+@click.option("--cog", is_flag=True, help="Write a Cloud-Optimized GeoTIFF (with overviews).")
+@click.option("--dask", "dask_local", is_flag=True,
+              help="Run the per-face and per-tile tasks on a local Dask cluster (one process per core).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run them on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT).")
 @overwrite_opt
 @verbosity
 @handle_errors
 def build(contours, output, field, layer, like, resolution, extent, tin_path, axis_path, interval, spacing,
           axis_heights, surface, fit_contours, drainage, nodata, spots_path, spot_field, spot_layer, strict,
-          snap_tolerance, jobs, overwrite, verbose, quiet):
+          snap_tolerance, jobs, memory_limit, tile, cog, dask_local, scheduler, overwrite, verbose, quiet):
     """Build a DTM (and optionally its TIN and medial axis) from CONTOURS."""
     setup_logging(verbose, quiet)
     if like is not None and (resolution is not None or extent):
         raise click.UsageError("give either --like or --resolution/--extent, not both")
-    run_build(contours, output, field=field, layer=layer, like=like, resolution=resolution,
-              extent=tuple(extent) if extent else None, tin_path=tin_path, axis_path=axis_path, jobs=jobs,
-              overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata,
-              surface=surface, fit_contours=fit_contours, drainage=drainage,
-              spots_path=spots_path, spot_field=spot_field, spot_layer=spot_layer, strict=strict,
-              snap_tolerance=snap_tolerance)
+    if dask_local and scheduler:
+        raise click.UsageError("give either --dask or --scheduler, not both")
+    limit = parse_bytes(memory_limit) if memory_limit is not None else None
+    with contextlib.ExitStack() as stack:
+        executor = None
+        if dask_local or scheduler:
+            from ..parallel import dask_client
+            executor = stack.enter_context(dask_client(scheduler, workers=jobs))
+        run_build(contours, output, field=field, layer=layer, like=like, resolution=resolution,
+                  extent=tuple(extent) if extent else None, tin_path=tin_path, axis_path=axis_path, jobs=jobs,
+                  overwrite=overwrite, interval=interval, spacing=spacing, axis_heights=axis_heights, nodata=nodata,
+                  surface=surface, fit_contours=fit_contours, drainage=drainage,
+                  spots_path=spots_path, spot_field=spot_field, spot_layer=spot_layer, strict=strict,
+                  snap_tolerance=snap_tolerance, memory_limit=limit, cog=cog, executor=executor, tile=tile)

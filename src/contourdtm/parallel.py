@@ -1,0 +1,59 @@
+"""Where the independent tasks run: here, a process pool, or a Dask cluster.
+
+The per-face refinement (:func:`contourdtm.faces.decompose`) and the per-tile
+gridding (:func:`contourdtm.tiles.grid_tiles`) are independent tasks: pure
+functions of the data they carry, whose results are put together in a fixed
+order. Any executor with ``submit(fn, arg) -> future`` runs them (a
+:class:`concurrent.futures.Executor`, or a ``dask.distributed.Client``); the
+result does not depend on which, nor on how many workers it has.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+
+log = logging.getLogger(__name__)
+
+__all__ = ["submit", "map_ordered", "dask_client"]
+
+
+def _is_dask(executor) -> bool:
+    return hasattr(executor, "scheduler_info")
+
+
+def submit(executor, fn, arg):
+    """``executor.submit(fn, arg)``; on a Dask client as a task that is not a
+    pure function of its arguments' hash (hashing them costs, and a rerun
+    after a worker died must run again)."""
+    if _is_dask(executor):
+        return executor.submit(fn, arg, pure=False)
+    return executor.submit(fn, arg)
+
+
+def map_ordered(executor, fn, tasks):
+    """``[fn(t) for t in tasks]`` on the executor (all submitted at once)."""
+    return [f.result() for f in [submit(executor, fn, t) for t in tasks]]
+
+
+@contextlib.contextmanager
+def dask_client(scheduler=None, workers=None):
+    """A ``dask.distributed.Client`` (a context: closed at its end): of the
+    scheduler at ``scheduler`` (``tcp://HOST:PORT``), or of a new local
+    cluster of ``workers`` processes (default: the cores) with one thread
+    each, closed with it. Needs the ``dask`` extra."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        from .errors import InputError
+        raise InputError("--dask and --scheduler need dask.distributed: pip install 'contourdtm[dask]'") from None
+    with contextlib.ExitStack() as stack:
+        if scheduler:
+            client = stack.enter_context(Client(scheduler, timeout="30s"))
+        else:
+            n = workers or os.cpu_count() or 1
+            cluster = stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                       dashboard_address=":0"))
+            client = stack.enter_context(Client(cluster))
+        log.info("dask: %s, %d workers", client.scheduler.address, len(client.scheduler_info()["workers"]))
+        yield client

@@ -1,0 +1,220 @@
+"""The grid, tile by tile.
+
+A grid larger than one tile (:data:`TILE` cells a side) is computed tile by
+tile: each tile sees the TIN over itself and a halo of :data:`HALO` cells on
+every side (the part of the TIN that reaches that window, :func:`window_tin`),
+is gridded as :func:`contourdtm.grid.grid_tin` grids a whole grid, and keeps
+its core. The contour fit and the drainage of :func:`~contourdtm.grid.grid_tin`
+are local (the fit's changes are confined to the cells next to the contours;
+the depressions that sampling makes are a few cells wide), so the halo holds
+what they need; their result is defined by this fixed tiling, which does not
+depend on the memory budget, the number of processes or the scheduler: the
+same input gives the same grid, byte for byte, run in one process, in
+several, or as tasks on a Dask cluster. A grid of one tile is computed whole,
+as before tiling existed.
+
+The tiles' computations are independent: :func:`grid_tiles` runs them in
+order, or in parallel on an executor (a process pool, or a
+``dask.distributed`` client), with a bounded number in flight, and yields
+them in row-major order so that a writer can put each window in place and
+let it go: the whole grid is never held.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections import deque
+
+import numba
+from affine import Affine
+import numpy as np
+
+from .grid import GridSpec, _grid_whole
+from .parallel import submit
+
+__all__ = ["TILE", "HALO", "tile_windows", "window_tin", "grid_tiles", "tile_bytes"]
+
+log = logging.getLogger(__name__)
+
+#: Cells a side of a tile's core.
+TILE = 2048
+#: Cells on each side of a tile that its computation also sees.
+HALO = 64
+#: Bytes per cell that gridding a window holds at its peak, temporaries per triangle included (measured:
+#: peak RSS growth of the whole-grid step on benchmarks/speed.py's 1e5-vertex terrain, 1000 x 1000 cells,
+#: 3.8 M triangles: 623 bytes per cell).
+BYTES_PER_CELL = 640
+
+
+def tile_bytes(tile: int = TILE, halo: int = HALO) -> int:
+    """Peak memory of one tile's computation (its window with the halo), without the TIN."""
+    return (tile + 2 * halo) ** 2 * BYTES_PER_CELL
+
+
+def tile_windows(shape, tile: int = TILE):
+    """The tiles of a grid: ``(row, col, rows, cols)`` of each, row-major."""
+    rows, cols = shape
+    return [(r, c, min(tile, rows - r), min(tile, cols - c))
+            for r in range(0, rows, tile) for c in range(0, cols, tile)]
+
+
+def _sub_spec(spec: GridSpec, r0, c0, nr, nc) -> GridSpec:
+    t = spec.transform
+    return GridSpec(t @ Affine.translation(c0, r0), (nr, nc), spec.crs)
+
+
+@numba.njit(cache=True)
+def _bin_count(xy, el, X0, ax, Y0, ey, tile, halo, ntr, ntc, rows, cols, lo, hi):
+    """Per element (rows of ``el``: vertex indices), the range of tiles whose window (with the halo and
+    one cell more) its bounding box meets: lo = (tile row, tile col), hi likewise; -1 where none."""
+    for t in range(el.shape[0]):
+        umin, umax, vmin, vmax = np.inf, -np.inf, np.inf, -np.inf
+        for k in range(el.shape[1]):
+            p = el[t, k]
+            u = (xy[p, 0] - X0) / ax
+            v = (xy[p, 1] - Y0) / ey
+            umin, umax, vmin, vmax = min(umin, u), max(umax, u), min(vmin, v), max(vmax, v)
+        if umax < -1 or vmax < -1 or umin > cols + 1 or vmin > rows + 1:
+            lo[t, 0] = -1
+            continue
+        m = halo + 1
+        lo[t, 0] = max(0, int(np.floor((vmin - m) / tile)))
+        hi[t, 0] = min(ntr - 1, int(np.floor((vmax + m) / tile)))
+        lo[t, 1] = max(0, int(np.floor((umin - m) / tile)))
+        hi[t, 1] = min(ntc - 1, int(np.floor((umax + m) / tile)))
+
+
+def _bins(xy, el, spec: GridSpec, origin, tile, halo):
+    """The elements (triangles, segments) that reach each tile's window: CSR ``(start, ids)`` over the
+    tiles in row-major order, ids ascending within a tile (the elements' own order)."""
+    rows, cols = spec.shape
+    ntr, ntc = -(-rows // tile), -(-cols // tile)
+    t = spec.transform
+    lo = np.empty((len(el), 2), np.int64)
+    hi = np.empty((len(el), 2), np.int64)
+    _bin_count(np.ascontiguousarray(xy, np.float64), np.ascontiguousarray(el, np.int64), t.c - origin[0], t.a,
+               t.f - origin[1], t.e, tile, halo, ntr, ntc, rows, cols, lo, hi)
+    live = np.flatnonzero(lo[:, 0] >= 0)
+    nr = hi[live, 0] - lo[live, 0] + 1
+    nc = hi[live, 1] - lo[live, 1] + 1
+    n = nr * nc
+    ids = np.repeat(live, n)
+    k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    tr = np.repeat(lo[live, 0], n) + k // np.repeat(nc, n)
+    tc = np.repeat(lo[live, 1], n) + k % np.repeat(nc, n)
+    key = tr * ntc + tc
+    o = np.argsort(key, kind="stable")
+    return np.searchsorted(key[o], np.arange(ntr * ntc + 1)), ids[o]
+
+
+def window_tin(tin, tri, ftri, seg):
+    """The part of a TIN that one window's gridding needs: the triangles
+    ``tri``, the face triangles ``ftri`` and the contour segments ``seg``
+    (indices, ascending) that reach the window, their vertices (the input
+    contour vertices first, as in the TIN), the axis vertices of the window
+    and one of each top or depression face (which tells the face's kind).
+    For :func:`contourdtm.grid.grid_tin` only: the axis' tree and the
+    triangles' neighbours are left out."""
+    from .axis import DEPRESSION, TOP
+
+    # vertices: those the triangles use, in the TIN's order (the input contour vertices first)
+    used = np.unique(tin.triangles[tri])
+    renum = np.full(len(tin.xy), -1, np.int64)
+    renum[used] = np.arange(len(used))
+    f = tin.faces
+    fused = np.unique(np.r_[f.simplices[ftri].ravel(), f.seg[seg].ravel()])
+    frenum = np.full(len(f.points), -1, np.int64)
+    frenum[fused] = np.arange(len(fused))
+    faces = dataclasses.replace(f, points=f.points[fused], line=f.line[fused], level=f.level[fused],
+                                simplices=frenum[f.simplices[ftri]], neighbors=np.full((len(ftri), 3), -1, np.int64),
+                                constrained=f.constrained[ftri], face=f.face[ftri], seg=frenum[f.seg[seg]])
+    # axis vertices: those in the window's triangles' bounding box, and one per top or depression face
+    ax = tin.axis
+    if len(used):
+        lo, hi = tin.xy[used].min(axis=0), tin.xy[used].max(axis=0)
+        inside = ((ax.xy >= lo) & (ax.xy <= hi)).all(axis=1)
+    else:
+        inside = np.zeros(len(ax.xy), bool)
+    kinds = (tin.axis_kind == DEPRESSION) | (tin.axis_kind == TOP)
+    _, first = np.unique(ax.face[kinds], return_index=True)
+    keep = np.unique(np.r_[np.flatnonzero(inside), np.flatnonzero(kinds)[first]])
+    empty = np.zeros((0, 2), np.int64)
+    axis = dataclasses.replace(ax, **{k: getattr(ax, k)[keep] for k in (
+        "tri", "xy", "radius", "pointers", "face", "kind", "lo", "hi", "root", "t", "parent", "reach", "clamped")},
+        edges=empty)
+    return dataclasses.replace(tin, xy=tin.xy[used], z=tin.z[used], triangles=renum[tin.triangles[tri]],
+                               vertex_kind=tin.vertex_kind[used], vertex_line=tin.vertex_line[used],
+                               n_input=int(np.searchsorted(used, tin.n_input)), axis=axis,
+                               axis_z=tin.axis_z[keep], axis_kind=tin.axis_kind[keep], faces=faces,
+                               stats=dict(interval=tin.stats.get("interval", np.nan)))
+
+
+def _grid_window(task):
+    """One tile: its window's grid, cut to the core (a task for an executor)."""
+    sub, spec, core, kw = task
+    vals = _grid_whole(sub, spec, **kw).values
+    (r0, r1), (c0, c1) = core
+    return np.ascontiguousarray(vals[r0:r1, c0:c1])
+
+
+def _tasks(tin, spec, windows, tile, halo, kw):
+    rows, cols = spec.shape
+    tb = _bins(tin.xy, tin.triangles, spec, tin.origin, tile, halo)
+    f = tin.faces
+    fb = _bins(f.points, f.simplices, spec, tin.origin, tile, halo)
+    sb = _bins(f.points, f.seg, spec, tin.origin, tile, halo)
+    ntc = -(-cols // tile)
+    for (r, c, nr, nc) in windows:
+        k = (r // tile) * ntc + c // tile
+        r0, c0 = max(0, r - halo), max(0, c - halo)
+        r1, c1 = min(rows, r + nr + halo), min(cols, c + nc + halo)
+        sub = window_tin(tin, *(b[1][b[0][k]:b[0][k + 1]] for b in (tb, fb, sb)))
+        yield sub, _sub_spec(spec, r0, c0, r1 - r0, c1 - c0), ((r - r0, r - r0 + nr), (c - c0, c - c0 + nc)), kw
+
+
+def grid_tiles(tin, spec: GridSpec, *, fit_contours=True, drainage=True, tile: int = TILE, halo: int = HALO,
+               executor=None, in_flight: int = 2):
+    """Grid a TIN tile by tile (see the module's notes).
+
+    Parameters
+    ----------
+    tin : TIN
+    spec : GridSpec
+    fit_contours, drainage : bool
+        As for :func:`contourdtm.grid.grid_tin`.
+    tile, halo : int
+        Cells a side of a tile's core, and of the halo it also sees. The
+        result depends on them (and on nothing else of this function's).
+    executor : optional
+        Anything with ``submit(fn, arg)`` returning a future with
+        ``result()``: a :class:`concurrent.futures.Executor`, or a
+        ``dask.distributed.Client`` (each tile a task; the tile's part of the
+        TIN travels with it). None: one after the other, here.
+    in_flight : int
+        Tiles submitted and not yet yielded, at most (bounds the memory).
+
+    Yields
+    ------
+    ((row, col, rows, cols), ndarray)
+        Each tile's window and values, row-major. A grid of one tile is
+        :func:`contourdtm.grid.grid_tin` of the whole grid.
+    """
+    kw = dict(fit_contours=fit_contours, drainage=drainage)
+    windows = tile_windows(spec.shape, tile)
+    if len(windows) == 1:
+        yield windows[0], _grid_whole(tin, spec, **kw).values
+        return
+    tasks = _tasks(tin, spec, windows, tile, halo, kw)
+    if executor is None:
+        for w, task in zip(windows, tasks):
+            yield w, _grid_window(task)
+        return
+    pending = deque()
+    for w, task in zip(windows, tasks):
+        pending.append((w, submit(executor, _grid_window, task)))
+        if len(pending) >= max(1, in_flight):
+            w0, fut = pending.popleft()
+            yield w0, fut.result()
+    while pending:
+        w0, fut = pending.popleft()
+        yield w0, fut.result()

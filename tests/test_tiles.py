@@ -1,0 +1,102 @@
+"""The grid, tile by tile (contourdtm.tiles): the tiles equal the whole grid, on any executor."""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+import contourdtm
+from contourdtm.axis import DEPRESSION, TOP
+from contourdtm.grid import spec_from_bounds
+from contourdtm.tiles import grid_tiles, tile_windows, window_tin
+
+from conftest import contour_surface
+
+
+def hills_and_pits(X, Y):
+    """Two hills and two pits (tops and depression faces that tiles cut), on a tilted plane."""
+    z = 0.05 * X + 0.02 * Y
+    for cx, cy, a, s in ((300, 300, 40, 120), (700, 650, 35, 150), (650, 250, -30, 100), (250, 750, -25, 90)):
+        z = z + a * np.exp(-((X - cx) ** 2 + (Y - cy) ** 2) / (2 * s ** 2))
+    return z
+
+
+@pytest.fixture(scope="module")
+def case():
+    geoms, levels, frame = contour_surface(hills_and_pits, 100, 1000.0, 5.0)
+    tin = contourdtm.build_tin(contourdtm.from_lines(geoms, levels), frame=frame, spacing=10.0)
+    return tin, spec_from_bounds(frame, 5.0)
+
+
+def assemble(tiles, shape):
+    out = np.full(shape, -1.0)
+    for (r, c, nr, nc), v in tiles:
+        out[r:r + nr, c:c + nc] = v
+    return out
+
+
+def test_tile_windows_cover_the_grid_once():
+    w = tile_windows((5000, 3000), 2048)
+    cover = np.zeros((5000, 3000), int)
+    for r, c, nr, nc in w:
+        cover[r:r + nr, c:c + nc] += 1
+    assert (cover == 1).all() and len(w) == 3 * 2 and w[0] == (0, 0, 2048, 2048)
+
+
+def test_window_tin_keeps_every_top_and_depression_face(case):
+    tin, spec = case
+    kinds = (tin.axis_kind == DEPRESSION) | (tin.axis_kind == TOP)
+    assert kinds.any()
+    sub = window_tin(tin, np.arange(10), np.arange(10), np.arange(0))
+    assert set(np.unique(sub.axis.face[(sub.axis_kind == DEPRESSION) | (sub.axis_kind == TOP)])) == \
+        set(np.unique(tin.axis.face[kinds]))
+    assert sub.n_input <= 30 and len(sub.triangles) == 10 and sub.triangles.max() < len(sub.xy)
+
+
+@pytest.mark.parametrize("tile", [37, 64])
+def test_tiles_equal_the_whole_grid(case, tile):
+    """The contour fit and the drainage are local: tiles with a halo of 64 cells give the whole grid's
+    values to LSQR's tolerance (the fit's system is cut at the halo) and the same nodata."""
+    tin, spec = case
+    whole = contourdtm.grid_tin(tin, like=spec).values
+    tiled = assemble(grid_tiles(tin, spec, tile=tile), spec.shape)
+    assert np.array_equal(np.isnan(whole), np.isnan(tiled))
+    assert np.nanmax(np.abs(whole - tiled)) < 1e-6
+
+
+def test_a_grid_of_one_tile_is_the_whole_grid(case):
+    tin, spec = case
+    (w, v), = list(grid_tiles(tin, spec))
+    assert w == (0, 0) + spec.shape
+    assert np.array_equal(v, contourdtm.grid_tin(tin, like=spec).values, equal_nan=True)
+
+
+def test_tiles_do_not_depend_on_the_executor(case):
+    tin, spec = case
+    serial = assemble(grid_tiles(tin, spec, tile=48), spec.shape)
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("forkserver")) as ex:
+        pooled = assemble(grid_tiles(tin, spec, tile=48, executor=ex, in_flight=3), spec.shape)
+    assert np.array_equal(serial, pooled, equal_nan=True)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2 ** 16), tile=st.integers(20, 90))
+def test_tiles_equal_the_whole_grid_on_random_surfaces(seed, tile):
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(100, 900, (4, 2))
+    a = rng.uniform(-40, 40, 4)
+    s = rng.uniform(60, 200, 4)
+
+    def f(X, Y):
+        return 0.03 * X + sum(a[i] * np.exp(-((X - c[i, 0]) ** 2 + (Y - c[i, 1]) ** 2) / (2 * s[i] ** 2))
+                              for i in range(4))
+    geoms, levels, frame = contour_surface(f, 60, 1000.0, 5.0)
+    tin = contourdtm.build_tin(contourdtm.from_lines(geoms, levels), frame=frame, spacing=15.0)
+    spec = spec_from_bounds(frame, 8.0)
+    whole = contourdtm.grid_tin(tin, like=spec).values
+    tiled = assemble(grid_tiles(tin, spec, tile=tile), spec.shape)
+    assert np.array_equal(np.isnan(whole), np.isnan(tiled))
+    assert np.nanmax(np.abs(whole - tiled)) < 1e-6
