@@ -203,16 +203,19 @@ def test_samples_outside_the_frame_are_refused():
         decompose(cs, sample_contours(cs, 1.0), (0, 0, 5, 5), 1.0)
 
 
-def test_faces_are_refined_independently_of_the_number_of_processes():
-    # narrow Vs and a wavy line, sampled coarsely: encroached segments in
-    # several faces, each refined on its own
+def refinement_case():
+    """Narrow Vs and a wavy line, sampled coarsely: encroached segments in several faces, each
+    refined on its own. Returns (contours, samples, frame) for ``decompose(..., spacing=3)``."""
     v1 = shapely.LineString([(1, 1), (9, 1.6), (1, 2.2)])
     v2 = shapely.LineString([(9, 8), (1, 7.5), (9, 7.0)])
     x = np.linspace(0, 10, 41)
     w = shapely.LineString(np.column_stack([x, 4.5 + 0.3 * np.sin(3 * x)]))
     cs = from_lines([v1, v2, w], [1.0, 3.0, 2.0])
-    s = sample_contours(cs, 3.0, adaptive=False)
-    fr = local_frame(cs, (0, 0, 10, 10))
+    return cs, sample_contours(cs, 3.0, adaptive=False), local_frame(cs, (0, 0, 10, 10))
+
+
+def test_faces_are_refined_independently_of_the_number_of_processes():
+    cs, s, fr = refinement_case()
     one = decompose(cs, s, fr, 3.0, jobs=1)
     two = decompose(cs, s, fr, 3.0, jobs=2)
     assert one.n_split > 0 and len(np.unique(one.face)) == one.n_faces

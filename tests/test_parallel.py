@@ -103,19 +103,11 @@ def test_a_task_that_fails_leaves_no_file(cluster, tmp_path):
 def test_faces_refined_on_the_cluster_equal_those_refined_here(cluster):
     """test_faces' case of faces refined independently, its faces as tasks on the cluster."""
     import numpy as np
-    import shapely
 
-    from contourdtm.contours import from_lines, sample_contours
     from contourdtm.faces import decompose
-    from test_faces import local_frame
+    from test_faces import refinement_case
 
-    v1 = shapely.LineString([(1, 1), (9, 1.6), (1, 2.2)])
-    v2 = shapely.LineString([(9, 8), (1, 7.5), (9, 7.0)])
-    x = np.linspace(0, 10, 41)
-    w = shapely.LineString(np.column_stack([x, 4.5 + 0.3 * np.sin(3 * x)]))
-    cs = from_lines([v1, v2, w], [1.0, 3.0, 2.0])
-    s = sample_contours(cs, 3.0, adaptive=False)
-    fr = local_frame(cs, (0, 0, 10, 10))
+    cs, s, fr = refinement_case()
     here = decompose(cs, s, fr, 3.0, jobs=1)
     with distributed.Client(cluster) as client:
         there = decompose(cs, s, fr, 3.0, executor=client)

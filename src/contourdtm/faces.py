@@ -697,7 +697,7 @@ def _cdt(pts, seg, holes=False):
 
     t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
                                 pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
-    # copies: pythoncdt refuses the arrays a Dask worker receives (their buffer format is '<d', not 'd')
+    # copies: pythoncdt refuses the arrays a Dask worker receives ("expected a double array"), not their copies
     t.insert_vertices(np.array(pts, dtype=np.float64, order="C"))
     t.insert_edges(np.array(seg, dtype=np.uint32, order="C"))
     if holes:
