@@ -59,7 +59,7 @@ def test_window_tin_keeps_every_top_and_depression_face(case):
 @pytest.mark.parametrize("tile", [37, 64])
 def test_tiles_equal_the_whole_grid(case, tile):
     """The contour fit and the drainage are local: tiles with a halo of 64 cells give the whole grid's
-    values to LSQR's tolerance (the fit's system is cut at the halo) and the same nodata."""
+    values to 1e-6 m (the fit's system is cut at the halo) and the same nodata."""
     tin, spec = case
     whole = contourdtm.grid_tin(tin, like=spec).values
     tiled = assemble(grid_tiles(tin, spec, tile=tile), spec.shape)

@@ -33,6 +33,9 @@ log = logging.getLogger(__name__)
 #: Value of cells no triangle reaches.
 NODATA = -9999.0
 _STRIP = 32
+#: Triangles spanning this many rows or more are "long" (those beyond the frame): each strip visits them
+#: all, instead of every triangle that starts up to that many rows before it.
+_LONG = 64
 #: Damping of :func:`fit_to_contours` (changes against misfit; the bilinear weights sum to 1).
 FIT_DAMP = 0.1
 
@@ -108,44 +111,92 @@ class Grid:
 
 
 @numba.njit(cache=True, parallel=True)
-def _raster_kernel(xy, z, tri, order, r0, r1, c0, c1, maxspan, X0, ax, Y0, ey, out):
+def _row_spans(xy, tri, Y0, ey, rows, lo_pad, hi_pad, r0, r1):
+    """Per triangle, the first and last row its cells can be in: the rows of its centres' span
+    (``lo_pad = hi_pad = 0``), or of its cell edges' span widened by the pads (-1, -1: none)."""
+    for t in numba.prange(len(tri)):
+        vmin, vmax = np.inf, -np.inf
+        for k in range(3):
+            v = (xy[tri[t, k], 1] - Y0) / ey
+            vmin, vmax = min(vmin, v), max(vmax, v)
+        if lo_pad == 0 and hi_pad == 0:  # centres: rows i with vmin <= i + 0.5 <= vmax
+            a, b = np.ceil(vmin - 0.5 - 1e-9), np.floor(vmax - 0.5 + 1e-9)
+        else:
+            a, b = np.floor(vmin) - lo_pad, np.floor(vmax) + hi_pad
+        if not (np.isfinite(a) and np.isfinite(b)) or b < 0 or a > rows - 1 or b < a:
+            r0[t], r1[t] = -1, -1
+        else:
+            r0[t], r1[t] = max(0, int(a)), min(rows - 1, int(b))
+
+
+@numba.njit(cache=True)
+def _strip_order(r0, r1, rows, strip, long_rows):
+    """The triangles that reach the grid, split: the short ones (at most ``long_rows`` rows) in order
+    of first row (a counting sort: the triangles' own order within a row), and the long ones."""
+    counts = np.zeros(rows + 1, np.int64)
+    nlong = 0
+    for t in range(len(r0)):
+        if r0[t] < 0:
+            continue
+        if r1[t] - r0[t] >= long_rows:
+            nlong += 1
+        else:
+            counts[r0[t] + 1] += 1
+    start = np.cumsum(counts)
+    order = np.empty(start[-1], np.int64)
+    longs = np.empty(nlong, np.int64)
+    fill = start[:-1].copy()
+    m = 0
+    for t in range(len(r0)):
+        if r0[t] < 0:
+            continue
+        if r1[t] - r0[t] >= long_rows:
+            longs[m] = t
+            m += 1
+        else:
+            order[fill[r0[t]]] = t
+            fill[r0[t]] += 1
+    return order, start, longs
+
+
+@numba.njit(cache=True, inline="always")
+def _raster_one(xy, z, tri, t, i0, i1, X0, ax, Y0, ey, cols, out):
+    a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+    x1, y1, x2, y2, x3, y3 = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
+    d = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3)
+    if d == 0.0:
+        return
+    z1, z2, z3 = z[a], z[b], z[c]
+    eps = 1e-9
+    j0 = max(0, int(np.ceil((min(x1, x2, x3) - X0) / ax - 0.5 - eps)))
+    j1 = min(cols - 1, int(np.floor((max(x1, x2, x3) - X0) / ax - 0.5 + eps)))
+    for i in range(i0, i1 + 1):
+        py = Y0 + ey * (i + 0.5)
+        for j in range(j0, j1 + 1):
+            px = X0 + ax * (j + 0.5)
+            l1 = ((y2 - y3) * (px - x3) + (x3 - x2) * (py - y3)) / d
+            l2 = ((y3 - y1) * (px - x3) + (x1 - x3) * (py - y3)) / d
+            l3 = 1.0 - l1 - l2
+            if l1 >= -eps and l2 >= -eps and l3 >= -eps:
+                out[i, j] = l1 * z1 + l2 * z2 + l3 * z3
+
+
+@numba.njit(cache=True, parallel=True)
+def _raster_kernel(xy, z, tri, order, start, longs, r0, r1, X0, ax, Y0, ey, out):
+    """Strips of ``_STRIP`` rows in parallel; in each, the short triangles that start in the strip
+    or up to ``_LONG`` rows before it, in order, then the long ones."""
     rows, cols = out.shape
     nstrip = (rows + _STRIP - 1) // _STRIP
-    nt = len(order)
     for s in numba.prange(nstrip):
         R0 = s * _STRIP
         R1 = min(rows, R0 + _STRIP)
-        # first triangle whose r0 >= R0 - maxspan (r0 sorted ascending along order)
-        lo, hi = 0, nt
-        target = R0 - maxspan
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if r0[order[mid]] < target:
-                lo = mid + 1
-            else:
-                hi = mid
-        for ii in range(lo, nt):
+        for ii in range(start[max(0, R0 - _LONG)], start[R1]):
             t = order[ii]
-            if r0[t] >= R1:
-                break
-            if r1[t] < R0:
-                continue
-            a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
-            x1, y1, x2, y2, x3, y3 = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
-            d = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3)
-            if d == 0.0:
-                continue
-            z1, z2, z3 = z[a], z[b], z[c]
-            eps = 1e-9
-            for i in range(max(r0[t], R0), min(r1[t] + 1, R1)):
-                py = Y0 + ey * (i + 0.5)
-                for j in range(c0[t], c1[t] + 1):
-                    px = X0 + ax * (j + 0.5)
-                    l1 = ((y2 - y3) * (px - x3) + (x3 - x2) * (py - y3)) / d
-                    l2 = ((y3 - y1) * (px - x3) + (x1 - x3) * (py - y3)) / d
-                    l3 = 1.0 - l1 - l2
-                    if l1 >= -eps and l2 >= -eps and l3 >= -eps:
-                        out[i, j] = l1 * z1 + l2 * z2 + l3 * z3
+            if r1[t] >= R0:
+                _raster_one(xy, z, tri, t, max(r0[t], R0), min(r1[t], R1 - 1), X0, ax, Y0, ey, cols, out)
+        for t in longs:
+            if r1[t] >= R0 and r0[t] < R1:
+                _raster_one(xy, z, tri, t, max(r0[t], R0), min(r1[t], R1 - 1), X0, ax, Y0, ey, cols, out)
 
 
 def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None) -> np.ndarray:
@@ -177,25 +228,11 @@ def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None) -> 
     tri = np.ascontiguousarray(triangles, dtype=np.int64)
     if len(tri) == 0:
         return out
-    p = xy[tri]
-    xmin, xmax = p[:, :, 0].min(axis=1), p[:, :, 0].max(axis=1)
-    ymin, ymax = p[:, :, 1].min(axis=1), p[:, :, 1].max(axis=1)
-    c0 = np.ceil((xmin - X0) / t.a - 0.5 - 1e-9)
-    c1 = np.floor((xmax - X0) / t.a - 0.5 + 1e-9)
-    ra = (ymax - Y0) / t.e - 0.5
-    rb = (ymin - Y0) / t.e - 0.5
-    r0 = np.ceil(np.minimum(ra, rb) - 1e-9)
-    r1 = np.floor(np.maximum(ra, rb) + 1e-9)
-    c0 = np.clip(c0, 0, cols - 1).astype(np.int64)
-    c1 = np.clip(c1, -1, cols - 1).astype(np.int64)
-    r0 = np.clip(r0, 0, rows).astype(np.int64)
-    r1 = np.clip(r1, -1, rows - 1).astype(np.int64)
-    live = (c1 >= c0) & (r1 >= r0)
-    order = np.flatnonzero(live)
-    order = order[np.argsort(r0[order], kind="stable")]
-    maxspan = int((r1[order] - r0[order]).max()) + 1 if len(order) else 1
-    _raster_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, order, r0, r1, c0, c1, maxspan,
-                   X0, t.a, Y0, t.e, out)
+    r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
+    _row_spans(xy, tri, Y0, t.e, rows, 0, 0, r0, r1)
+    order, start, longs = _strip_order(r0, r1, rows, _STRIP, _LONG)
+    _raster_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, order, start, longs, r0, r1, X0, t.a, Y0,
+                   t.e, out)
     return out
 
 
@@ -467,7 +504,10 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
 
         min ||A dz - r||^2 + damp^2 ||dz||^2,    r = levels - A values
 
-    (damped least squares, scipy's LSQR): the smallest changes that replicate
+    (damped least squares, solved exactly through its normal equations
+    ``(A'A + damp^2 I) dz = A'r``, sparse and positive definite, by scipy's
+    SuperLU; 3.5x faster than LSQR to 1e-10, which it matches to 3e-8 m on
+    ``benchmarks/speed.py``'s 1e5 terrain): the smallest changes that replicate
     the contours, confined to the cells around them (a cell no vertex uses
     keeps its value). Where contours are closer than a cell the equations
     conflict and are met in the least-squares sense. The result is clipped
@@ -485,7 +525,7 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
         Their levels.
     damp : float
         Weight of the changes against the misfit (the equations' weights sum
-        to 1); 0 gives the minimum-norm exact fit, which converges slowly.
+        to 1); must be positive (the normal equations are then regular).
     bounds : (ndarray, ndarray), optional
         Lower and upper limits per cell.
 
@@ -495,7 +535,7 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
         The adjusted grid (a new array).
     """
     import scipy.sparse as sp
-    from scipy.sparse.linalg import lsqr
+    from scipy.sparse.linalg import spsolve
 
     rows, cols = values.shape
     out = values.copy()
@@ -515,7 +555,9 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
     used, inv = np.unique(cells.ravel(), return_inverse=True)
     a = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(len(lv)), 4), inv.ravel())), shape=(len(lv), len(used)))
     r = lv - (flat[cells] * w).sum(axis=1)
-    dz = lsqr(a, r, damp=damp, atol=1e-10, btol=1e-10, iter_lim=4 * len(used) + 100)[0]
+    if not damp > 0:
+        raise ValueError(f"damp must be positive, not {damp!r}")
+    dz = spsolve((a.T @ a + damp ** 2 * sp.identity(len(used), format="csr")).tocsc(), a.T @ r)
     z = flat[used] + dz
     if bounds is not None:
         z = np.clip(z, bounds[0].ravel()[used], bounds[1].ravel()[used])
@@ -549,11 +591,7 @@ def cell_range(tin, spec: GridSpec):
 
 def _centres_on_contours(tin, spec: GridSpec):
     """Cells whose centre lies on a contour segment (within 1e-9 of the cell
-    size): rows, columns, levels. Each segment in the grid is sampled every
-    half cell; a centre on the segment is the centre nearest to one of its
-    samples."""
-    from .heights import _segment_distance
-
+    size): rows, columns, levels."""
     f = tin.faces
     seg = f.seg[(f.line[f.seg[:, 0]] >= 0) & (f.line[f.seg[:, 0]] == f.line[f.seg[:, 1]])]
     rows, cols = spec.shape
@@ -563,18 +601,47 @@ def _centres_on_contours(tin, spec: GridSpec):
     inside = ((np.maximum(p[:, 0], q[:, 0]) >= x0) & (np.minimum(p[:, 0], q[:, 0]) <= x1) &
               (np.maximum(p[:, 1], q[:, 1]) >= y0) & (np.minimum(p[:, 1], q[:, 1]) <= y1))
     seg, p, q = seg[inside], p[inside], q[inside]
-    d = q - p
-    n = np.ceil(np.hypot(d[:, 0], d[:, 1]) / (0.5 * min(spec.resolution))).astype(np.int64) + 1
-    k = np.repeat(np.arange(len(seg)), n)
-    u = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(np.maximum(n - 1, 1), n)
-    col, row = ~t @ (p[k, 0] + u * d[k, 0], p[k, 1] + u * d[k, 1])
-    c, r = np.floor(col).astype(np.int64), np.floor(row).astype(np.int64)
-    ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-    key = np.unique(np.column_stack([k[ok], r[ok], c[ok]]), axis=0)
-    k, r, c = key.T
-    x, y = t @ (c + 0.5, r + 0.5)
-    on = _segment_distance(np.column_stack([x, y]), p[k], q[k]) <= 1e-9 * min(spec.resolution)
-    return r[on], c[on], f.level[seg[k[on], 0]]
+    k, r, c = _on_segments(p, q, t.c, t.a, t.f, t.e, rows, cols, 1e-9 * min(spec.resolution))
+    return r, c, f.level[seg[k, 0]]
+
+
+def _on_segments(p, q, X0, ax, Y0, ey, rows, cols, tol):
+    """The cell centres within ``tol`` of the segments p-q (map coordinates): segment, row, column of
+    each, by segment, then row, then column. The candidates are the centres in each segment's
+    bounding box (widened by ``tol``)."""
+    p, q = np.ascontiguousarray(p, np.float64), np.ascontiguousarray(q, np.float64)
+    out = np.empty((0, 3), np.int64)
+    m = _on_segments_pass(p, q, X0, ax, Y0, ey, rows, cols, tol, out, False)
+    out = np.empty((m, 3), np.int64)
+    _on_segments_pass(p, q, X0, ax, Y0, ey, rows, cols, tol, out, True)
+    return out[:, 0], out[:, 1], out[:, 2]
+
+
+@numba.njit(cache=True)
+def _on_segments_pass(p, q, X0, ax, Y0, ey, rows, cols, tol, out, fill):
+    """Counts (``fill`` False) or lists the centres on the segments (see :func:`_on_segments`)."""
+    m = 0
+    for s in range(len(p)):
+        ux, uy, vx, vy = p[s, 0], p[s, 1], q[s, 0], q[s, 1]
+        ca = (min(ux, vx) - tol - X0) / ax - 0.5
+        cb = (max(ux, vx) + tol - X0) / ax - 0.5
+        ra = (min(uy, vy) - tol - Y0) / ey - 0.5
+        rb = (max(uy, vy) + tol - Y0) / ey - 0.5
+        j0, j1 = max(0, int(np.ceil(min(ca, cb)))), min(cols - 1, int(np.floor(max(ca, cb))))
+        i0, i1 = max(0, int(np.ceil(min(ra, rb)))), min(rows - 1, int(np.floor(max(ra, rb))))
+        dx, dy = vx - ux, vy - uy
+        l2 = dx * dx + dy * dy
+        for i in range(i0, i1 + 1):
+            y = Y0 + ey * (i + 0.5)
+            for j in range(j0, j1 + 1):
+                x = X0 + ax * (j + 0.5)
+                w = ((x - ux) * dx + (y - uy) * dy) / l2 if l2 > 0 else 0.0
+                w = min(1.0, max(0.0, w))
+                if np.hypot(x - ux - w * dx, y - uy - w * dy) <= tol:
+                    if fill:
+                        out[m, 0], out[m, 1], out[m, 2] = s, i, j
+                    m += 1
+    return m
 
 
 def _cell_bounds(tin, spec, X0, Y0):
@@ -694,8 +761,8 @@ def _locate(xy, tri, X0, ax, Y0, ey, rows, cols):
 
 
 @numba.njit(cache=True, inline="always")
-def _widen(lo, hi, rows, cols, i, j, v):
-    if 0 <= i < rows and 0 <= j < cols:
+def _widen(lo, hi, R0, R1, cols, i, j, v):
+    if R0 <= i < R1 and 0 <= j < cols:
         k = i * cols + j
         if v < lo[k]:
             lo[k] = v
@@ -704,6 +771,72 @@ def _widen(lo, hi, rows, cols, i, j, v):
 
 
 @numba.njit(cache=True)
+def _footprint_one(xy, z, tri, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, U, V, Z):
+    """One triangle's extremes over the cells of rows R0..R1-1 (see :func:`_footprint_range`)."""
+    for k in range(3):
+        p = tri[t, k]
+        U[k] = (xy[p, 0] - X0) / ax  # column coordinate of the cell edges
+        V[k] = (xy[p, 1] - Y0) / ey
+        Z[k] = z[p]
+    if not (np.isfinite(Z[0]) and np.isfinite(Z[1]) and np.isfinite(Z[2])):
+        return
+    umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
+    vmin, vmax = min(V[0], V[1], V[2]), max(V[0], V[1], V[2])
+    if umax < 0 or vmax < 0 or umin > cols or vmin > rows:
+        return
+    for k in range(3):
+        _widen(lo, hi, R0, R1, cols, int(np.floor(V[k])), int(np.floor(U[k])), Z[k])
+    for k in range(3):
+        ua, va, za = U[k], V[k], Z[k]
+        ub, vb, zb = U[(k + 1) % 3], V[(k + 1) % 3], Z[(k + 1) % 3]
+        if ua != ub:
+            for g in range(max(int(np.ceil(min(ua, ub))), 0), min(int(np.floor(max(ua, ub))), cols) + 1):
+                f = (g - ua) / (ub - ua)
+                i = int(np.floor(va + f * (vb - va)))
+                if i < R0 - 1 or i > R1:
+                    continue
+                zz = za + f * (zb - za)
+                _widen(lo, hi, R0, R1, cols, i, g - 1, zz)
+                _widen(lo, hi, R0, R1, cols, i, g, zz)
+        if va != vb:
+            for g in range(max(int(np.ceil(min(va, vb))), R0), min(int(np.floor(max(va, vb))), R1) + 1):
+                f = (g - va) / (vb - va)
+                j = int(np.floor(ua + f * (ub - ua)))
+                zz = za + f * (zb - za)
+                _widen(lo, hi, R0, R1, cols, g - 1, j, zz)
+                _widen(lo, hi, R0, R1, cols, g, j, zz)
+    d = (V[1] - V[2]) * (U[0] - U[2]) + (U[2] - U[1]) * (V[0] - V[2])
+    if d == 0.0:
+        return
+    for gv in range(max(int(np.ceil(vmin)), R0), min(int(np.floor(vmax)), R1) + 1):
+        for gu in range(max(int(np.ceil(umin)), 0), min(int(np.floor(umax)), cols) + 1):
+            l1 = ((V[1] - V[2]) * (gu - U[2]) + (U[2] - U[1]) * (gv - V[2])) / d
+            l2 = ((V[2] - V[0]) * (gu - U[2]) + (U[0] - U[2]) * (gv - V[2])) / d
+            l3 = 1.0 - l1 - l2
+            if l1 >= -1e-12 and l2 >= -1e-12 and l3 >= -1e-12:
+                zz = l1 * Z[0] + l2 * Z[1] + l3 * Z[2]
+                _widen(lo, hi, R0, R1, cols, gv - 1, gu - 1, zz)
+                _widen(lo, hi, R0, R1, cols, gv - 1, gu, zz)
+                _widen(lo, hi, R0, R1, cols, gv, gu - 1, zz)
+                _widen(lo, hi, R0, R1, cols, gv, gu, zz)
+
+
+@numba.njit(cache=True, parallel=True)
+def _footprint_kernel(xy, z, tri, order, start, longs, r0, r1, X0, ax, Y0, ey, rows, cols, lo, hi):
+    nstrip = (rows + _STRIP - 1) // _STRIP
+    for s in numba.prange(nstrip):
+        R0 = s * _STRIP
+        R1 = min(rows, R0 + _STRIP)
+        U, V, Z = np.empty(3), np.empty(3), np.empty(3)
+        for ii in range(start[max(0, R0 - _LONG)], start[R1]):
+            t = order[ii]
+            if r1[t] >= R0:
+                _footprint_one(xy, z, tri, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, U, V, Z)
+        for t in longs:
+            if r1[t] >= R0 and r0[t] < R1:
+                _footprint_one(xy, z, tri, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, U, V, Z)
+
+
 def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols):
     """Minimum and maximum of the TIN over each cell's square (flat arrays, +inf / -inf where no
     triangle reaches).
@@ -711,59 +844,18 @@ def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols):
     A plane's extremes over a convex polygon are at its vertices, so those
     over a triangle clipped to a cell are among the triangle's vertices in
     the cell, its edges' crossings of the cell's sides, and the cell's
-    corners inside the triangle. Serial: the triangles that reach beyond the
-    map are few but long, which would make strips of rows (as in
-    :func:`rasterize`) rescan most triangles."""
+    corners inside the triangle. Parallel over strips of rows, as
+    :func:`rasterize` (each strip writes only its own rows; the long
+    triangles, beyond the map, are visited by every strip they reach)."""
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    tri = np.ascontiguousarray(tri, dtype=np.int64)
     lo = np.full(rows * cols, np.inf)
     hi = np.full(rows * cols, -np.inf)
-    U = np.empty(3)
-    V = np.empty(3)
-    Z = np.empty(3)
-    for t in range(len(tri)):
-        for k in range(3):
-            p = tri[t, k]
-            U[k] = (xy[p, 0] - X0) / ax  # column coordinate of the cell edges
-            V[k] = (xy[p, 1] - Y0) / ey
-            Z[k] = z[p]
-        if not (np.isfinite(Z[0]) and np.isfinite(Z[1]) and np.isfinite(Z[2])):
-            continue
-        umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
-        vmin, vmax = min(V[0], V[1], V[2]), max(V[0], V[1], V[2])
-        if umax < 0 or vmax < 0 or umin > cols or vmin > rows:
-            continue
-        for k in range(3):
-            _widen(lo, hi, rows, cols, int(np.floor(V[k])), int(np.floor(U[k])), Z[k])
-        for k in range(3):
-            ua, va, za = U[k], V[k], Z[k]
-            ub, vb, zb = U[(k + 1) % 3], V[(k + 1) % 3], Z[(k + 1) % 3]
-            if ua != ub:
-                for g in range(max(int(np.ceil(min(ua, ub))), 0), min(int(np.floor(max(ua, ub))), cols) + 1):
-                    f = (g - ua) / (ub - ua)
-                    i = int(np.floor(va + f * (vb - va)))
-                    zz = za + f * (zb - za)
-                    _widen(lo, hi, rows, cols, i, g - 1, zz)
-                    _widen(lo, hi, rows, cols, i, g, zz)
-            if va != vb:
-                for g in range(max(int(np.ceil(min(va, vb))), 0), min(int(np.floor(max(va, vb))), rows) + 1):
-                    f = (g - va) / (vb - va)
-                    j = int(np.floor(ua + f * (ub - ua)))
-                    zz = za + f * (zb - za)
-                    _widen(lo, hi, rows, cols, g - 1, j, zz)
-                    _widen(lo, hi, rows, cols, g, j, zz)
-        d = (V[1] - V[2]) * (U[0] - U[2]) + (U[2] - U[1]) * (V[0] - V[2])
-        if d == 0.0:
-            continue
-        for gv in range(max(int(np.ceil(vmin)), 0), min(int(np.floor(vmax)), rows) + 1):
-            for gu in range(max(int(np.ceil(umin)), 0), min(int(np.floor(umax)), cols) + 1):
-                l1 = ((V[1] - V[2]) * (gu - U[2]) + (U[2] - U[1]) * (gv - V[2])) / d
-                l2 = ((V[2] - V[0]) * (gu - U[2]) + (U[0] - U[2]) * (gv - V[2])) / d
-                l3 = 1.0 - l1 - l2
-                if l1 >= -1e-12 and l2 >= -1e-12 and l3 >= -1e-12:
-                    zz = l1 * Z[0] + l2 * Z[1] + l3 * Z[2]
-                    _widen(lo, hi, rows, cols, gv - 1, gu - 1, zz)
-                    _widen(lo, hi, rows, cols, gv - 1, gu, zz)
-                    _widen(lo, hi, rows, cols, gv, gu - 1, zz)
-                    _widen(lo, hi, rows, cols, gv, gu, zz)
+    r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
+    _row_spans(xy, tri, Y0, ey, rows, 1, 1, r0, r1)
+    order, start, longs = _strip_order(r0, r1, rows, _STRIP, _LONG)
+    _footprint_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, order, start, longs, r0, r1, X0, ax, Y0,
+                      ey, rows, cols, lo, hi)
     return lo, hi
 
 

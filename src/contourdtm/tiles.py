@@ -118,13 +118,9 @@ def window_tin(tin, tri, ftri, seg):
     from .axis import DEPRESSION, TOP
 
     # vertices: those the triangles use, in the TIN's order (the input contour vertices first)
-    used = np.unique(tin.triangles[tri])
-    renum = np.full(len(tin.xy), -1, np.int64)
-    renum[used] = np.arange(len(used))
+    used, renum = _used(tin.triangles[tri], len(tin.xy))
     f = tin.faces
-    fused = np.unique(np.r_[f.simplices[ftri].ravel(), f.seg[seg].ravel()])
-    frenum = np.full(len(f.points), -1, np.int64)
-    frenum[fused] = np.arange(len(fused))
+    fused, frenum = _used(np.r_[f.simplices[ftri].ravel(), f.seg[seg].ravel()], len(f.points))
     faces = dataclasses.replace(f, points=f.points[fused], line=f.line[fused], level=f.level[fused],
                                 simplices=frenum[f.simplices[ftri]], neighbors=np.full((len(ftri), 3), -1, np.int64),
                                 constrained=f.constrained[ftri], face=f.face[ftri], seg=frenum[f.seg[seg]])
@@ -147,6 +143,16 @@ def window_tin(tin, tri, ftri, seg):
                                n_input=int(np.searchsorted(used, tin.n_input)), axis=axis,
                                axis_z=tin.axis_z[keep], axis_kind=tin.axis_kind[keep], faces=faces,
                                stats=dict(interval=tin.stats.get("interval", np.nan)))
+
+
+def _used(idx, n):
+    """The indices in ``idx`` (ascending, once each) and the renumbering that maps them to 0, 1, ..."""
+    mark = np.zeros(n, bool)
+    mark[idx.ravel()] = True
+    used = np.flatnonzero(mark)
+    renum = np.full(n, -1, np.int64)
+    renum[used] = np.arange(len(used))
+    return used, renum
 
 
 def _grid_window(task):
