@@ -547,7 +547,7 @@ def _feature_size(xy, line, seg, k=8):
     mid = 0.5 * (p + q)
     length = np.hypot(*(q - p).T)
     k = min(k, len(xy))
-    d, j = cKDTree(xy).query(mid, k=k)
+    d, j = cKDTree(xy).query(mid, k=k, workers=-1)
     d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
     own = (line[j] == line[seg[:, 0]][:, None]) & (d <= 1.5 * length[:, None])
     d = np.where(own, np.inf, d)

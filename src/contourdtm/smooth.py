@@ -76,14 +76,62 @@ def _beyond_kernel(xy, tri, start, corner, qv, qd, out):
                 break
 
 
+@numba.njit(cache=True)
+def _group(keys, n):
+    """A stable counting sort of keys in [0, n): the order (``np.argsort(keys, kind="stable")``) and
+    each key's start in it (CSR)."""
+    start = np.zeros(n + 1, np.int64)
+    for k in keys:
+        start[k + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    order = np.empty(len(keys), np.int64)
+    for i in range(len(keys)):
+        order[fill[keys[i]]] = i
+        fill[keys[i]] += 1
+    return order, start
+
+
+@numba.njit(cache=True)
+def _edges(tri, n):
+    """The edges of the triangles, sorted by (lower vertex, higher vertex) as ``np.unique`` of their
+    codes ``lo * n + hi`` sorts them: (lo, hi) of each, and the edge of each side k (corner k to
+    corner k + 1) of each triangle. Sides are grouped by their lower vertex (a counting sort), and each
+    vertex's few sides are sorted and merged."""
+    m = len(tri)
+    lo = np.empty(3 * m, np.int64)
+    for t in range(m):
+        for k in range(3):
+            lo[3 * t + k] = min(tri[t, k], tri[t, (k + 1) % 3])
+    order, start = _group(lo, n)
+    side_edge = np.empty(3 * m, np.int64)
+    ea = np.empty(3 * m, np.int64)
+    eb = np.empty(3 * m, np.int64)
+    ne = 0
+    for v in range(n):
+        grp = order[start[v]:start[v + 1]]
+        hi = np.empty(len(grp), np.int64)
+        for i in range(len(grp)):
+            t, k = grp[i] // 3, grp[i] % 3
+            hi[i] = max(tri[t, k], tri[t, (k + 1) % 3])
+        o = np.argsort(hi)
+        prev = -1
+        for i in o:
+            if hi[i] != prev:
+                ea[ne], eb[ne] = v, hi[i]
+                ne += 1
+                prev = hi[i]
+            side_edge[grp[i]] = ne - 1
+    return ea[:ne], eb[:ne], side_edge.reshape(m, 3)
+
+
 def _triangle_in_direction(xy, tri, vertex, direction):
     """For each (vertex, direction), the triangle whose corner at the vertex
     contains the ray from it in that direction, or -1 (a boundary vertex whose
     triangles leave a gap there). Corners are grouped by vertex (CSR), and a
     compiled loop tests each query's few corners."""
-    cv = tri.ravel()
-    corner = np.argsort(cv, kind="stable")
-    start = np.r_[0, np.cumsum(np.bincount(cv, minlength=len(xy)))]
+    corner, start = _group(np.ascontiguousarray(tri, dtype=np.int64).ravel(), len(xy))
     out = np.empty(len(vertex), np.int64)
     _beyond_kernel(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(tri, dtype=np.int64), start,
                    corner, np.ascontiguousarray(vertex, dtype=np.int64),
@@ -126,10 +174,9 @@ def break_at_half_heights(tin: TIN) -> TIN:
     n, m = len(xy), len(tri)
     if m == 0:
         return tin
-    p, q = tri, np.roll(tri, -1, axis=1)           # side k of a triangle runs from corner k to corner k + 1
-    code, inv = np.unique(np.minimum(p, q) * np.int64(n) + np.maximum(p, q), return_inverse=True)
-    inv = inv.reshape(m, 3)                        # the edge of each side
-    a, b = code // n, code % n
+    # side k of a triangle runs from corner k to corner k + 1; inv: the edge of each side
+    a, b, inv = _edges(np.ascontiguousarray(tri, dtype=np.int64), n)
+    code = a * np.int64(n) + b                     # ascending
     d = xy[b] - xy[a]
     h = np.hypot(d[:, 0], d[:, 1])
     u = d / np.where(h > 0, h, 1.0)[:, None]
@@ -154,7 +201,10 @@ def break_at_half_heights(tin: TIN) -> TIN:
     # a contour segment's break is on the contour
     seg = tin.faces.seg
     s = np.sort(seg, axis=1) if len(seg) else np.zeros((0, 2), np.int64)
-    on_seg = np.isin(code, s[:, 0] * np.int64(n) + s[:, 1])
+    sc = s[:, 0] * np.int64(n) + s[:, 1]
+    pos = np.minimum(np.searchsorted(code, sc), len(code) - 1)
+    on_seg = np.zeros(len(code), bool)
+    on_seg[pos[code[pos] == sc]] = True
     same = (tin.vertex_kind[a] == tin.vertex_kind[b]) & (tin.vertex_line[a] == tin.vertex_line[b])
     inherit = on_seg & same
     kind = np.where(inherit, tin.vertex_kind[a], BREAK_VERTEX).astype(np.int8)
