@@ -437,8 +437,7 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
         _, _, FB0 = _flood(B, np.zeros(V.shape, np.bool_), B)
         dep &= FB0 > B
     guide = np.where(valid, V, np.inf)
-    order, parent, FB = _flood(B, dep, guide)
-    _, _, FV = _flood(V, dep, guide)
+    order, parent, FB, (_, _, FV) = _floods((B, dep, guide), (V, dep, guide))
     # depressed cells that can drain without going below B (FB: the lowest level B lets them drain at)
     depressed = valid & (FV > V) & (FB <= V)
     lab, nreg = _label8(depressed)
@@ -480,6 +479,14 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
              stats["residual_cells"], stats["seconds"])
     out = Grid(values=W, spec=spec)
     return (out, stats) if report else out
+
+
+def _floods(*args):
+    """:func:`_flood` of each argument tuple, in threads (the kernel releases the GIL)."""
+    import concurrent.futures
+    with concurrent.futures.ThreadPoolExecutor(len(args)) as ex:
+        first, *rest = [f.result() for f in [ex.submit(_flood, *a) for a in args]]
+    return (*first, *rest)
 
 
 def _label8(mask):
@@ -859,7 +866,7 @@ def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols):
     return lo, hi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _flood(key, seed, guide):
     """Priority flood (8-connected) on ``key`` from the seed cells, the border and the cells next to NaN
     (NaN cells are skipped). Returns the cells in the order flooded, each cell's parent (-1 for the

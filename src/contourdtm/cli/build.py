@@ -22,9 +22,12 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     """The build command's work, callable from Python (used by the demo).
 
     ``executor``: where the per-face and per-tile tasks run (a
-    ``dask.distributed.Client``; see :mod:`contourdtm.parallel`); default:
-    here, the faces in ``jobs`` processes, the tiles in as many processes as
-    ``memory_limit`` lets in flight. Returns ``(tin, grid, written)``;
+    ``dask.distributed.Client``; see :mod:`contourdtm.parallel`), with as
+    many tiles in flight as ``memory_limit`` holds beside the TIN; default:
+    here, the faces in ``jobs`` processes, the tiles one after the other
+    (their kernels use ``jobs`` threads: a pool of processes measured slower,
+    185 s against 167 s on benchmarks/speed.py's 1e6 case, for the sub-TINs
+    it must pickle). Returns ``(tin, grid, written)``;
     ``grid`` is None when the grid was written tile by tile (larger than one
     tile, :data:`contourdtm.tiles.TILE`)."""
     import numba
@@ -95,15 +98,17 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     windows = tile_windows(spec.shape, tile)
     show = progress and sys.stderr.isatty() and not log.isEnabledFor(logging.DEBUG) and len(windows) > 1
     kept = []
-    with _tile_executor(executor, jobs, memory_limit, tin, len(windows), tile) as (ex, in_flight):
-        tiles = grid_tiles(tin, spec, fit_contours=fit_contours, drainage=drainage, tile=tile, executor=ex,
-                           in_flight=in_flight)
-        if len(windows) == 1:  # one tile: the grid is small, keep it for the caller
-            tiles = kept = list(tiles)
-        with (click.progressbar(tiles, length=len(windows), label="gridding", file=sys.stderr) if show
-              else contextlib.nullcontext(tiles)) as it:
-            missing = io.write_geotiff_tiles(output, spec, it, nodata=NODATA if nodata is None else nodata,
-                                             overwrite=overwrite, cog=cog)
+    # here, the tiles one after the other (the kernels use every core); on a cluster, as many in flight as
+    # the memory limit holds here
+    in_flight = _in_flight(memory_limit, tin, len(windows), tile)
+    tiles = grid_tiles(tin, spec, fit_contours=fit_contours, drainage=drainage, tile=tile, executor=executor,
+                       in_flight=in_flight if executor is not None else 1)
+    if len(windows) == 1:  # one tile: the grid is small, keep it for the caller
+        tiles = kept = list(tiles)
+    with (click.progressbar(tiles, length=len(windows), label="gridding", file=sys.stderr) if show
+          else contextlib.nullcontext(tiles)) as it:
+        missing = io.write_geotiff_tiles(output, spec, it, nodata=NODATA if nodata is None else nodata,
+                                         overwrite=overwrite, cog=cog)
     grid = Grid(values=kept[0][1], spec=spec) if kept else None
     if missing:
         log.warning("%d cells are not covered by the TIN and are nodata", missing)
@@ -120,17 +125,8 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     return tin, grid, written
 
 
-@contextlib.contextmanager
-def _tile_executor(executor, jobs, memory_limit, tin, n_tiles, tile):
-    """Where the tiles are gridded, and how many at once: the given executor,
-    else a pool of ``jobs`` processes (started by a fork server: forking
-    after numba's OpenMP threads ran is unsafe; each tile carries its part of
-    the TIN), as many tiles in flight as the memory limit holds beside the
-    TIN."""
-    import concurrent.futures
-    import multiprocessing
-    import os
-
+def _in_flight(memory_limit, tin, n_tiles, tile):
+    """How many tiles may be in flight beside the TIN within the memory limit (at least one)."""
     from ..tiles import tile_bytes
 
     limit = memory_limit if memory_limit is not None else default_memory_limit()
@@ -139,17 +135,7 @@ def _tile_executor(executor, jobs, memory_limit, tin, n_tiles, tile):
     if n_tiles > 1 and fit < 1:
         log.warning("the memory limit (%s) is below the TIN (%s) and one tile (%s): gridding one tile at a time",
                     _fmt_bytes(limit), _fmt_bytes(tin_bytes), _fmt_bytes(tile_bytes(tile)))
-    in_flight = max(1, fit)
-    if executor is not None or n_tiles == 1:
-        yield executor, in_flight
-        return
-    workers = min((os.cpu_count() or 1) if jobs is None else max(1, int(jobs)), in_flight, n_tiles)
-    if workers == 1:
-        yield None, 1
-        return
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers,
-                                                mp_context=multiprocessing.get_context("forkserver")) as ex:
-        yield ex, workers
+    return max(1, fit)
 
 
 def default_memory_limit() -> int:
@@ -240,8 +226,9 @@ def _is_geographic(crs):
 @click.option("-j", "--jobs", type=int, default=None,
               help="Processes for the faces and the grid's tiles, threads for the rasterizer (default: all cores).")
 @click.option("--memory-limit", default=None, metavar="SIZE",
-              help="Memory for the grid's tiles in flight beside the TIN (e.g. 4GB, 512MiB; default: half the RAM). "
-              "A grid larger than one tile (2048 x 2048) is always computed and written tile by tile.")
+              help="Memory for the grid's tiles beside the TIN (e.g. 4GB, 512MiB; default: half the RAM): bounds the "
+              "tiles in flight on a Dask cluster, and warns when one tile does not fit. A grid larger than one tile "
+              "(2048 x 2048) is always computed and written tile by tile; the output does not depend on it.")
 @click.option("--tile-size", "tile", type=int, default=None, metavar="CELLS",
               help="Cells a side of the tiles a larger grid is computed in (default 2048). The result depends on it "
               "(the contour fit and the drainage see a tile and 64 cells around it), on nothing else of the run's.")
