@@ -120,7 +120,9 @@ class Faces:
         a = self.simplices[t, (k + 1) % 3]
         ln = self.line[a]
         ok = ln >= 0
-        pairs = np.unique(np.column_stack([ln[ok], self.face[t[ok]]]), axis=0)
+        nf = np.int64(self.n_faces + 1)
+        code = np.unique(ln[ok].astype(np.int64) * nf + self.face[t[ok]])  # the (line, face) pairs, sorted
+        pairs = np.column_stack([code // nf, code % nf])
         out = np.full((n_lines, 2), -1, dtype=np.int64)
         first = np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]
         out[pairs[first, 0], 0] = pairs[first, 1]

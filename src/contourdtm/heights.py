@@ -503,11 +503,10 @@ def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
 
 def _mean_of_axis(faces, axis, z_axis):
     """For every point, the mean height of the axis vertices it is a pointer of."""
-    s = np.zeros(len(faces.points))
-    c = np.zeros(len(faces.points))
     ok = np.isfinite(z_axis)
-    np.add.at(s, axis.pointers[ok].ravel(), np.repeat(z_axis[ok], 3))
-    np.add.at(c, axis.pointers[ok].ravel(), 1)
+    idx = axis.pointers[ok].ravel()
+    s = np.bincount(idx, weights=np.repeat(z_axis[ok], 3), minlength=len(faces.points))  # in order, as add.at
+    c = np.bincount(idx, minlength=len(faces.points)).astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         return s / c
 

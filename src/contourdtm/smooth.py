@@ -58,9 +58,9 @@ def _gradients(xy, z, tri):
     return np.column_stack([gx, gy])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _beyond_kernel(xy, tri, start, corner, qv, qd, out):
-    for q in range(len(qv)):
+    for q in numba.prange(len(qv)):
         v = qv[q]
         wx, wy = qd[q, 0], qd[q, 1]
         out[q] = -1

@@ -63,11 +63,11 @@ def _sub_spec(spec: GridSpec, r0, c0, nr, nc) -> GridSpec:
     return GridSpec(t @ Affine.translation(c0, r0), (nr, nc), spec.crs)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _bin_count(xy, el, X0, ax, Y0, ey, tile, halo, ntr, ntc, rows, cols, lo, hi):
     """Per element (rows of ``el``: vertex indices), the range of tiles whose window (with the halo and
     one cell more) its bounding box meets: lo = (tile row, tile col), hi likewise; -1 where none."""
-    for t in range(el.shape[0]):
+    for t in numba.prange(el.shape[0]):
         umin, umax, vmin, vmax = np.inf, -np.inf, np.inf, -np.inf
         for k in range(el.shape[1]):
             p = el[t, k]
@@ -94,17 +94,29 @@ def _bins(xy, el, spec: GridSpec, origin, tile, halo):
     hi = np.empty((len(el), 2), np.int64)
     _bin_count(np.ascontiguousarray(xy, np.float64), np.ascontiguousarray(el, np.int64), t.c - origin[0], t.a,
                t.f - origin[1], t.e, tile, halo, ntr, ntc, rows, cols, lo, hi)
-    live = np.flatnonzero(lo[:, 0] >= 0)
-    nr = hi[live, 0] - lo[live, 0] + 1
-    nc = hi[live, 1] - lo[live, 1] + 1
-    n = nr * nc
-    ids = np.repeat(live, n)
-    k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
-    tr = np.repeat(lo[live, 0], n) + k // np.repeat(nc, n)
-    tc = np.repeat(lo[live, 1], n) + k % np.repeat(nc, n)
-    key = tr * ntc + tc
-    o = np.argsort(key, kind="stable")
-    return np.searchsorted(key[o], np.arange(ntr * ntc + 1)), ids[o]
+    return _bin_fill(lo, hi, ntr, ntc)
+
+
+@numba.njit(cache=True)
+def _bin_fill(lo, hi, ntr, ntc):
+    """CSR of the elements per tile from their tile ranges (a counting sort: ids ascending per tile)."""
+    start = np.zeros(ntr * ntc + 1, np.int64)
+    for t in range(len(lo)):
+        if lo[t, 0] >= 0:
+            for r in range(lo[t, 0], hi[t, 0] + 1):
+                for c in range(lo[t, 1], hi[t, 1] + 1):
+                    start[r * ntc + c + 1] += 1
+    for k in range(ntr * ntc):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    ids = np.empty(start[-1], np.int64)
+    for t in range(len(lo)):
+        if lo[t, 0] >= 0:
+            for r in range(lo[t, 0], hi[t, 0] + 1):
+                for c in range(lo[t, 1], hi[t, 1] + 1):
+                    ids[fill[r * ntc + c]] = t
+                    fill[r * ntc + c] += 1
+    return start, ids
 
 
 def window_tin(tin, tri, ftri, seg):

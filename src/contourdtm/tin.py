@@ -135,8 +135,12 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     # axis vertices that coincide (co-circular samples) are merged
     scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
     q = np.round(axis.xy / (1e-9 * scale)).astype(np.int64)
-    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
-    inv = inv.ravel()
+    o = np.lexsort((q[:, 1], q[:, 0]))  # stable: each group's first is its lowest index (as np.unique's)
+    qs = q[o]
+    new = np.r_[True, (qs[1:] != qs[:-1]).any(axis=1)] if len(q) else np.zeros(0, bool)
+    first = o[new]
+    inv = np.empty(len(q), np.int64)
+    inv[o] = np.cumsum(new) - 1
     # keep merged vertices in first-appearance order (deterministic)
     order = np.argsort(first, kind="stable")
     rank = np.empty_like(order)
