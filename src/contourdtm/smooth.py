@@ -211,10 +211,11 @@ def break_at_half_heights(tin: TIN) -> TIN:
     line = np.where(inherit, tin.vertex_line[a], -1)
 
     mid = n + inv                                   # (m, 3): break on side (0,1), (1,2), (2,0)
-    v0, v1, v2 = tri[:, 0], tri[:, 1], tri[:, 2]
-    m01, m12, m20 = mid[:, 0], mid[:, 1], mid[:, 2]
-    new = np.concatenate([np.column_stack([v0, m01, m20]), np.column_stack([m01, v1, m12]),
-                          np.column_stack([m20, m12, v2]), np.column_stack([m01, m12, m20])])
+    new = np.empty((4 * m, 3), np.int64)            # corners 0, 1, 2, then the middle triangle
+    for k, cols in enumerate(((tri[:, 0], mid[:, 0], mid[:, 2]), (mid[:, 0], tri[:, 1], mid[:, 1]),
+                              (mid[:, 2], mid[:, 1], tri[:, 2]), (mid[:, 0], mid[:, 1], mid[:, 2]))):
+        for j, c in enumerate(cols):
+            new[k * m:(k + 1) * m, j] = c
     st = dict(tin.stats)
     st.update(n_triangles=int(len(new)), n_vertices=int(n + len(code)), n_breaks=int(len(code)))
     return dataclasses.replace(
