@@ -412,7 +412,7 @@ def plot(path, cases, records):
     ax.set_yscale("log")
     ax.set_xlabel("contour vertices")
     ax.set_ylabel("wall time, s (whole process)")
-    ax.set_title("contourdtm speed (cells: " + ", ".join(f"{c['cells']:.0e}" for c in cases) + ")", fontsize=9)
+    ax.set_title("contourdtm speed (cells: " + ", ".join(f"{c['cells']:.3g}" for c in cases) + ")", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
