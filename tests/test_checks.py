@@ -4,6 +4,7 @@ import pyogrio
 import pyogrio.raw
 import pytest
 import shapely
+from hypothesis import given, settings, strategies as st
 from click.testing import CliRunner
 from conftest import ring
 
@@ -139,3 +140,23 @@ def test_levels_jumping_more_than_one_interval(tmp_path):
     # build warns, and still builds
     res = runner.invoke(cli, ["build", str(p), "-o", str(tmp_path / "o.tif"), "--resolution", "1"])
     assert res.exit_code == 0 and "more than one interval apart" in res.output
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2 ** 16), n=st.integers(2, 25))
+def test_intersecting_lines_by_segments_equal_whole_lines(seed, n):
+    """The segment-by-segment search finds exactly the pairs a tree of whole lines finds (crossings,
+    touches at a vertex or mid-segment, overlaps, shared end points)."""
+    from contourdtm.checks import _intersecting_lines
+
+    rng = np.random.default_rng(seed)
+    lines = []
+    for _ in range(n):
+        k = rng.integers(2, 8)
+        xy = np.round(rng.uniform(0, 10, (k, 2)), 0)  # on a coarse lattice: touches and overlaps happen
+        lines.append(shapely.LineString(xy) if len(np.unique(xy, axis=0)) > 1 else shapely.LineString([(0, 0), (1, 0)]))
+    g = np.array(lines, dtype=object)
+    i, j = shapely.STRtree(g).query(g, predicate="intersects")
+    want = sorted(set(zip(i[i < j].tolist(), j[i < j].tolist())))
+    a, b = _intersecting_lines(g)
+    assert list(zip(a.tolist(), b.tolist())) == want

@@ -74,10 +74,7 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
     levels = contours.levels
     fids = contours.fids
     out = []
-    tree = shapely.STRtree(geoms)
-    i, j = tree.query(geoms, predicate="intersects")
-    pair = i < j
-    i, j = i[pair], j[pair]
+    i, j = _intersecting_lines(geoms)
     for a, b in zip(i, j):
         if fids[a] == fids[b]:
             continue  # parts of one MultiLineString
@@ -132,6 +129,25 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
                                f"level {levels[k]:g} is not on the {iv:g} interval"))
     out.sort(key=lambda p: (KINDS.index(p.kind), p.fid, -1 if p.other is None else p.other, p.x, p.y))
     return out
+
+
+def _intersecting_lines(geoms):
+    """The pairs (i < j, sorted) of lines that intersect, found segment by segment: the lines' own
+    segments in an STRtree (nested contours have nested bounding boxes, so a tree of whole lines
+    tests nearly every pair; on benchmarks/speed.py's 1e6-vertex contours: 21 s, by segments a few
+    seconds). Two lines intersect if and only if a segment of one meets a segment of the other."""
+    xy, idx = shapely.get_coordinates(geoms, return_index=True)
+    same = idx[1:] == idx[:-1]
+    a = np.flatnonzero(same)
+    if not len(a):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    segs = shapely.linestrings(np.stack([xy[a], xy[a + 1]], axis=1))
+    line = idx[a]
+    si, sj = shapely.STRtree(segs).query(segs, predicate="intersects")
+    li, lj = line[si], line[sj]
+    keep = li < lj
+    pairs = np.unique(np.column_stack([li[keep], lj[keep]]), axis=0) if keep.any() else np.zeros((0, 2), np.int64)
+    return pairs[:, 0], pairs[:, 1]
 
 
 def _self_crossing(line):

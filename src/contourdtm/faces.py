@@ -34,6 +34,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -382,6 +383,34 @@ def frame_ring(faces: "Faces"):
     return idx[o], par[o]
 
 
+@numba.njit(cache=True)
+def _constrained(simplices, seg, n):
+    """Whether edge k (opposite vertex k) of each triangle is one of the segments: ``np.isin`` of the
+    edge keys in the segments' keys, by each vertex's few segment partners (CSR)."""
+    start = np.zeros(n + 1, np.int64)
+    for s in range(len(seg)):
+        start[seg[s, 0] + 1] += 1
+        start[seg[s, 1] + 1] += 1
+    for v in range(n):
+        start[v + 1] += start[v]
+    fill = start[:-1].copy()
+    partner = np.empty(start[-1], np.int64)
+    for s in range(len(seg)):
+        a, b = seg[s, 0], seg[s, 1]
+        partner[fill[a]] = b
+        fill[a] += 1
+        partner[fill[b]] = a
+        fill[b] += 1
+    out = np.zeros(simplices.shape, np.bool_)
+    for t in range(len(simplices)):
+        for k in range(3):
+            a, b = simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
+            for i in range(start[a], start[a + 1]):
+                if partner[i] == b:
+                    out[t, k] = True
+    return out
+
+
 def _edge_keys(simplices: np.ndarray, n: int) -> np.ndarray:
     """Key of edge k (opposite vertex k) of every triangle, shape (T, 3)."""
     a = simplices[:, [1, 2, 0]]
@@ -553,7 +582,7 @@ def _encroached(pts, seg, simplices, segnear, min_len):
     n = len(pts)
     ek = _edge_keys(simplices, n)
     segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
-    constrained = np.isin(ek, segk)
+    constrained = _constrained(np.ascontiguousarray(simplices, np.int64), np.ascontiguousarray(seg, np.int64), n)
     t, k = np.nonzero(constrained)
     o = pts[simplices[t, k]]
     p = pts[simplices[t, (k + 1) % 3]]
