@@ -114,3 +114,12 @@ def test_faces_refined_on_the_cluster_equal_those_refined_here(cluster):
     assert here.n_split > 0
     for name in ("points", "simplices", "neighbors", "constrained", "face", "seg"):
         np.testing.assert_array_equal(getattr(here, name), getattr(there, name))
+
+
+def test_an_unreachable_scheduler_is_a_clear_error():
+    from contourdtm.errors import InputError
+    from contourdtm.parallel import dask_client
+
+    with pytest.raises(InputError, match="cannot reach the Dask scheduler"):
+        with dask_client("tcp://127.0.0.1:1", timeout="1s"):
+            pass

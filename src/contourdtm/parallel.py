@@ -37,19 +37,25 @@ def map_ordered(executor, fn, tasks):
 
 
 @contextlib.contextmanager
-def dask_client(scheduler=None, workers=None):
+def dask_client(scheduler=None, workers=None, timeout="30s"):
     """A ``dask.distributed.Client`` (a context: closed at its end): of the
     scheduler at ``scheduler`` (``tcp://HOST:PORT``), or of a new local
     cluster of ``workers`` processes (default: the cores) with one thread
-    each, closed with it. Needs the ``dask`` extra."""
+    each, closed with it. Needs the ``dask`` extra. An unreachable scheduler
+    (within ``timeout``) raises :class:`~contourdtm.errors.InputError`."""
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
         from .errors import InputError
         raise InputError("--dask and --scheduler need dask.distributed: pip install 'contourdtm[dask]'") from None
+    from .errors import InputError
+
     with contextlib.ExitStack() as stack:
         if scheduler:
-            client = stack.enter_context(Client(scheduler, timeout="30s"))
+            try:
+                client = stack.enter_context(Client(scheduler, timeout=timeout))
+            except (OSError, TimeoutError) as e:
+                raise InputError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})") from None
         else:
             n = workers or os.cpu_count() or 1
             cluster = stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=True,

@@ -224,7 +224,7 @@ def _is_geographic(crs):
               help="Join line ends of one level closer than this, and extend ends this close to the frame to it "
               "(default: the cell size; 0: never).")
 @click.option("-j", "--jobs", type=int, default=None,
-              help="Processes for the faces and the grid's tiles, threads for the rasterizer (default: all cores).")
+              help="Processes for the faces, threads for the grid's kernels (default: all cores).")
 @click.option("--memory-limit", default=None, metavar="SIZE",
               help="Memory for the grid's tiles beside the TIN (e.g. 4GB, 512MiB; default: half the RAM): bounds the "
               "tiles in flight on a Dask cluster, and warns when one tile does not fit. A grid larger than one tile "
