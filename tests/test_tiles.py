@@ -100,3 +100,22 @@ def test_tiles_equal_the_whole_grid_on_random_surfaces(seed, tile):
     tiled = assemble(grid_tiles(tin, spec, tile=tile), spec.shape)
     assert np.array_equal(np.isnan(whole), np.isnan(tiled))
     assert np.nanmax(np.abs(whole - tiled)) < 1e-6
+
+
+def test_tiles_keep_spot_heights_and_equal_the_whole_grid():
+    """Spot heights (a top's and two in bands) near tile corners hold their cells in the tiles as in the
+    whole grid."""
+    from contourdtm.spots import from_points
+
+    def hill(X, Y):
+        return 75.0 * np.exp(-((X - 500.0) ** 2 + (Y - 500.0) ** 2) / (2 * 260.0 ** 2))
+    geoms, levels, frame = contour_surface(hill, 200, 1000.0, 10.0)
+    pts = np.array([[503.7, 498.2], [448.3, 447.9], [640.0, 610.0]])  # 64-cell tiles of 7 m: corners at 448
+    vals = hill(pts[:, 0], pts[:, 1])
+    tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=10.0, spots=from_points(pts, vals))
+    spec = spec_from_bounds(frame, 7.0)
+    whole = contourdtm.grid_tin(tin, like=spec).values
+    tiled = assemble(grid_tiles(tin, spec, tile=64), spec.shape)
+    col, row = ~spec.transform @ (pts[:, 0], pts[:, 1])
+    np.testing.assert_allclose(tiled[np.floor(row).astype(int), np.floor(col).astype(int)], vals, rtol=0, atol=1e-6)
+    assert np.nanmax(np.abs(whole - tiled)) < 1e-6
