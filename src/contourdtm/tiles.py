@@ -36,9 +36,8 @@ __all__ = ["TILE", "HALO", "tile_windows", "window_tin", "grid_tiles", "tile_byt
 
 log = logging.getLogger(__name__)
 
-#: Cells a side of a tile's core (the 1e6 speed case's 16e6-cell grid, whole-grid step: 512-cell tiles
-#: 61 s, 1024 49 s and 3.9 GB peak, 2048 56 s and 4.4 GB: the floods' arrays fit the caches better).
-TILE = 1024
+#: Cells a side of a tile's core.
+TILE = 2048
 #: Cells on each side of a tile that its computation also sees.
 HALO = 64
 #: Bytes per cell that gridding a window holds at its peak, temporaries per triangle included (measured:

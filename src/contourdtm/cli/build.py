@@ -228,9 +228,9 @@ def _is_geographic(crs):
 @click.option("--memory-limit", default=None, metavar="SIZE",
               help="Memory for the grid's tiles beside the TIN (e.g. 4GB, 512MiB; default: half the RAM): bounds the "
               "tiles in flight on a Dask cluster, and warns when one tile does not fit. A grid larger than one tile "
-              "(1024 x 1024) is always computed and written tile by tile; the output does not depend on it.")
+              "(2048 x 2048) is always computed and written tile by tile; the output does not depend on it.")
 @click.option("--tile-size", "tile", type=int, default=None, metavar="CELLS",
-              help="Cells a side of the tiles a larger grid is computed in (default 1024). The result depends on it "
+              help="Cells a side of the tiles a larger grid is computed in (default 2048). The result depends on it "
               "(the contour fit and the drainage see a tile and 64 cells around it), on nothing else of the run's.")
 @click.option("--cog", is_flag=True, help="Write a Cloud-Optimized GeoTIFF (with overviews).")
 @click.option("--dask", "dask_local", is_flag=True,
