@@ -382,7 +382,8 @@ def test_build_snaps_small_gaps(runner, tmp_path):
 
 def test_build_tile_by_tile_is_byte_identical_across_jobs(runner, tmp_path):
     """A grid of several tiles (--tile-size 32 on the 100 x 100 cone) is written window by window;
-    the file does not depend on the number of processes, and equals the whole grid (to 1e-4 m: the contour fit is cut at the halo)."""
+    the file does not depend on the number of processes, and equals the whole grid (to 1e-4 m: the
+    contour fit is cut at the halo)."""
     outs = []
     for jobs in (1, 2):
         out = tmp_path / f"j{jobs}.tif"

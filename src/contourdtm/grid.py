@@ -130,7 +130,7 @@ def _row_spans(xy, tri, Y0, ey, rows, lo_pad, hi_pad, r0, r1):
 
 
 @numba.njit(cache=True)
-def _strip_order(r0, r1, rows, strip, long_rows):
+def _strip_order(r0, r1, rows, long_rows):
     """The triangles that reach the grid, split: the short ones (at most ``long_rows`` rows) in order
     of first row (a counting sort: the triangles' own order within a row), and the long ones."""
     counts = np.zeros(rows + 1, np.int64)
@@ -230,7 +230,7 @@ def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None) -> 
         return out
     r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
     _row_spans(xy, tri, Y0, t.e, rows, 0, 0, r0, r1)
-    order, start, longs = _strip_order(r0, r1, rows, _STRIP, _LONG)
+    order, start, longs = _strip_order(r0, r1, rows, _LONG)
     _raster_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, order, start, longs, r0, r1, X0, t.a, Y0,
                    t.e, out)
     return out
@@ -860,7 +860,7 @@ def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols):
     hi = np.full(rows * cols, -np.inf)
     r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
     _row_spans(xy, tri, Y0, ey, rows, 1, 1, r0, r1)
-    order, start, longs = _strip_order(r0, r1, rows, _STRIP, _LONG)
+    order, start, longs = _strip_order(r0, r1, rows, _LONG)
     _footprint_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, order, start, longs, r0, r1, X0, ax, Y0,
                       ey, rows, cols, lo, hi)
     return lo, hi

@@ -20,8 +20,8 @@ from .spots import SpotHeights, from_points
 from .errors import InputError
 from .grid import NODATA, Grid, GridSpec
 
-__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_geotiff_tiles", "write_tin", "read_tin",
-           "write_axis", "write_points", "atomic_output", "check_output", "ELEVATION_NAMES"]
+__all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_geotiff_tiles", "write_tin",
+           "read_tin", "write_axis", "write_points", "atomic_output", "check_output", "ELEVATION_NAMES"]
 
 log = logging.getLogger(__name__)
 
@@ -282,7 +282,7 @@ def write_geotiff_tiles(path, spec: GridSpec, tiles, nodata: float = NODATA, ove
                         cog: bool = False) -> int:
     """Write a grid window by window as a Float32 GeoTIFF: tiled 256 x 256,
     DEFLATE with the floating point predictor, BigTIFF when needed, ``nodata``
-    set where a value is NaN. Only one window is held at a time.
+    set where a value is NaN. The writer holds one window at a time.
 
     Parameters
     ----------
