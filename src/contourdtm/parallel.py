@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import warnings
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +28,12 @@ def submit(executor, fn, arg):
     pure function of its arguments' hash (hashing them costs, and a rerun
     after a worker died must run again)."""
     if _is_dask(executor):
-        return executor.submit(fn, arg, pure=False)
+        # The task's data goes in the task itself (not scattered to one worker first): the scheduler
+        # then holds it and can run the task again elsewhere when a worker dies. Dask warns about such
+        # large tasks; that is the trade made here, so the warning is not shown.
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Sending large graph", category=UserWarning)
+            return executor.submit(fn, arg, pure=False)
     return executor.submit(fn, arg)
 
 
