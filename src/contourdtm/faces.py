@@ -39,6 +39,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from ._sorting import group
 from .contours import ContourSet, Samples
 from .errors import InputError
 
@@ -383,24 +384,15 @@ def frame_ring(faces: "Faces"):
     return idx[o], par[o]
 
 
-@numba.njit(cache=True)
 def _constrained(simplices, seg, n):
     """Whether edge k (opposite vertex k) of each triangle is one of the segments: ``np.isin`` of the
     edge keys in the segments' keys, by each vertex's few segment partners (CSR)."""
-    start = np.zeros(n + 1, np.int64)
-    for s in range(len(seg)):
-        start[seg[s, 0] + 1] += 1
-        start[seg[s, 1] + 1] += 1
-    for v in range(n):
-        start[v + 1] += start[v]
-    fill = start[:-1].copy()
-    partner = np.empty(start[-1], np.int64)
-    for s in range(len(seg)):
-        a, b = seg[s, 0], seg[s, 1]
-        partner[fill[a]] = b
-        fill[a] += 1
-        partner[fill[b]] = a
-        fill[b] += 1
+    o, start = group(np.r_[seg[:, 0], seg[:, 1]], n)
+    return _constrained_kernel(simplices, start, np.r_[seg[:, 1], seg[:, 0]][o])
+
+
+@numba.njit(cache=True)
+def _constrained_kernel(simplices, start, partner):
     out = np.zeros(simplices.shape, np.bool_)
     for t in range(len(simplices)):
         for k in range(3):

@@ -25,6 +25,8 @@ import numba
 import numpy as np
 from affine import Affine
 
+from ._sorting import group
+
 __all__ = ["GridSpec", "Grid", "rasterize", "grid_tin", "spec_from_bounds", "enforce_drainage", "fit_to_contours",
            "cell_range", "NODATA"]
 
@@ -129,34 +131,15 @@ def _row_spans(xy, tri, Y0, ey, rows, lo_pad, hi_pad, r0, r1):
             r0[t], r1[t] = max(0, int(a)), min(rows - 1, int(b))
 
 
-@numba.njit(cache=True)
 def _strip_order(r0, r1, rows, long_rows):
     """The triangles that reach the grid, split: the short ones (at most ``long_rows`` rows) in order
-    of first row (a counting sort: the triangles' own order within a row), and the long ones."""
-    counts = np.zeros(rows + 1, np.int64)
-    nlong = 0
-    for t in range(len(r0)):
-        if r0[t] < 0:
-            continue
-        if r1[t] - r0[t] >= long_rows:
-            nlong += 1
-        else:
-            counts[r0[t] + 1] += 1
-    start = np.cumsum(counts)
-    order = np.empty(start[-1], np.int64)
-    longs = np.empty(nlong, np.int64)
-    fill = start[:-1].copy()
-    m = 0
-    for t in range(len(r0)):
-        if r0[t] < 0:
-            continue
-        if r1[t] - r0[t] >= long_rows:
-            longs[m] = t
-            m += 1
-        else:
-            order[fill[r0[t]]] = t
-            fill[r0[t]] += 1
-    return order, start, longs
+    of first row (a counting sort: the triangles' own order within a row) with each row's start, and
+    the long ones."""
+    reach = r0 >= 0
+    long = reach & (r1 - r0 >= long_rows)
+    short = np.flatnonzero(reach & ~long)
+    o, start = group(r0[short], rows)
+    return short[o], start, np.flatnonzero(long)
 
 
 @numba.njit(cache=True, inline="always")

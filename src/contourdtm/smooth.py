@@ -41,6 +41,7 @@ import dataclasses
 import numba
 import numpy as np
 
+from ._sorting import group
 from .tin import BREAK_VERTEX, TIN
 
 __all__ = ["break_at_half_heights"]
@@ -77,23 +78,6 @@ def _beyond_kernel(xy, tri, start, corner, qv, qd, out):
 
 
 @numba.njit(cache=True)
-def _group(keys, n):
-    """A stable counting sort of keys in [0, n): the order (``np.argsort(keys, kind="stable")``) and
-    each key's start in it (CSR)."""
-    start = np.zeros(n + 1, np.int64)
-    for k in keys:
-        start[k + 1] += 1
-    for i in range(n):
-        start[i + 1] += start[i]
-    fill = start[:-1].copy()
-    order = np.empty(len(keys), np.int64)
-    for i in range(len(keys)):
-        order[fill[keys[i]]] = i
-        fill[keys[i]] += 1
-    return order, start
-
-
-@numba.njit(cache=True)
 def _edges(tri, n):
     """The edges of the triangles, sorted by (lower vertex, higher vertex) as ``np.unique`` of their
     codes ``lo * n + hi`` sorts them: (lo, hi) of each, and the edge of each side k (corner k to
@@ -104,7 +88,7 @@ def _edges(tri, n):
     for t in range(m):
         for k in range(3):
             lo[3 * t + k] = min(tri[t, k], tri[t, (k + 1) % 3])
-    order, start = _group(lo, n)
+    order, start = group(lo, n)
     side_edge = np.empty(3 * m, np.int64)
     ea = np.empty(3 * m, np.int64)
     eb = np.empty(3 * m, np.int64)
@@ -131,7 +115,7 @@ def _triangle_in_direction(xy, tri, vertex, direction):
     contains the ray from it in that direction, or -1 (a boundary vertex whose
     triangles leave a gap there). Corners are grouped by vertex (CSR), and a
     compiled loop tests each query's few corners."""
-    corner, start = _group(np.ascontiguousarray(tri, dtype=np.int64).ravel(), len(xy))
+    corner, start = group(np.ascontiguousarray(tri, dtype=np.int64).ravel(), len(xy))
     out = np.empty(len(vertex), np.int64)
     _beyond_kernel(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(tri, dtype=np.int64), start,
                    corner, np.ascontiguousarray(vertex, dtype=np.int64),
