@@ -20,6 +20,7 @@ import contourdtm
 from contourdtm import io
 from contourdtm.cli.main import cli
 from contourdtm.errors import InputError
+from contourdtm.smooth import split_four
 
 DATA = Path(__file__).parent / "data"
 CONE = DATA / "cone.gpkg"
@@ -33,14 +34,34 @@ def schema():
 
 
 @pytest.fixture(scope="module")
-def tin():
-    """Two nested square contours (100, 110) in EPSG:32633, in a 1 km frame."""
+def smooth_tin():
+    """Two nested square contours (100, 110) in EPSG:32633, in a 1 km frame: the smooth TIN, its
+    triangles with their breaks (TIN.breaks)."""
     def square(h):
         c = [(X0 + 500 - h, Y0 + 500 - h), (X0 + 500 + h, Y0 + 500 - h), (X0 + 500 + h, Y0 + 500 + h),
              (X0 + 500 - h, Y0 + 500 + h)]
         return shapely.LineString(c + c[:1])
     cs = contourdtm.from_lines([square(400.0), square(250.0)], [100.0, 110.0], crs=CRS.from_epsg(32633))
     return contourdtm.build_tin(cs, frame=(X0, Y0, X0 + 1000.0, Y0 + 1000.0), spacing=50.0)
+
+
+@pytest.fixture(scope="module")
+def tin(smooth_tin):
+    """The same, its four triangles for each one made: what the files hold."""
+    return split_four(smooth_tin)
+
+
+def test_breaks_are_written_as_four_triangles(smooth_tin, tin, tmp_path):
+    assert smooth_tin.breaks is not None and tin.breaks is None
+    assert len(tin.triangles) == 4 * len(smooth_tin.triangles) == smooth_tin.stats["n_triangles"]
+    for ext in (".gpkg", ".ply"):
+        a, b = tmp_path / f"a{ext}", tmp_path / f"b{ext}"
+        io.write_tin(a, smooth_tin)
+        io.write_tin(b, tin)
+        if ext == ".ply":
+            assert a.read_bytes() == b.read_bytes()
+        else:
+            np.testing.assert_array_equal(io.read_tin(a)[0], io.read_tin(b)[0])
 
 
 def corners(tin):

@@ -8,7 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import contourdtm
-from contourdtm.smooth import _triangle_in_direction, break_at_half_heights
+from contourdtm.grid import _footprint_range, grid_tin
+from contourdtm.smooth import _triangle_in_direction, break_at_half_heights, half_height_breaks, split_four
 from contourdtm.tin import BREAK_VERTEX, CONTOUR_VERTEX, FRAME_VERTEX
 
 from conftest import check_invariants, contour_surface, tin_edges
@@ -144,9 +145,37 @@ def test_smooth_is_more_accurate_on_curved_surfaces(f):
 def test_build_tin_surface_option():
     geoms, levels, frame = contour_surface(gauss, 40, L, 20.0)
     tin = contourdtm.build_tin(geoms, levels, frame=frame, surface="smooth")
-    assert (tin.vertex_kind == BREAK_VERTEX).any() and "smoothing" in tin.stats["timings"]
+    lin = contourdtm.build_tin(geoms, levels, frame=frame, surface="linear")
+    assert tin.breaks.shape == lin.triangles.shape and lin.breaks is None and "smoothing" in tin.stats["timings"]
+    np.testing.assert_array_equal(tin.triangles, lin.triangles)
+    assert (split_four(tin).vertex_kind == BREAK_VERTEX).any()
     with pytest.raises(ValueError, match="surface"):
         contourdtm.build_tin(geoms, levels, frame=frame, surface="cubic")
+
+
+def test_breaks_grid_as_the_four_triangles_made(hill):
+    """The gridding evaluates each triangle with breaks as its four, in place: the same values as the
+    four triangles made (split_four), but for which triangle a centre on a shared side takes (the
+    two agree there but for rounding); the same range over each cell, exactly."""
+    geoms, levels, tin, sm = hill
+    lazy = half_height_breaks(tin)
+    assert lazy.breaks.shape == (len(tin.triangles), 3) and len(sm.triangles) == 4 * len(tin.triangles)
+    np.testing.assert_array_equal(split_four(lazy).triangles, sm.triangles)
+    np.testing.assert_array_equal(split_four(lazy).z, sm.z)
+    spec = contourdtm.spec_from_bounds((0, 0, L, L), 3.7)
+    a = contourdtm.rasterize(lazy.xy, lazy.z, lazy.triangles, spec, breaks=lazy.breaks)
+    b = contourdtm.rasterize(sm.xy, sm.z, sm.triangles, spec)
+    assert np.isfinite(a).all()
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    assert not np.allclose(a, contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec), rtol=0, atol=1e-3)
+    t = spec.transform
+    ra = _footprint_range(lazy.xy, lazy.z, lazy.triangles, t.c, t.a, t.f, t.e, *spec.shape, breaks=lazy.breaks)
+    rb = _footprint_range(sm.xy, sm.z, sm.triangles, t.c, t.a, t.f, t.e, *spec.shape)
+    np.testing.assert_array_equal(ra[0], rb[0])
+    np.testing.assert_array_equal(ra[1], rb[1])
+    np.testing.assert_allclose(grid_tin(lazy, like=spec).values, grid_tin(sm, like=spec).values, rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="one row of three per triangle"):
+        contourdtm.rasterize(lazy.xy, lazy.z, lazy.triangles, spec, breaks=lazy.breaks[:-1])
 
 
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -162,7 +191,7 @@ def test_random_surfaces_keep_the_invariants(seed):
     geoms, levels, frame = contour_surface(f, 60, L, 10.0)
     if len(geoms) == 0:
         return
-    lin = contourdtm.build_tin(geoms, levels, frame=frame)
+    lin = contourdtm.build_tin(geoms, levels, frame=frame, surface="linear")
     sm = break_at_half_heights(lin)
     check_invariants(sm, geoms, levels)
     assert set(_extrema(sm)) <= set(_extrema(lin))

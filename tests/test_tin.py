@@ -16,6 +16,7 @@ from scipy.spatial import Delaunay
 import contourdtm
 from contourdtm.axis import TOP
 from contourdtm.contours import clip_contours
+from contourdtm.smooth import split_four
 from contourdtm.tin import AXIS_VERTEX, CONTOUR_VERTEX, FRAME_VERTEX
 
 from conftest import cell_centres, check_invariants, contour_polygons, contour_surface
@@ -238,7 +239,8 @@ def test_frame_helpers_and_stats(plane_case):
     assert tin.in_frame(np.array([[0.0, 0.0], [500.0, 500.0], [-1.0, 5.0]])).tolist() == [True, True, False]
     st_ = tin.stats
     assert st_["interval"] == IV and st_["spacing"] == 5.0
-    assert st_["n_input_vertices"] == tin.n_input and st_["n_triangles"] == len(tin.triangles)
+    assert st_["n_input_vertices"] == tin.n_input and st_["n_triangles"] == 4 * len(tin.triangles)
+    assert st_["n_triangles"] == len(split_four(tin).triangles)  # the smooth TIN's, made
     assert set(st_["timings"]) == {"contours", "faces", "axis", "heights", "triangulation", "smoothing"}
 
 

@@ -151,15 +151,38 @@ def _strip_order(r0, r1, rows, long_rows):
     return short[o], start, np.flatnonzero(long)
 
 
+#: The four triangles of a triangle with breaks, as rows of its six nodes: corners 0, 1, 2, then the
+#: midpoints of sides 0-1, 1-2, 2-0 (:func:`contourdtm.smooth.split_four` makes them in this order).
+_FOUR = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]], np.int64)
+
+
 @numba.njit(cache=True, inline="always")
-def _raster_one(xy, z, tri, t, i0, i1, X0, ax, Y0, ey, cols, out):
-    a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
-    x1, y1, x2, y2, x3, y3 = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
+def _nodes(xy, z, tri, breaks, t, P):
+    """Triangle t's nodes into P (rows x, y, z): its corners, then, with breaks, the midpoints of its
+    sides at their breaks (coordinates as :func:`contourdtm.smooth.split_four` makes them). Returns
+    the rows of ``_FOUR`` to use: 1 (the triangle, nodes 0, 1, 2), or 4."""
+    for k in range(3):
+        p = tri[t, k]
+        P[k, 0], P[k, 1], P[k, 2] = xy[p, 0], xy[p, 1], z[p]
+    if breaks.shape[0] == 0:
+        return 1
+    for k in range(3):
+        p, q = tri[t, k], tri[t, (k + 1) % 3]
+        P[3 + k, 0], P[3 + k, 1], P[3 + k, 2] = 0.5 * (xy[p, 0] + xy[q, 0]), 0.5 * (xy[p, 1] + xy[q, 1]), breaks[t, k]
+    return 4
+
+
+@numba.njit(cache=True, inline="always")
+def _raster_one(P, i0, i1, X0, ax, Y0, ey, cols, out):
+    """One triangle (nodes 0, 1, 2 of P) at the cell centres of rows i0..i1 it holds."""
+    x1, y1, z1, x2, y2, z2, x3, y3, z3 = P[0, 0], P[0, 1], P[0, 2], P[1, 0], P[1, 1], P[1, 2], P[2, 0], P[2, 1], P[2, 2]
     d = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3)
     if d == 0.0:
         return
-    z1, z2, z3 = z[a], z[b], z[c]
     eps = 1e-9
+    va, vb, vc = (y1 - Y0) / ey, (y2 - Y0) / ey, (y3 - Y0) / ey  # the rows of its centres, as _row_spans
+    i0 = max(i0, int(np.ceil(min(va, vb, vc) - 0.5 - eps)))
+    i1 = min(i1, int(np.floor(max(va, vb, vc) - 0.5 + eps)))
     j0 = max(0, int(np.ceil((min(x1, x2, x3) - X0) / ax - 0.5 - eps)))
     j1 = min(cols - 1, int(np.floor((max(x1, x2, x3) - X0) / ax - 0.5 + eps)))
     for i in range(i0, i1 + 1):
@@ -173,8 +196,21 @@ def _raster_one(xy, z, tri, t, i0, i1, X0, ax, Y0, ey, cols, out):
                 out[i, j] = l1 * z1 + l2 * z2 + l3 * z3
 
 
+@numba.njit(cache=True, inline="always")
+def _raster_element(xy, z, tri, breaks, t, i0, i1, X0, ax, Y0, ey, cols, out, P, Q):
+    """Triangle t, or its four with breaks, at the cell centres of rows i0..i1."""
+    n = _nodes(xy, z, tri, breaks, t, P)
+    if n == 1:
+        _raster_one(P, i0, i1, X0, ax, Y0, ey, cols, out)
+        return
+    for s in range(4):
+        for k in range(3):
+            Q[k, 0], Q[k, 1], Q[k, 2] = P[_FOUR[s, k], 0], P[_FOUR[s, k], 1], P[_FOUR[s, k], 2]
+        _raster_one(Q, i0, i1, X0, ax, Y0, ey, cols, out)
+
+
 @numba.njit(cache=True, parallel=True)
-def _raster_kernel(xy, z, tri, order, start, longs, r0, r1, r0o, r1o, X0, ax, Y0, ey, out):
+def _raster_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r0o, r1o, X0, ax, Y0, ey, out):
     """Strips of ``_STRIP`` rows in parallel; in each, the short triangles that start in the strip
     or up to ``_LONG`` rows before it, in order, then the long ones."""
     rows, cols = out.shape
@@ -182,16 +218,28 @@ def _raster_kernel(xy, z, tri, order, start, longs, r0, r1, r0o, r1o, X0, ax, Y0
     for s in numba.prange(nstrip):
         R0 = s * _STRIP
         R1 = min(rows, R0 + _STRIP)
+        P, Q = np.empty((6, 3)), np.empty((3, 3))
         for ii in range(start[max(0, R0 - _LONG)], start[R1]):
             if r1o[ii] >= R0:  # the rows in strip order: read in sequence, the triangle only when needed
-                _raster_one(xy, z, tri, order[ii], max(r0o[ii], R0), min(r1o[ii], R1 - 1), X0, ax, Y0, ey, cols,
-                            out)
+                _raster_element(xy, z, tri, breaks, order[ii], max(r0o[ii], R0), min(r1o[ii], R1 - 1), X0, ax, Y0,
+                                ey, cols, out, P, Q)
         for t in longs:
             if r1[t] >= R0 and r0[t] < R1:
-                _raster_one(xy, z, tri, t, max(r0[t], R0), min(r1[t], R1 - 1), X0, ax, Y0, ey, cols, out)
+                _raster_element(xy, z, tri, breaks, t, max(r0[t], R0), min(r1[t], R1 - 1), X0, ax, Y0, ey, cols, out,
+                                P, Q)
 
 
-def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None) -> np.ndarray:
+def _breaks_arg(breaks, m):
+    """``breaks`` for the kernels: (m, 3) float64, or (0, 3) for none."""
+    if breaks is None:
+        return np.empty((0, 3))
+    breaks = np.ascontiguousarray(breaks, dtype=np.float64)
+    if breaks.shape != (m, 3):
+        raise ValueError(f"breaks must have one row of three per triangle, not shape {breaks.shape}")
+    return breaks
+
+
+def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None, breaks=None) -> np.ndarray:
     """Planar interpolation of a TIN at the cell centres of a grid.
 
     Parameters
@@ -205,6 +253,11 @@ def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None) -> 
         What to add to ``xy`` to get map coordinates.
     out : ndarray, optional
         Float array of ``spec.shape`` to fill (default: a new one of NaN).
+    breaks : ndarray (m, 3), optional
+        The elevations at the midpoints of the triangles' sides (``TIN.breaks``,
+        :func:`contourdtm.smooth.half_height_breaks`): each triangle is then
+        its four, those of :func:`contourdtm.smooth.split_four`, evaluated in
+        place.
 
     Returns
     -------
@@ -220,10 +273,11 @@ def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None) -> 
     tri = np.ascontiguousarray(triangles, dtype=np.int64)
     if len(tri) == 0:
         return out
+    br = _breaks_arg(breaks, len(tri))
     r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
     _row_spans(xy, tri, Y0, t.e, rows, 0, 0, r0, r1)
     order, start, longs = _strip_order(r0, r1, rows, _LONG)
-    _raster_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, order, start, longs, r0, r1, r0[order],
+    _raster_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, br, order, start, longs, r0, r1, r0[order],
                    r1[order], X0, t.a, Y0, t.e, out)
     return out
 
@@ -281,7 +335,7 @@ def grid_tin(tin, like=None, *, transform=None, shape=None, crs=None, resolution
 
 def _grid_whole(tin, spec, fit_contours=True, drainage=True) -> Grid:
     """:func:`grid_tin` of one window, computed whole."""
-    vals = rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin)
+    vals = rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)
     ranges = cell_range(tin, spec) if (fit_contours or drainage) else None
     if fit_contours:
         n = tin.n_input
@@ -580,7 +634,8 @@ def cell_range(tin, spec: GridSpec):
     X0, Y0 = t.c - tin.origin[0], t.f - tin.origin[1]
     fmin, fmax = _footprint_range(np.ascontiguousarray(tin.xy, dtype=np.float64),
                                   np.ascontiguousarray(tin.z, dtype=np.float64),
-                                  np.ascontiguousarray(tin.triangles, dtype=np.int64), X0, t.a, Y0, t.e, rows, cols)
+                                  np.ascontiguousarray(tin.triangles, dtype=np.int64), X0, t.a, Y0, t.e, rows, cols,
+                                  breaks=tin.breaks)
     blo, bhi, dep = _cell_bounds(tin, spec, X0, Y0)
     lo, hi = np.fmax(fmin.reshape(rows, cols), blo), np.fmin(fmax.reshape(rows, cols), bhi)
     # a cell centred on a contour lies in both faces: it keeps the contour's level
@@ -777,14 +832,23 @@ def _widen(lo, hi, R0, R1, cols, i, j, v):
             hi[k] = v
 
 
+@numba.njit(cache=True, inline="always")
+def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, Z):
+    """Triangle t's extremes, or its four's with breaks, over the cells of rows R0..R1-1."""
+    n = _nodes(xy, z, tri, breaks, t, P)
+    for s in range(4 if n == 4 else 1):
+        for k in range(3):
+            q = _FOUR[s, k] if n == 4 else k
+            U[k] = (P[q, 0] - X0) / ax  # column coordinate of the cell edges
+            V[k] = (P[q, 1] - Y0) / ey
+            Z[k] = P[q, 2]
+        _footprint_one(R0, R1, rows, cols, lo, hi, U, V, Z)
+
+
 @numba.njit(cache=True)
-def _footprint_one(xy, z, tri, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, U, V, Z):
-    """One triangle's extremes over the cells of rows R0..R1-1 (see :func:`_footprint_range`)."""
-    for k in range(3):
-        p = tri[t, k]
-        U[k] = (xy[p, 0] - X0) / ax  # column coordinate of the cell edges
-        V[k] = (xy[p, 1] - Y0) / ey
-        Z[k] = z[p]
+def _footprint_one(R0, R1, rows, cols, lo, hi, U, V, Z):
+    """One triangle's extremes over the cells of rows R0..R1-1 (see :func:`_footprint_range`): its
+    corners' column and row coordinates U, V (of the cell edges) and elevations Z."""
     if not (np.isfinite(Z[0]) and np.isfinite(Z[1]) and np.isfinite(Z[2])):
         return
     umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
@@ -829,21 +893,22 @@ def _footprint_one(xy, z, tri, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, U,
 
 
 @numba.njit(cache=True, parallel=True)
-def _footprint_kernel(xy, z, tri, order, start, longs, r0, r1, r1o, X0, ax, Y0, ey, rows, cols, lo, hi):
+def _footprint_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r1o, X0, ax, Y0, ey, rows, cols, lo, hi):
     nstrip = (rows + _STRIP - 1) // _STRIP
     for s in numba.prange(nstrip):
         R0 = s * _STRIP
         R1 = min(rows, R0 + _STRIP)
-        U, V, Z = np.empty(3), np.empty(3), np.empty(3)
+        P, U, V, Z = np.empty((6, 3)), np.empty(3), np.empty(3), np.empty(3)
         for ii in range(start[max(0, R0 - _LONG)], start[R1]):
             if r1o[ii] >= R0:
-                _footprint_one(xy, z, tri, order[ii], R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, U, V, Z)
+                _footprint_element(xy, z, tri, breaks, order[ii], R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U,
+                                   V, Z)
         for t in longs:
             if r1[t] >= R0 and r0[t] < R1:
-                _footprint_one(xy, z, tri, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, U, V, Z)
+                _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, Z)
 
 
-def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols):
+def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols, breaks=None):
     """Minimum and maximum of the TIN over each cell's square (flat arrays, +inf / -inf where no
     triangle reaches).
 
@@ -852,16 +917,18 @@ def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols):
     the cell, its edges' crossings of the cell's sides, and the cell's
     corners inside the triangle. Parallel over strips of rows, as
     :func:`rasterize` (each strip writes only its own rows; the long
-    triangles, beyond the map, are visited by every strip they reach)."""
+    triangles, beyond the map, are visited by every strip they reach).
+    With ``breaks`` (see :func:`rasterize`), of each triangle's four."""
     xy = np.ascontiguousarray(xy, dtype=np.float64)
     tri = np.ascontiguousarray(tri, dtype=np.int64)
+    br = _breaks_arg(breaks, len(tri))
     lo = np.full(rows * cols, np.inf)
     hi = np.full(rows * cols, -np.inf)
     r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
     _row_spans(xy, tri, Y0, ey, rows, 1, 1, r0, r1)
     order, start, longs = _strip_order(r0, r1, rows, _LONG)
-    _footprint_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, order, start, longs, r0, r1, r1[order], X0,
-                      ax, Y0, ey, rows, cols, lo, hi)
+    _footprint_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, br, order, start, longs, r0, r1, r1[order],
+                      X0, ax, Y0, ey, rows, cols, lo, hi)
     return lo, hi
 
 

@@ -398,7 +398,8 @@ def write_tin(path: PathLike, tin: TIN, overwrite: bool = False) -> None:
     that reach into the map frame are written (the TIN goes on beyond the
     frame, where the contours are closed; see
     :func:`contourdtm.faces.close_beyond_frame`). Written atomically
-    (:func:`atomic_output`).
+    (:func:`atomic_output`). A TIN with breaks (the smoothing's) is
+    written as its four triangles for each one (:func:`contourdtm.smooth.split_four`).
 
     ``.gpkg``
         A GeoPackage layer of PolygonZ, one feature per triangle (layer: the
@@ -434,7 +435,10 @@ def write_tin(path: PathLike, tin: TIN, overwrite: bool = False) -> None:
         An extension not in :data:`TIN_FORMATS`; an output that exists
         (without ``overwrite``) or cannot be written.
     """
+    from .smooth import split_four
+
     ext = tin_format(path)
+    tin = split_four(tin)
     if ext == ".gpkg":
         tri = tin.triangles_in_frame()
         p = np.concatenate([tin.xy[tri] + tin.origin, tin.z[tri][:, :, None]], axis=2)

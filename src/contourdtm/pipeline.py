@@ -17,7 +17,7 @@ from .faces import Faces, close_beyond_frame, decompose
 from .errors import InputError
 from .grid import Grid, GridSpec
 from .heights import TOP_CAP, axis_heights
-from .smooth import break_at_half_heights
+from .smooth import half_height_breaks
 from .spots import SpotHeights, contradictions
 from .spots import prepare as prepare_spots
 from .tin import TIN, assemble
@@ -112,13 +112,17 @@ def build_tin(contours: Any, levels: ArrayLike | None = None, *, field: str | No
     surface : {"smooth", "linear"}
         Triangles broken at their half heights with breaks that follow the
         curvature along the lines of maximum gradient (section "The Grid
-        from Triangles"; see :func:`contourdtm.smooth.break_at_half_heights`),
+        from Triangles"; see :func:`contourdtm.smooth.half_height_breaks`),
         the default since it is the more accurate on every case of
         ``benchmarks/accuracy.py``; or planar triangles (the paper's choice).
 
     Returns
     -------
     TIN
+        With ``surface="smooth"``, the planar triangles and their breaks
+        (``TIN.breaks``): the gridding evaluates each triangle's four as they
+        are, :func:`contourdtm.io.write_tin` writes them, and
+        :func:`contourdtm.smooth.split_four` makes them.
     """
     if surface not in ("linear", "smooth"):
         raise ValueError(f"surface must be 'linear' or 'smooth', not {surface!r}")
@@ -192,7 +196,7 @@ def build_tin(contours: Any, levels: ArrayLike | None = None, *, field: str | No
                    frame=local_frame)
     if surface == "smooth":
         stage("smoothing")
-        tin = break_at_half_heights(tin)
+        tin = half_height_breaks(tin)
     stage(None)
     tin.stats["timings"] = timings
     log.info("TIN: %d triangles, %d vertices (%d axis), %d faces", tin.stats["n_triangles"],

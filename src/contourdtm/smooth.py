@@ -44,7 +44,7 @@ import numpy as np
 from ._sorting import group
 from .tin import BREAK_VERTEX, TIN
 
-__all__ = ["break_at_half_heights"]
+__all__ = ["half_height_breaks", "split_four", "break_at_half_heights"]
 
 
 @numba.njit(cache=True, inline="always")
@@ -215,45 +215,71 @@ def _triangle_in_direction(xy, tri, vertex, direction):
     return out
 
 
-def break_at_half_heights(tin: TIN) -> TIN:
-    """Break every triangle at its half heights into four (section "The Grid
-    from Triangles", the optional smoothing).
+def half_height_breaks(tin: TIN) -> TIN:
+    """The breaks of every triangle at its half heights (section "The Grid
+    from Triangles", the optional smoothing), without making the four
+    triangles of each.
 
-    Each edge gets a vertex at its midpoint, whose elevation follows a monotone
-    (PCHIP) cubic along the edge's line, so that the surface curves along the
-    lines of maximum gradient from one band into the next, while it still
-    passes through every contour exactly and has no extremum the planar TIN
-    has not (see the module's notes).
+    Each edge gets a break at its midpoint, whose elevation follows a
+    monotone (PCHIP) cubic along the edge's line, so that the surface curves
+    along the lines of maximum gradient from one band into the next, while it
+    still passes through every contour exactly and has no extremum the
+    planar TIN has not (see the module's notes).
 
     Parameters
     ----------
     tin : TIN
+        A planar TIN (``tin.breaks`` None; one with breaks is returned as it is).
 
     Returns
     -------
     TIN
-        A new TIN with four triangles for each one of ``tin``: the old
-        vertices first, unchanged, then one ``BREAK_VERTEX`` per edge (a break
-        on a contour segment is a ``CONTOUR_VERTEX`` of that contour, at its
-        level). ``stats["n_breaks"]`` counts the breaks.
+        ``tin`` with ``breaks`` set: each triangle stands for its four. The
+        gridding evaluates them as they are (:func:`contourdtm.grid.rasterize`);
+        :func:`split_four` makes them. ``stats`` counts the TIN they make
+        (``n_triangles``, ``n_vertices``, ``n_breaks``: one per edge).
     """
     xy, z, tri = tin.xy, tin.z, tin.triangles
     n, m = len(xy), len(tri)
-    if m == 0:
+    if m == 0 or tin.breaks is not None:
         return tin
     # side k of a triangle runs from corner k to corner k + 1; inv: the edge of each side
     tri = np.ascontiguousarray(tri, dtype=np.int64)
     a, b, inv = _edges(tri, n)
-    code = a * np.int64(n) + b                     # ascending
     # the triangles beyond a (coming towards it along the edge) and beyond b (going on past it); one with a
-    # vertex beyond the map frame does not count (see below)
+    # vertex beyond the map frame does not count (see the module's notes)
     inside = tin.in_frame(xy)
     corner, start = group(tri.ravel(), n)
     zm = np.empty(len(a))
     _break_kernel(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64), tri, a, b,
                   start, corner, inside[tri].all(axis=1), inside, zm)
-    del corner, start  # the TIN is large: what is done with goes before the new one is made
+    del corner, start  # the TIN is large: what is done with goes before the breaks are made
+    st = dict(tin.stats)
+    st.update(n_triangles=4 * m, n_vertices=int(n + len(a)), n_breaks=len(a))
+    return dataclasses.replace(tin, breaks=zm[inv], stats=st)
 
+
+def split_four(tin: TIN) -> TIN:
+    """The four triangles of each triangle of a TIN with breaks
+    (:func:`half_height_breaks`), made.
+
+    Returns
+    -------
+    TIN
+        Without ``breaks``: four triangles for each one of ``tin`` (those of
+        corner k of every triangle, k = 0, 1, 2, then the middle ones), the
+        old vertices first, unchanged, then one ``BREAK_VERTEX`` per edge, at
+        its midpoint (a break on a contour segment is a ``CONTOUR_VERTEX`` of
+        that contour, at its level). A TIN without breaks is returned as it is.
+    """
+    if tin.breaks is None:
+        return tin
+    xy, tri = tin.xy, np.ascontiguousarray(tin.triangles, dtype=np.int64)
+    n = len(xy)
+    a, b, inv = _edges(tri, n)
+    zm = np.empty(len(a))
+    zm[inv.ravel()] = tin.breaks.ravel()  # an edge's two sides have the same break
+    code = a * np.int64(n) + b                     # ascending
     # a contour segment's break is on the contour
     seg = tin.faces.seg
     s = np.sort(seg, axis=1) if len(seg) else np.zeros((0, 2), np.int64)
@@ -265,14 +291,30 @@ def break_at_half_heights(tin: TIN) -> TIN:
     inherit = on_seg & same
     kind = np.where(inherit, tin.vertex_kind[a], BREAK_VERTEX).astype(np.int8)
     line = np.where(inherit, tin.vertex_line[a], -1)
+    del code, on_seg, same, inherit
 
     new = _split_four(tri, inv, n)
     del inv
-    st = dict(tin.stats)
-    st.update(n_triangles=len(new), n_vertices=int(n + len(code)), n_breaks=len(code))
     xy2 = np.empty((n + len(a), 2))
     xy2[:n] = xy
     _midpoints(xy, a, b, xy2[n:])
     return dataclasses.replace(
-        tin, xy=xy2, z=np.r_[z, zm], triangles=new,
-        vertex_kind=np.r_[tin.vertex_kind, kind], vertex_line=np.r_[tin.vertex_line, line], stats=st)
+        tin, xy=xy2, z=np.r_[tin.z, zm], triangles=new, breaks=None,
+        vertex_kind=np.r_[tin.vertex_kind, kind], vertex_line=np.r_[tin.vertex_line, line])
+
+
+def break_at_half_heights(tin: TIN) -> TIN:
+    """Break every triangle at its half heights into four:
+    :func:`split_four` of :func:`half_height_breaks`.
+
+    Parameters
+    ----------
+    tin : TIN
+
+    Returns
+    -------
+    TIN
+        A new TIN with four triangles for each one of ``tin`` (see
+        :func:`split_four`). ``stats["n_breaks"]`` counts the breaks.
+    """
+    return split_four(half_height_breaks(tin))

@@ -153,6 +153,7 @@ def window_tin(tin, tri, ftri, seg):
         "tri", "xy", "radius", "pointers", "face", "kind", "lo", "hi", "root", "t", "parent", "reach", "clamped")},
         edges=empty)
     return dataclasses.replace(tin, xy=xy, z=tin.z[used], triangles=triangles,
+                               breaks=tin.breaks[tri] if tin.breaks is not None else None,
                                vertex_kind=tin.vertex_kind[used], vertex_line=tin.vertex_line[used],
                                n_input=int(np.searchsorted(used, tin.n_input)), axis=axis,
                                axis_z=tin.axis_z[keep], axis_kind=tin.axis_kind[keep], faces=faces,

@@ -59,7 +59,7 @@ class TIN:
     vertex_kind : ndarray (n,) of int8
         ``CONTOUR_VERTEX``, ``FRAME_VERTEX``, ``AXIS_VERTEX``,
         ``SPOT_VERTEX`` (a spot height, carrying its value) or
-        ``BREAK_VERTEX`` (added by :func:`contourdtm.smooth.break_at_half_heights`).
+        ``BREAK_VERTEX`` (made by :func:`contourdtm.smooth.split_four`).
     vertex_line : ndarray (n,)
         Contour line of contour vertices, -1 otherwise.
     origin : ndarray (2,)
@@ -78,6 +78,14 @@ class TIN:
         Counts of the stages (for logs and reports).
     frame : tuple
         The map frame (xmin, ymin, xmax, ymax), local coordinates.
+    breaks : ndarray (m, 3), optional
+        The smoothing's breaks (:func:`contourdtm.smooth.half_height_breaks`):
+        the elevation at the midpoint of each triangle's side k (corner k to
+        corner k + 1). Each triangle then stands for its four (corners 0, 1,
+        2, then the middle one, through those midpoints), and the gridding
+        evaluates them so without making them;
+        :func:`contourdtm.smooth.split_four` makes them (the TIN files hold
+        them). None: the triangles are the surface.
     """
 
     xy: np.ndarray
@@ -94,6 +102,7 @@ class TIN:
     faces: Faces
     stats: dict
     frame: tuple | None = None
+    breaks: np.ndarray | None = None
 
     def in_frame(self, xy: np.ndarray) -> np.ndarray:
         """Whether local points ``xy`` lie in the map frame."""
