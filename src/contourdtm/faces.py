@@ -614,15 +614,14 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     order_k = np.argsort(segk)
     t_can = np.flatnonzero((constrained & np.isin(ek, segk[can])).any(axis=1))
     todo = np.unique(face[t_can])
-    by_face = np.argsort(face, kind="stable")
-    starts = np.searchsorted(face[by_face], np.arange(face.max() + 2))
-    tasks = []
-    for f in todo:
-        tri = by_face[starts[f]:starts[f + 1]]
-        con = constrained[tri]
-        keys = np.unique(ek[tri][con])
-        rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
-        tasks.append((int(f), np.unique(simplices[tri]), rows))
+    # each face's vertices and segments (ascending), for all the faces at once: sorted (face, item) pairs
+    tt = np.flatnonzero(np.isin(face, todo))
+    verts, vstart = _pairs(np.repeat(face[tt], 3), simplices[tt].ravel(), todo)
+    con = constrained[tt]
+    keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), ek[tt][con], todo)
+    rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
+    del tt, con, keys
+    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]]) for i, f in enumerate(todo)]
     if executor is not None:  # each task carries its face's data (a Dask cluster's workers share nothing)
         results = map_ordered(executor, _refine_face, [_face_data(tk, pts, line, seg, segframe, segnear, min_len,
                                                                    max_iter) for tk in tasks])
@@ -669,6 +668,16 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     contour_seg = np.unique(np.sort(np.vstack(segs), axis=1), axis=0)
     return (np.vstack(new_simp), np.vstack(new_nb), np.vstack(new_con), np.concatenate(new_face), pts, line,
             contour_seg, n_split)
+
+
+def _pairs(group, item, groups):
+    """The distinct items of each group (ascending), for the groups ``groups`` (ascending): the items
+    one group after the other, and each group's start."""
+    o = np.lexsort((item, group))
+    g, v = group[o], item[o]
+    new = np.r_[True, (g[1:] != g[:-1]) | (v[1:] != v[:-1])] if len(o) else np.zeros(0, bool)
+    g, v = g[new], v[new]
+    return v, np.searchsorted(g, np.r_[groups, np.iinfo(np.int64).max])
 
 
 def _face_data(task, pts, line, seg, segframe, segnear, min_len, max_iter):
