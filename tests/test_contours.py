@@ -5,10 +5,13 @@ import logging
 import numpy as np
 import pytest
 import shapely
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import contourdtm
 from contourdtm import InputError, detect_interval, from_lines
-from contourdtm.contours import clip_contours, extend_to_frame, sample_contours, snap_gaps
+from contourdtm.contours import (_feature_size, _subdivide, clip_contours, extend_to_frame, refine_samples,
+                                 sample_contours, snap_gaps)
 
 MERGED = "duplicate or near-duplicate consecutive vertices merged"
 
@@ -423,3 +426,33 @@ def test_plane_traced_short_of_the_frame_is_replicated_up_to_it():
         inner = (Z > 5) & (Z < 55)  # between the first and last contours (the corners beyond are extrapolated)
         err[name] = np.abs(e[inner]).max()
     assert err["extended"] < 0.01 * 5.0 < err["as traced"], err
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2 ** 31 - 1), st.floats(0.0, 2.0))
+def test_refine_samples_measures_again_only_what_changed(seed, min_piece):
+    """refine_samples measures, after the first pass, only the new pieces and the segments a new sample
+    came near: the same sample as measuring every segment at every pass."""
+    rng = np.random.default_rng(seed)
+    rings = []
+    for _ in range(rng.integers(2, 6)):
+        c, r = rng.uniform(20, 80, 2), rng.uniform(3, 30)
+        t = np.sort(rng.uniform(0, 2 * np.pi, rng.integers(5, 40)))
+        rr = r * rng.uniform(0.6, 1.0, len(t))
+        rings.append(shapely.LineString(np.column_stack([c[0] + rr * np.cos(t), c[1] + rr * np.sin(t)])))
+    cs = from_lines(rings, np.arange(len(rings), dtype=float))
+    s = sample_contours(cs, 4.0, adaptive=False)
+    near = rng.random(len(s.seg)) < 0.8
+    got, gflags = refine_samples(s, min_piece=min_piece, near=near)
+    xy, line, seg, flags = s.xy, s.line, s.seg, near
+    for _ in range(4):  # the reference: every segment measured at every pass
+        fs = np.maximum(_feature_size(xy, line, seg)[0], min_piece / 0.9)
+        fs[~flags] = np.inf
+        n0 = len(xy)
+        xy, line, seg, parent = _subdivide(xy, line, seg, 0.9 * fs, with_parent=True)
+        flags = flags[parent]
+        if len(xy) == n0:
+            break
+    np.testing.assert_array_equal(got.xy, xy)
+    np.testing.assert_array_equal(got.seg, seg)
+    np.testing.assert_array_equal(gflags, flags)

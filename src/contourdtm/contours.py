@@ -659,21 +659,24 @@ class Samples:
     n_vertices: int
 
 
-def _feature_size(xy, line, seg, k=8):
+def _feature_size(xy, line, seg, k=8, tree=None):
     """For each segment, the distance from its midpoint to the nearest sample
     that is not one of its own ends or their next neighbours on the same line
-    (i.e. nearer the midpoint than 1.5 segment lengths)."""
+    (i.e. nearer the midpoint than 1.5 segment lengths), among its ``k``
+    nearest samples (inf if all are); and the distance to the k-th of them
+    (inf if there are fewer samples)."""
     from scipy.spatial import cKDTree
 
     p, q = xy[seg[:, 0]], xy[seg[:, 1]]
     mid = 0.5 * (p + q)
     length = np.hypot(*(q - p).T)
-    k = min(k, len(xy))
-    d, j = cKDTree(xy).query(mid, k=k, workers=-1)
+    kk = min(k, len(xy))
+    d, j = (tree if tree is not None else cKDTree(xy)).query(mid, k=kk, workers=-1)
     d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
+    kth = d[:, -1] if kk == k else np.full(len(mid), np.inf)
     own = (line[j] == line[seg[:, 0]][:, None]) & (d <= 1.5 * length[:, None])
     d = np.where(own, np.inf, d)
-    return d.min(axis=1)
+    return d.min(axis=1), kth
 
 
 def _subdivide(xy, line, seg, piece, with_parent=False):
@@ -735,17 +738,33 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     """Cut segments into pieces no longer than their distance to the nearest
     sample of another stretch of contour (a few vectorised passes), but not
     shorter than ``min_piece``; only the segments flagged ``near`` (default:
-    all). Returns the new sample and the ``near`` flags of its segments."""
+    all). Returns the new sample and the ``near`` flags of its segments.
+
+    After the first pass, a segment that was not cut keeps its distance
+    unless a new sample comes within its k-th nearest sample (the distance
+    is taken among those k): only the new pieces and those segments are
+    measured again, with the same result as measuring all."""
+    from scipy.spatial import cKDTree
+
     xy, line, seg = samples.xy, samples.line, samples.seg
     flags = np.ones(len(seg), bool) if near is None else np.asarray(near, bool)
+    fs, kth = np.full(len(seg), np.inf), np.full(len(seg), np.inf)
+    todo = flags.copy()
     for _ in range(passes):
-        fs = np.maximum(_feature_size(xy, line, seg), min_piece / 0.9)
-        fs[~flags] = np.inf
+        if todo.any():
+            fs[todo], kth[todo] = _feature_size(xy, line, seg[todo])
+        piece = np.where(flags, 0.9 * np.maximum(fs, min_piece / 0.9), np.inf)
         n0 = len(xy)
-        xy, line, seg, parent = _subdivide(xy, line, seg, 0.9 * fs, with_parent=True)
-        flags = flags[parent]
+        xy, line, seg, parent = _subdivide(xy, line, seg, piece, with_parent=True)
         if len(xy) == n0:
             break
+        cut = (np.bincount(parent, minlength=len(piece)) > 1)[parent]
+        flags, fs, kth = flags[parent], fs[parent], kth[parent]
+        todo = flags & cut
+        keep = np.flatnonzero(flags & ~cut)
+        mid = 0.5 * (xy[seg[keep, 0]] + xy[seg[keep, 1]])
+        dnew, _ = cKDTree(xy[n0:]).query(mid, k=1, workers=-1)
+        todo[keep[dnew <= kth[keep]]] = True
     return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices), flags
 
 
