@@ -27,6 +27,7 @@ import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 
 from .axis import MedialAxis
@@ -141,6 +142,21 @@ class TIN:
         return grid_tin(self, like=like, transform=transform, shape=shape, crs=crs, **kw)
 
 
+@numba.njit(cache=True, parallel=True)
+def _orient(xy, tri, tol):
+    """Whether each triangle has three distinct vertices and twice its area above ``tol``; those
+    clockwise are turned counter-clockwise in place."""
+    keep = np.empty(len(tri), np.bool_)
+    for t in numba.prange(len(tri)):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        area2 = ((xy[b, 0] - xy[a, 0]) * (xy[c, 1] - xy[a, 1]) -
+                 (xy[b, 1] - xy[a, 1]) * (xy[c, 0] - xy[a, 0]))
+        keep[t] = a != b and b != c and a != c and abs(area2) > tol
+        if keep[t] and area2 < 0:
+            tri[t, 1], tri[t, 2] = c, b
+    return keep
+
+
 def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, origin=None, n_input=0,
              stats=None, frame=None) -> TIN:
     """Build the paper's triangles from the faces, the axis and the heights."""
@@ -186,15 +202,8 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     tri = np.vstack(out)
     xy = np.vstack([faces.points[:npts], axis.xy[rep]])
     z = np.r_[heights.points[:npts], heights.axis[rep]]
-    # drop degenerate triangles (merged vertices, zero area)
-    distinct = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
-    tri = tri[distinct]
-    p = xy[tri]
-    area2 = (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])
-    keep = np.abs(area2) > 1e-14 * scale * scale
-    tri, area2 = tri[keep], area2[keep]
-    neg = area2 < 0
-    tri[neg] = tri[neg][:, [0, 2, 1]]
+    # drop degenerate triangles (merged vertices, zero area), the others counter-clockwise
+    tri = tri[_orient(xy, tri, 1e-14 * scale * scale)]
     kind = np.r_[np.select([faces.line[:npts] >= 0, faces.line[:npts] == SPOT], [CONTOUR_VERTEX, SPOT_VERTEX],
                            FRAME_VERTEX),
                  np.full(len(rep), AXIS_VERTEX)].astype(np.int8)
