@@ -211,9 +211,8 @@ def one_contourdtm(contours, template, out):
     t_start = time.perf_counter()
     import contourdtm
     from contourdtm import io
-    from contourdtm.contours import extend_to_frame, snap_gaps
     from contourdtm.grid import NODATA as CNODATA, grid_tin
-    from contourdtm.pipeline import build_tin, default_spacing
+    from contourdtm.pipeline import build_tin, default_spacing, prepare_contours
     t_import = time.perf_counter() - t_start
     st = {}
     t = time.perf_counter()
@@ -222,7 +221,7 @@ def one_contourdtm(contours, template, out):
     st["read"] = time.perf_counter() - t
     t = time.perf_counter()
     res = min(spec.resolution)
-    cs = extend_to_frame(snap_gaps(cs, res, frame=spec.bounds), res, spec.bounds)  # as the CLI does
+    cs = prepare_contours(cs, spec.bounds, snap_tolerance=res)  # as the CLI does: repairs, then the checks
     st["prepare"] = time.perf_counter() - t
     def progress(name):  # on stderr as it goes, so that a run killed at the timeout tells how far it got
         print(f"stage {name} started at {time.perf_counter() - t_start:.2f} s", file=sys.stderr, flush=True)
