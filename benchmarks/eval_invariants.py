@@ -6,7 +6,8 @@ Usage: python benchmarks/eval_invariants.py RESULTS_DIR
 
 For each case: build the TIN as `contourdtm build --like` does, then assert
 (tests/conftest.py:check_invariants): no TIN edge crosses a contour, no
-triangle has its three vertices on one contour, every input contour vertex is
+triangle has its three vertices on one contour (of the smooth surface's four
+triangles for each one, made), every input contour vertex is
 a TIN vertex with its level, and every grid cell lies within the levels of its
 face (within one interval of the level of a one-level face).
 """

@@ -144,8 +144,14 @@ def check_invariants(tin, geoms, levels, grid=None, resolution=None):
         centre in the frame has a value.
 
     ``grid`` is computed (``resolution``: default a 1/80 of the frame) when
-    not given. Returns the grid.
+    not given. A TIN with breaks (the smooth surface) is checked as its four
+    triangles for each one, made (:func:`contourdtm.smooth.split_four`), and
+    gridded as it is. Returns the grid.
     """
+    from contourdtm.smooth import split_four
+
+    lazy = tin
+    tin = split_four(tin)
     levels = np.asarray(levels, dtype=np.float64)
     cs = contourdtm.from_lines(geoms, levels)
     origin = np.asarray(tin.origin, dtype=np.float64)
@@ -192,7 +198,7 @@ def check_invariants(tin, geoms, levels, grid=None, resolution=None):
 
     # (d) grid values between the levels of their face
     if grid is None:
-        grid = tin.grid(resolution=resolution or size / 80.0, bounds=frame)
+        grid = lazy.grid(resolution=resolution or size / 80.0, bounds=frame)
     check_face_levels(grid, geoms, levels, frame, float(tin.stats["interval"]),
                       spotted=(tin.vertex_kind == SPOT_VERTEX).any())
     return grid

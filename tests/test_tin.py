@@ -268,7 +268,7 @@ def test_naive_delaunay_breaks_the_invariants(plane_case):
     n = tin.n_input
     xy = tin.xy[:n]
     tri = Delaunay(xy).simplices
-    naive = dataclasses.replace(tin, triangles=tri)
+    naive = dataclasses.replace(tin, triangles=tri, breaks=None)
     with pytest.raises(AssertionError, match="three vertices on one contour|cross"):
         check_invariants(naive, geoms, levels, resolution=20.0)
 
@@ -279,7 +279,7 @@ def test_crossing_edges_are_detected(plane_case):
     cs = contourdtm.from_lines(geoms, levels)
     a, c = cs.offsets[0], cs.offsets[2]
     ax = np.flatnonzero(tin.vertex_kind == AXIS_VERTEX)[0]
-    bad = dataclasses.replace(tin, triangles=np.vstack([tin.triangles, [[a, c, ax]]]))
+    bad = dataclasses.replace(tin, triangles=np.vstack([tin.triangles, [[a, c, ax]]]), breaks=None)
     with pytest.raises(AssertionError, match="cross a contour"):
         check_invariants(bad, geoms, levels, resolution=50.0)
 

@@ -28,6 +28,13 @@ smoothed in that direction. Hence:
 * where the profile is straight (a plane, a cone), the slopes agree, and the
   breaks lie on the planar surface: nothing changes.
 
+The breaks are kept per side of each triangle (``TIN.breaks``, made by
+:func:`half_height_breaks`): the gridding evaluates each triangle's four in
+place (:func:`contourdtm.grid.rasterize`), four times fewer triangles to bin,
+cut into tiles and visit, and 2.5 times less memory for the TIN;
+:func:`split_four` makes the four triangles and the break vertices, for the
+TIN files.
+
 Assumptions: where no triangle lies beyond an end (the outer boundary of the
 TIN), the end takes the edge's own slope (no curvature there). An edge with an
 end beyond the map frame keeps its planar midpoint, and a triangle reaching

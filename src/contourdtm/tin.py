@@ -105,6 +105,11 @@ class TIN:
     frame: tuple | None = None
     breaks: np.ndarray | None = None
 
+    def __post_init__(self):
+        if self.breaks is not None and np.shape(self.breaks) != (len(self.triangles), 3):
+            raise ValueError(f"breaks must have one row of three per triangle ({len(self.triangles)}, 3), not "
+                             f"shape {np.shape(self.breaks)}: replace the triangles and their breaks together")
+
     def in_frame(self, xy: np.ndarray) -> np.ndarray:
         """Whether local points ``xy`` lie in the map frame."""
         if self.frame is None:

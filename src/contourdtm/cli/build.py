@@ -165,7 +165,8 @@ def _in_flight(memory_limit, tin, n_tiles, tile):
     from ..tiles import tile_bytes
 
     limit = memory_limit if memory_limit is not None else default_memory_limit()
-    tin_bytes = sum(a.nbytes for a in (tin.xy, tin.z, tin.triangles, tin.faces.points, tin.faces.simplices))
+    tin_bytes = sum(a.nbytes for a in (tin.xy, tin.z, tin.triangles, tin.faces.points, tin.faces.simplices,
+                                       tin.breaks) if a is not None)
     fit = int((limit - tin_bytes) // tile_bytes(tile))
     if n_tiles > 1 and fit < 1:
         log.warning("the memory limit (%s) is below the TIN (%s) and one tile (%s): gridding one tile at a time",
