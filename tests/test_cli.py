@@ -424,3 +424,30 @@ def test_build_memory_limit(runner, tmp_path):
                                "--memory-limit", bad), "--memory-limit", outputs=[tmp_path / "x.tif"])
     assert_clean_error(run(runner, "build", CONE, "-o", tmp_path / "x.tif", "--resolution", 10, "--tile-size", 4),
                        "--tile-size", outputs=[tmp_path / "x.tif"])
+
+
+@pytest.mark.parametrize("ext,driver", [(".shp", "ESRI Shapefile"), (".geojson", "GeoJSON"), (".gpkg", "GPKG")])
+def test_axis_and_check_points_are_written_in_the_format_their_extension_names(runner, tmp_path, ext, driver):
+    out, axis = tmp_path / "dtm.tif", tmp_path / f"axis{ext}"
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--axis", axis)
+    assert res.exit_code == 0, res.output
+    info = pyogrio.read_info(axis)
+    assert info["driver"] == driver and info["features"] > 0 and info["geometry_type"] in ("LineString Z",
+                                                                                           "3D LineString")
+    assert "kind" in list(info["fields"])
+    a, b = shapely.LineString([(0, 0), (100, 100)]), shapely.LineString([(0, 100), (100, 0)])
+    bad = write_lines(tmp_path / "bad.gpkg", [a, b], {"ELEV": np.array([100.0, 110.0])})
+    pts = tmp_path / f"problems{ext}"
+    assert runner.invoke(cli, ["check", str(bad), "-o", str(pts)]).exit_code == 1
+    info = pyogrio.read_info(pts)
+    assert info["driver"] == driver and info["features"] == 1 and info["geometry_type"] == "Point"
+
+
+def test_an_unknown_vector_extension_is_refused_before_any_work(runner, tmp_path):
+    out = tmp_path / "dtm.tif"
+    for opt, name in (("--axis", "axis.xyz"), ("--offsets", "off.json")):
+        res = run(runner, "build", CONE, "-o", out, "--resolution", 10, opt, tmp_path / name)
+        assert res.exit_code == 2 and "cannot tell the vector format" in res.output and name in res.output
+        assert not out.exists() and not list(tmp_path.iterdir())
+    res = runner.invoke(cli, ["check", str(CONE), "-o", str(tmp_path / "p.xyz")])
+    assert res.exit_code == 2 and "cannot tell the vector format" in res.output

@@ -659,7 +659,7 @@ class Samples:
     n_vertices: int
 
 
-def _feature_size(xy, line, seg, k=8, tree=None):
+def _feature_size(xy, line, seg, k=8):
     """For each segment, the distance from its midpoint to the nearest sample
     that is not one of its own ends or their next neighbours on the same line
     (i.e. nearer the midpoint than 1.5 segment lengths), among its ``k``
@@ -671,7 +671,7 @@ def _feature_size(xy, line, seg, k=8, tree=None):
     mid = 0.5 * (p + q)
     length = np.hypot(*(q - p).T)
     kk = min(k, len(xy))
-    d, j = (tree if tree is not None else cKDTree(xy)).query(mid, k=kk, workers=-1)
+    d, j = cKDTree(xy).query(mid, k=kk, workers=-1)
     d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
     kth = d[:, -1] if kk == k else np.full(len(mid), np.inf)
     own = (line[j] == line[seg[:, 0]][:, None]) & (d <= 1.5 * length[:, None])

@@ -615,7 +615,8 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     t_can = np.flatnonzero((constrained & np.isin(ek, segk[can])).any(axis=1))
     todo = np.unique(face[t_can])
     # each face's vertices and segments (ascending), for all the faces at once: sorted (face, item) pairs
-    tt = np.flatnonzero(np.isin(face, todo))
+    in_todo = np.isin(face, todo, kind="table")  # face labels are small integers: a lookup table
+    tt = np.flatnonzero(in_todo)
     verts, vstart = _pairs(np.repeat(face[tt], 3), simplices[tt].ravel(), todo)
     con = constrained[tt]
     keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), ek[tt][con], todo)
@@ -639,7 +640,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
         finally:
             _SHARED.clear()
     # put the refined faces in place of their first triangulation
-    keep = ~np.isin(face, todo)
+    keep = ~in_todo
     new_simp, new_nb, new_con, new_face = [simplices[keep]], [], [constrained[keep]], [face[keep]]
     renum = np.full(len(simplices), -1, dtype=np.int64)
     renum[keep] = np.arange(keep.sum())
@@ -665,7 +666,9 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
         n_split += loc_split
     pts = np.vstack([pts] + add_pts)
     line = np.concatenate([line] + add_line)
-    contour_seg = np.unique(np.sort(np.vstack(segs), axis=1), axis=0)
+    s = np.sort(np.vstack(segs), axis=1)
+    code = np.unique(s[:, 0] * np.int64(len(pts)) + s[:, 1])  # the rows' unique, as np.unique(axis=0) sorts them
+    contour_seg = np.column_stack([code // len(pts), code % len(pts)])
     return (np.vstack(new_simp), np.vstack(new_nb), np.vstack(new_con), np.concatenate(new_face), pts, line,
             contour_seg, n_split)
 
@@ -739,12 +742,17 @@ def _cdt(pts, seg, holes=False):
     t.insert_edges(np.array(seg, dtype=np.uint32, order="C"))
     if holes:
         t.erase_outer_triangles_and_holes()
-    else:
-        t.erase_super_triangle()
     tr = t.triangles_array()
     simplices = tr["vertices"].astype(np.int64)
     nb = tr["neighbors"].astype(np.int64)
     nb[nb == pythoncdt.NO_NEIGHBOR] = -1
+    if not holes:
+        # what erase_super_triangle does, in numpy (twice as fast, the same arrays): the triangles that
+        # touch the super triangle's vertices 0, 1, 2 go, the others keep their order, renumbered
+        keep = (simplices >= 3).all(axis=1)
+        renum = np.full(len(simplices) + 1, -1, np.int64)
+        renum[:-1][keep] = np.arange(int(keep.sum()))
+        simplices, nb = simplices[keep] - 3, renum[nb[keep]]
     # pythoncdt: neighbour i is across (v_i, v_i+1), i.e. opposite v_i+2
     return simplices, nb[:, [1, 2, 0]]
 

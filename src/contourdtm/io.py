@@ -29,8 +29,8 @@ if TYPE_CHECKING:
 PathLike = str | os.PathLike
 
 __all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_geotiff_tiles", "write_tin",
-           "tin_format", "TIN_FORMATS", "read_tin", "write_axis", "write_points", "write_vector", "write_offsets",
-           "atomic_output", "check_output", "ELEVATION_NAMES"]
+           "tin_format", "TIN_FORMATS", "read_tin", "write_axis", "write_points", "vector_format", "write_vector",
+           "write_offsets", "atomic_output", "check_output", "ELEVATION_NAMES"]
 
 log = logging.getLogger(__name__)
 
@@ -352,19 +352,9 @@ def write_geotiff_tiles(path: PathLike, spec: GridSpec, tiles: Iterable[tuple[tu
     return missing
 
 
-def _write_vector(path, geoms, fields, names, crs, geometry_type, overwrite):
-    import pyogrio.raw
-
-    wkb = shapely.to_wkb(geoms)
-    with atomic_output(path, overwrite) as tmp:
-        pyogrio.raw.write(tmp, wkb, fields, names, driver="GPKG", geometry_type=geometry_type,
-                          crs=crs.to_wkt() if hasattr(crs, "to_wkt") else crs, layer=os.path.splitext(
-                              os.path.basename(os.fspath(path)))[0])
-
-
 def write_points(path: PathLike, geoms: Any, fields: list, names: list, crs: Any, overwrite: bool = False) -> None:
-    """Write points with attributes as a GeoPackage layer."""
-    _write_vector(path, np.asarray(geoms, dtype=object), fields, names, crs, "Point", overwrite)
+    """Write points with attributes in the vector format the extension names (:func:`write_vector`)."""
+    write_vector(path, np.asarray(geoms, dtype=object), fields, names, crs, "Point", overwrite=overwrite)
 
 
 #: The TIN formats :func:`write_tin` writes, by file extension (case-insensitive).
@@ -443,7 +433,7 @@ def write_tin(path: PathLike, tin: TIN, overwrite: bool = False) -> None:
         tri = tin.triangles_in_frame()
         p = np.concatenate([tin.xy[tri] + tin.origin, tin.z[tri][:, :, None]], axis=2)
         ring = np.concatenate([p, p[:, :1]], axis=1)
-        _write_vector(path, shapely.polygons(ring), [], [], tin.crs, "Polygon Z", overwrite)
+        write_vector(path, shapely.polygons(ring), [], [], tin.crs, "Polygon Z", overwrite=overwrite)
         log.info("wrote %s (%d triangles)", path, len(tri))
         return
     xyz, faces = _tin_mesh(tin)
@@ -605,7 +595,8 @@ def read_tin(path: PathLike) -> tuple[np.ndarray, Any]:
 
 def write_axis(path: PathLike, tin: TIN, overwrite: bool = False) -> None:
     """Write the Medial Axis as LineStringZ features with a ``kind`` attribute
-    (main, branch, top, depression, level, frame); pruned hairs are left out."""
+    (main, branch, top, depression, level, frame), in the vector format the
+    extension names (:func:`write_vector`); pruned hairs are left out."""
     from .axis import HAIR, KINDS
 
     ax = tin.axis
@@ -625,9 +616,29 @@ def write_axis(path: PathLike, tin: TIN, overwrite: bool = False) -> None:
         parts = shapely.get_parts(merged)
         geoms.extend(parts)
         kinds.extend([KINDS[code]] * len(parts))
-    _write_vector(path, np.array(geoms, dtype=object), [np.array(kinds, dtype=object)], ["kind"], tin.crs,
-                  "LineString Z", overwrite)
+    write_vector(path, np.array(geoms, dtype=object), [np.array(kinds, dtype=object)], ["kind"], tin.crs,
+                 "LineString Z", overwrite=overwrite)
     log.info("wrote %s (%d axis lines)", path, len(geoms))
+
+
+def vector_format(path: PathLike) -> str:
+    """The OGR driver :func:`write_vector` writes ``path`` with, from its
+    extension (checked before a build starts, as for :func:`tin_format`).
+
+    Raises
+    ------
+    InputError
+        An extension that names no vector format, or several.
+    """
+    import pyogrio.raw
+
+    p = os.fspath(path)
+    try:
+        return pyogrio.raw.detect_write_driver(p)
+    except ValueError as e:
+        why = " (several formats use it)" if "multiple" in str(e) else ""
+        raise InputError(f"{p}: cannot tell the vector format from the extension{why}; use .gpkg, .shp, .geojson "
+                         "or .fgb, for example") from None
 
 
 def write_vector(path: PathLike, geoms: Any, fields: list, names: list, crs: Any, geometry_type: str, *,
@@ -652,12 +663,7 @@ def write_vector(path: PathLike, geoms: Any, fields: list, names: list, crs: Any
     import pyogrio.raw
 
     p = os.fspath(path)
-    try:
-        driver = pyogrio.raw.detect_write_driver(p)
-    except ValueError as e:
-        why = " (several formats use it)" if "multiple" in str(e) else ""
-        raise InputError(f"{p}: cannot tell the vector format from the extension{why}; use .gpkg, .shp, .geojson "
-                         "or .fgb, for example") from None
+    driver = vector_format(p)
     name = layer or os.path.splitext(os.path.basename(p))[0]
     wkb = shapely.to_wkb(np.asarray(geoms, dtype=object))
     if crs is None:

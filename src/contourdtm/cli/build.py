@@ -50,6 +50,9 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
         io.check_output(p, overwrite)
     if tin_path is not None:
         io.tin_format(tin_path)  # an unknown extension stops the build before it starts
+    for p in (axis_path, offsets_path):
+        if p is not None:
+            io.vector_format(p)
     if jobs:
         numba.set_num_threads(max(1, min(int(jobs), numba.config.NUMBA_NUM_THREADS)))
     cs = io.read_contours(contours_path, field=field, layer=layer)
@@ -212,7 +215,8 @@ def _fmt_bytes(n):
               help="Also write the triangles, format by extension: .gpkg (PolygonZ), .xml/.landxml (LandXML 1.2 "
               "TIN surface), .ply (binary, float64), .obj.")
 @click.option("--axis", "axis_path", type=click.Path(dir_okay=False), default=None,
-              help="Also write the medial axis (GeoPackage, LineStringZ with 'kind').")
+              help="Also write the medial axis (LineStringZ with 'kind'), in the vector format the extension "
+                   "names (.gpkg, .shp, .geojson, .fgb, ...).")
 @click.option("--offsets", "offsets_path", type=click.Path(dir_okay=False), default=None,
               help="Also write the paper's parallel pairs (Fig. 3, 4): each face's nested inward offset polygons, "
               "whose envelope is the medial axis (MultiPolygon with 'face' and 'offset'; format by extension).")

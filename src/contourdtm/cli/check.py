@@ -13,7 +13,8 @@ from .options import field_opt, handle_errors, interval_opt, layer_opt, overwrit
 @field_opt
 @layer_opt
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-              help="Write the problems as points to this GeoPackage.")
+              help="Write the problems as points to this file, in the vector format the extension names "
+                   "(.gpkg, .shp, .geojson, ...).")
 @click.option("--snap-tolerance", type=float, default=0.0, show_default=True,
               help="Line ends of one level closer than this are a gap.")
 @interval_opt
@@ -36,6 +37,7 @@ def check(contours, field, layer, output, snap_tolerance, interval, overwrite, v
 
     if output is not None:
         io.check_output(output, overwrite)
+        io.vector_format(output)
     cs = io.read_contours(contours, field=field, layer=layer)
     problems = check_contours(cs, snap_tolerance=snap_tolerance, interval=interval)
     if not any(p.kind in FATAL for p in problems):  # the faces can be made: check their levels

@@ -86,6 +86,7 @@ def contours(dtm, output, interval, offset, fixed, attribute, band, nodata, laye
         raise click.BadParameter("ID is the lines' identifier; name the level otherwise", param_hint="-a")
     fixed = _levels(fixed) if fixed else None
     io.check_output(output, overwrite)
+    io.vector_format(output)  # an unknown extension stops before the work
     values, nd, transform, crs = read_band(dtm, band, nodata)
     try:
         lines, levels = contour_lines(values, transform, interval=interval, offset=offset, levels=fixed, nodata=nd)
