@@ -48,6 +48,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -309,11 +310,34 @@ def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame
     log.debug("heights: %d vertices beyond the frame lowered to keep the map within the cap", len(k))
 
 
-def _segment_distance(v, p, q):
-    d = q - p
-    l2 = (d ** 2).sum(axis=1)
-    t = np.clip(((v - p) * d).sum(axis=1) / np.where(l2 > 0, l2, 1), 0, 1)
-    return np.hypot(*(v - p - d * t[:, None]).T)
+@numba.njit(cache=True, inline="always")
+def _segment_distance(vx, vy, px, py, qx, qy):
+    """Distance from (vx, vy) to the segment p-q."""
+    dx, dy = qx - px, qy - py
+    l2 = dx * dx + dy * dy
+    t = min(max(((vx - px) * dx + (vy - py) * dy) / (l2 if l2 > 0 else 1.0), 0.0), 1.0)
+    return np.hypot(vx - px - dx * t, vy - py - dy * t)
+
+
+@numba.njit(cache=True, parallel=True)
+def _level_distances(v, ptr, lv, lo, hi, pts, nb1, nb2):
+    """Per axis vertex, the distance to the contour of level ``lo`` and to that of ``hi`` among its
+    pointers: each pointer's point and the contour segments from it (to ``nb1``, ``nb2``; -1: none)."""
+    dlo = np.full(len(v), np.inf)
+    dhi = np.full(len(v), np.inf)
+    for i in numba.prange(len(v)):
+        vx, vy = v[i, 0], v[i, 1]
+        for k in range(3):
+            p = ptr[i, k]
+            d = np.hypot(vx - pts[p, 0], vy - pts[p, 1])
+            for q in (nb1[p], nb2[p]):
+                if q >= 0:
+                    d = min(d, _segment_distance(vx, vy, pts[p, 0], pts[p, 1], pts[q, 0], pts[q, 1]))
+            if lv[i, k] == lo[i]:
+                dlo[i] = min(dlo[i], d)
+            if lv[i, k] == hi[i]:
+                dhi[i] = min(dhi[i], d)
+    return dlo, dhi
 
 
 def _main_heights(faces, axis, main):
@@ -335,21 +359,11 @@ def _main_heights(faces, axis, main):
     nb1[ends[first]] = other[first]
     sec = ~first
     nb2[ends[sec]] = other[sec]
-    v = axis.xy[main]
-    ptr = axis.pointers[main]
-    lv = faces.level[ptr]
     lo, hi = axis.lo[main], axis.hi[main]
-    dlo = np.full(len(v), np.inf)
-    dhi = np.full(len(v), np.inf)
-    for k in range(3):
-        p = ptr[:, k]
-        d = np.hypot(*(v - faces.points[p]).T)
-        for nb in (nb1, nb2):
-            q = nb[p]
-            has = q >= 0
-            d[has] = np.minimum(d[has], _segment_distance(v[has], faces.points[p[has]], faces.points[q[has]]))
-        dlo = np.where(lv[:, k] == lo, np.minimum(dlo, d), dlo)
-        dhi = np.where(lv[:, k] == hi, np.minimum(dhi, d), dhi)
+    ptr = np.ascontiguousarray(axis.pointers[main], dtype=np.int64)
+    dlo, dhi = _level_distances(np.ascontiguousarray(axis.xy[main], dtype=np.float64), ptr,
+                                np.ascontiguousarray(faces.level[ptr], dtype=np.float64), lo, hi,
+                                np.ascontiguousarray(faces.points, dtype=np.float64), nb1, nb2)
     den = dlo + dhi
     return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi)), den
 
@@ -461,14 +475,17 @@ def _line_widths(faces, axis, mv, wv, n_lines):
     """Per contour line: the sum and the count of the band widths ``wv`` of
     the main vertices ``mv`` that point at it (a vertex once per line)."""
     pl = faces.line[axis.pointers[mv]]
-    lsum = np.zeros(n_lines)
-    lcnt = np.zeros(n_lines)
+    lines, widths = [], []
     for k in range(3):
         first = pl[:, k] >= 0
         for j in range(k):
             first &= pl[:, j] != pl[:, k]
-        np.add.at(lsum, pl[first, k], wv[first])
-        np.add.at(lcnt, pl[first, k], 1)
+        lines.append(pl[first, k])
+        widths.append(wv[first])
+    lines = np.concatenate(lines)
+    # bincount sums in the order given, as np.add.at of k = 0, 1, 2 in turn would
+    lsum = np.bincount(lines, weights=np.concatenate(widths), minlength=n_lines).astype(np.float64)
+    lcnt = np.bincount(lines, minlength=n_lines).astype(np.float64)
     return lsum, lcnt
 
 
