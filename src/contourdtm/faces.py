@@ -686,9 +686,8 @@ def _pairs(group, item, groups):
 def _face_data(task, pts, line, seg, segframe, segnear, min_len, max_iter):
     """A face's task with its own data (see :func:`_refine_face`)."""
     f, verts, rows = task
-    loc = np.full(len(pts), -1, dtype=np.int64)
-    loc[verts] = np.arange(len(verts))
-    return dict(pts=pts[verts], line=line[verts], seg=loc[seg[rows]], segframe=segframe[rows],
+    # the segments' ends among the face's vertices (ascending; every end is one of them)
+    return dict(pts=pts[verts], line=line[verts], seg=np.searchsorted(verts, seg[rows]), segframe=segframe[rows],
                 segnear=segnear[rows], min_len=min_len, max_iter=max_iter)
 
 
