@@ -147,6 +147,52 @@ class TIN:
         return grid_tin(self, like=like, transform=transform, shape=shape, crs=crs, **kw)
 
 
+@numba.njit(cache=True)
+def _fans(simp, con, nb, vid, clamped, ax_id):
+    """The triangles of the axis triangles' sides (see the module's notes): for each side k (edge
+    opposite corner k, from corner k + 1 to k + 2) of each axis triangle i (axis vertex ``ax_id[i]``,
+    its neighbour across that side ``nb[i, k]``, whose axis triangle is ``vid[nb]``):
+
+    * a contour or frame segment, a side without a neighbour, or a side of or next to a clamped
+      triangle: (a, b, v), base on the contour (or the edge), apex on the axis;
+    * otherwise, once per pair (from the lower axis triangle): (a, v, v') and (b, v, v'), base on
+      the axis (the Voronoi edge v v'), apex on a contour point.
+
+    Rows: for k = 0, 1, 2 in turn, the first kind, then the (a, v, v') ones, then the (b, v, v') ones,
+    each in the order of the axis triangles."""
+    n = len(simp)
+    kind = np.zeros((n, 3), np.int8)
+    cnt = np.zeros((3, 2), np.int64)
+    for k in range(3):
+        for i in range(n):
+            has = nb[i, k] >= 0
+            j = vid[max(nb[i, k], 0)]
+            if con[i, k] or not has or clamped[i] or clamped[j]:
+                kind[i, k] = 1
+                cnt[k, 0] += 1
+            elif j > i:
+                kind[i, k] = 2
+                cnt[k, 1] += 1
+    out = np.empty((cnt[:, 0].sum() + 2 * cnt[:, 1].sum(), 3), np.int64)
+    pos = 0
+    for k in range(3):
+        o, p1 = pos, pos + cnt[k, 0]
+        p2 = p1 + cnt[k, 1]
+        pos = p2 + cnt[k, 1]
+        for i in range(n):
+            a, b, v = simp[i, (k + 1) % 3], simp[i, (k + 2) % 3], ax_id[i]
+            if kind[i, k] == 1:
+                out[o, 0], out[o, 1], out[o, 2] = a, b, v
+                o += 1
+            elif kind[i, k] == 2:
+                vv = ax_id[vid[nb[i, k]]]
+                out[p1, 0], out[p1, 1], out[p1, 2] = a, v, vv
+                out[p2, 0], out[p2, 1], out[p2, 2] = b, v, vv
+                p1 += 1
+                p2 += 1
+    return out
+
+
 @numba.njit(cache=True, parallel=True)
 def _orient(xy, tri, tol):
     """Whether each triangle has three distinct vertices and twice its area above ``tol``; those
@@ -188,23 +234,8 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     simp = faces.simplices[axis.tri]
     con = faces.constrained[axis.tri]
     nb = faces.neighbors[axis.tri]
-    clamped = axis.clamped
-    out = []
-    for k in range(3):
-        a = simp[:, (k + 1) % 3]
-        b = simp[:, (k + 2) % 3]
-        v = ax_id
-        has = nb[:, k] >= 0
-        j = vid[np.maximum(nb[:, k], 0)]
-        # base on the contour (or, next to a clamped triangle, on the edge), apex on the axis
-        own = con[:, k] | ~has | clamped | (has & clamped[j])
-        out.append(np.column_stack([a[own], b[own], v[own]]))
-        # base on the axis (the Voronoi edge v v'), apex on a contour point
-        pair = ~own & (j > np.arange(n_ax))
-        vv = ax_id[j[pair]]
-        out.append(np.column_stack([a[pair], v[pair], vv]))
-        out.append(np.column_stack([b[pair], v[pair], vv]))
-    tri = np.vstack(out)
+    tri = _fans(np.ascontiguousarray(simp, dtype=np.int64), np.ascontiguousarray(con),
+                np.ascontiguousarray(nb, dtype=np.int64), vid, np.ascontiguousarray(axis.clamped), ax_id)
     xy = np.vstack([faces.points[:npts], axis.xy[rep]])
     z = np.r_[heights.points[:npts], heights.axis[rep]]
     # drop degenerate triangles (merged vertices, zero area), the others counter-clockwise
