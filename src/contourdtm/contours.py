@@ -99,13 +99,14 @@ class ContourSet:
 
     def geometries(self) -> np.ndarray:
         """The lines as shapely LineStrings in map coordinates (rings closed)."""
-        out = []
-        for i in range(self.n_lines):
-            c = self.coords[self.offsets[i]:self.offsets[i + 1]] + self.origin
-            if self.closed[i]:
-                c = np.vstack([c, c[:1]])
-            out.append(shapely.linestrings(c))
-        return np.array(out, dtype=object)
+        if self.n_lines == 0:
+            return np.zeros(0, dtype=object)
+        # the vertices of each line in order, a closed ring's first one again after its last: one call
+        cnt = np.diff(self.offsets) + self.closed
+        start = np.r_[0, np.cumsum(cnt)[:-1]]
+        idx = np.arange(int(cnt.sum())) - np.repeat(start - self.offsets[:-1], cnt)
+        idx[(start + cnt - 1)[self.closed]] = self.offsets[:-1][self.closed]
+        return shapely.linestrings(self.coords[idx] + self.origin, indices=np.repeat(np.arange(self.n_lines), cnt))
 
 
 def _count(repairs, key, n):
