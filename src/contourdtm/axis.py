@@ -131,8 +131,32 @@ def circumcentres(p: np.ndarray):
     return a + np.column_stack([ux, uy]), np.hypot(ux, uy)
 
 
-def _cross(o, a, b):
-    return (a[:, 0] - o[:, 0]) * (b[:, 1] - o[:, 1]) - (a[:, 1] - o[:, 1]) * (b[:, 0] - o[:, 0])
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _centres_and_sides(pts, simp):
+    """:func:`circumcentres` of the triangles ``simp`` of ``pts`` (the same arithmetic), and per side k
+    (opposite corner k) whether the circumcentre is strictly on corner k's side of it."""
+    m = len(simp)
+    xy, r = np.empty((m, 2)), np.empty(m)
+    side_ok = np.empty((m, 3), np.bool_)
+    for t in numba.prange(m):
+        i0, i1, i2 = simp[t, 0], simp[t, 1], simp[t, 2]
+        ax, ay = pts[i0, 0], pts[i0, 1]
+        bx, by = pts[i1, 0] - ax, pts[i1, 1] - ay
+        cx, cy = pts[i2, 0] - ax, pts[i2, 1] - ay
+        d = 2.0 * (bx * cy - by * cx)
+        b2 = bx * bx + by * by
+        c2 = cx * cx + cy * cy
+        ux = (cy * b2 - by * c2) / d
+        uy = (bx * c2 - cx * b2) / d
+        xy[t, 0], xy[t, 1] = ax + ux, ay + uy
+        r[t] = np.hypot(ux, uy)
+        for k in range(3):
+            o, a, b = simp[t, k], simp[t, (k + 1) % 3], simp[t, (k + 2) % 3]
+            ex, ey = pts[b, 0] - pts[a, 0], pts[b, 1] - pts[a, 1]
+            so = ex * (pts[o, 1] - pts[a, 1]) - ey * (pts[o, 0] - pts[a, 0])
+            sc = ex * (xy[t, 1] - pts[a, 1]) - ey * (xy[t, 0] - pts[a, 0])
+            side_ok[t, k] = so * sc > 0
+    return xy, r, side_ok
 
 
 @numba.njit(cache=True)
@@ -174,8 +198,8 @@ def medial_axis(faces: Faces) -> MedialAxis:
     """
     inside = np.flatnonzero(faces.face >= 0)
     simp = faces.simplices[inside]
-    p = faces.points[simp]
-    xy, r = circumcentres(p)
+    xy, r, side_ok = _centres_and_sides(np.ascontiguousarray(faces.points, dtype=np.float64),
+                                        np.ascontiguousarray(simp, dtype=np.int64))
     # Where splitting could not make a segment Gabriel (contours closer than
     # the smallest split), a circumcentre can fall across a contour or the
     # frame. Such a triangle ("clamped") takes its centroid instead, and its
@@ -183,10 +207,6 @@ def medial_axis(faces: Faces) -> MedialAxis:
     # contourdtm.tin.assemble); a neighbour across an ordinary edge whose own
     # circumcentre is not strictly on its side of that edge is clamped too,
     # until none is left, so that no triangle folds over another.
-    side_ok = np.empty((len(simp), 3), bool)
-    for k in range(3):
-        o, a, b = p[:, k], p[:, (k + 1) % 3], p[:, (k + 2) % 3]
-        side_ok[:, k] = _cross(a, b, o) * _cross(a, b, xy) > 0
     con = faces.constrained[inside]
     bad = ~np.isfinite(xy).all(axis=1) | (con & ~side_ok).any(axis=1)
     nb_all = faces.neighbors[inside]
@@ -201,9 +221,10 @@ def medial_axis(faces: Faces) -> MedialAxis:
         bad[nn[spread]] = True
     n_clamped = int(bad.sum())
     if n_clamped:
-        cen = p[bad].mean(axis=1)
+        p = faces.points[simp[bad]]
+        cen = p.mean(axis=1)
         xy[bad] = cen
-        r[bad] = np.min(np.hypot(*(p[bad] - cen[:, None, :]).transpose(2, 0, 1)), axis=1)
+        r[bad] = np.min(np.hypot(*(p - cen[:, None, :]).transpose(2, 0, 1)), axis=1)
         log.info("axis: %d triangles clamped (circumcentre across a contour) and centred on their centroid",
                  n_clamped)
     lv = faces.level[simp]

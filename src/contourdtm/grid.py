@@ -772,10 +772,8 @@ def _vertex_support(tin, spec):
     k, r0, c0, fr, fc = _bilinear_support(spec, tin.xy[:n] + tin.origin)
     base = r0 * cols + c0
     cell = np.concatenate([base, base + 1, base + cols, base + cols + 1])
-    vid = np.tile(np.arange(len(k)), 4)
-    o = np.argsort(cell, kind="stable")
-    start = np.searchsorted(cell[o], np.arange(rows * cols + 1))
-    return (start, vid[o], r0, c0, fr, fc, np.ascontiguousarray(tin.z[:n][k], dtype=np.float64))
+    o, start = group(cell, rows * cols)  # the stable sort by cell, and each cell's start
+    return (start, o % max(len(k), 1), r0, c0, fr, fc, np.ascontiguousarray(tin.z[:n][k], dtype=np.float64))
 
 
 def _bilinear_support(spec: GridSpec, xy):
