@@ -240,3 +240,18 @@ def test_build_refuses_an_unknown_tin_extension_before_building(runner, tmp_path
     err = [ln for ln in res.output.splitlines() if ln.startswith("Error:")]
     assert len(err) == 1 and str(t) in err[0] and ".gpkg" in err[0] and ".xml" in err[0], res.output
     assert os.listdir(tmp_path) == []  # not even the DTM: the check comes first
+
+
+def test_gpkg_tin_written_in_appended_chunks_is_the_same(tin, tmp_path, monkeypatch):
+    """The GeoPackage writer appends the triangles a chunk at a time (a large TIN's polygons are never
+    held whole): the same features as one chunk."""
+    whole = tmp_path / "whole.gpkg"
+    io.write_tin(whole, tin)
+    monkeypatch.setattr(io, "_GPKG_CHUNK", 97)
+    parts = tmp_path / "parts.gpkg"
+    io.write_tin(parts, tin)
+    assert len(tin.triangles_in_frame()) > 5 * 97
+    a, crs_a = io.read_tin(whole)
+    b, crs_b = io.read_tin(parts)
+    np.testing.assert_array_equal(a, b)
+    assert crs_a == crs_b and pyogrio.read_info(parts)["features"] == len(tin.triangles_in_frame())

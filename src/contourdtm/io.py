@@ -362,6 +362,8 @@ TIN_FORMATS = {".gpkg": "GeoPackage", ".xml": "LandXML 1.2", ".landxml": "LandXM
 
 #: Rows formatted at a time by the text writers (LandXML, OBJ): bounds their memory.
 _CHUNK = 1 << 16
+#: Triangles made into polygons and appended at a time by the GeoPackage TIN writer.
+_GPKG_CHUNK = 1 << 20
 
 
 def tin_format(path: PathLike) -> str:
@@ -431,38 +433,45 @@ def write_tin(path: PathLike, tin: TIN, overwrite: bool = False) -> None:
     tin = split_four(tin)
     if ext == ".gpkg":
         tri = tin.triangles_in_frame()
-        p = np.concatenate([tin.xy[tri] + tin.origin, tin.z[tri][:, :, None]], axis=2)
-        ring = np.concatenate([p, p[:, :1]], axis=1)
-        write_vector(path, shapely.polygons(ring), [], [], tin.crs, "Polygon Z", overwrite=overwrite)
+
+        def chunks():  # a million triangles at a time: the polygons of a large TIN are never held whole
+            for i in range(0, max(len(tri), 1), _GPKG_CHUNK):
+                t = tri[i:i + _GPKG_CHUNK]
+                p = np.concatenate([tin.xy[t] + tin.origin, tin.z[t][:, :, None]], axis=2)
+                yield shapely.polygons(np.concatenate([p, p[:, :1]], axis=1)), []
+        write_vector(path, chunks(), [], [], tin.crs, "Polygon Z", overwrite=overwrite)
         log.info("wrote %s (%d triangles)", path, len(tri))
         return
+    crs = tin.crs
     xyz, faces = _tin_mesh(tin)
+    del tin  # the four triangles made for the file go before it is written
     name = os.path.splitext(os.path.basename(os.fspath(path)))[0]
     with atomic_output(path, overwrite) as tmp:
         if ext == ".ply":
             with open(tmp, "wb") as f:
-                _write_ply(f, xyz, faces, tin.crs)
+                _write_ply(f, xyz, faces, crs)
         else:
             with open(tmp, "w", encoding="utf-8", newline="\n") as f:
                 if ext == ".obj":
-                    _write_obj(f, xyz, faces, tin.crs)
+                    _write_obj(f, xyz, faces, crs)
                 else:
-                    _write_landxml(f, xyz, faces, tin.crs, name)
+                    _write_landxml(f, xyz, faces, crs, name)
     log.info("wrote %s (%s, %d vertices, %d triangles)", path, TIN_FORMATS[ext], len(xyz), len(faces))
 
 
 def _tin_mesh(tin):
     """The triangles in the frame as a shared-vertex mesh: (xyz (n, 3) float64
-    in map coordinates, faces (m, 3) int64 indices from 0), the vertices those
-    triangles use, in the TIN's order."""
+    in map coordinates, faces (m, 3) indices from 0, int32 when they fit), the
+    vertices those triangles use, in the TIN's order."""
     tri = tin.triangles_in_frame()
     used = np.zeros(len(tin.xy), bool)
     used[tri.ravel()] = True
-    new = np.cumsum(used) - 1  # a vertex's index among those used (O(n); np.unique sorts, 15 times slower)
-    xyz = np.column_stack([tin.xy[used] + tin.origin, tin.z[used]]).astype(np.float64)
+    # a vertex's index among those used (O(n); np.unique sorts, 15 times slower), in 32 bits when they fit
+    new = (np.cumsum(used) - 1).astype(np.int32 if used.sum() < 2 ** 31 else np.int64)
+    xyz = np.column_stack([tin.xy[used] + tin.origin, tin.z[used]]).astype(np.float64, copy=False)
     if not np.isfinite(xyz).all():  # the TIN's promise (every vertex in the frame has an elevation)
         raise ValueError("the TIN has vertices without elevation in the frame")
-    return xyz, new[tri].astype(np.int64)
+    return xyz, new[tri]  # (the large TINs' arrays are not copied again)
 
 
 def _crs_fields(crs):
@@ -496,11 +505,11 @@ def _write_ply(f, xyz, faces, crs):
                        f"comment crs {_crs_comment(crs)}", f"element vertex {len(xyz)}", "property double x",
                        "property double y", "property double z", f"element face {len(faces)}",
                        "property list uchar int vertex_indices", "end_header", ""]).encode("utf-8"))
-    f.write(np.ascontiguousarray(xyz, dtype="<f8").tobytes())
+    f.write(memoryview(np.ascontiguousarray(xyz, dtype="<f8")).cast("B"))
     rec = np.empty(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,))])  # packed: 13 bytes a face
     rec["n"] = 3
     rec["v"] = faces
-    f.write(rec.tobytes())
+    f.write(memoryview(rec).cast("B"))
 
 
 def _write_obj(f, xyz, faces, crs):
@@ -651,12 +660,17 @@ def write_vector(path: PathLike, geoms: Any, fields: list, names: list, crs: Any
     the side files of a multi-file format (a shapefile's ``.dbf``, ``.shx``,
     ``.prj``) are renamed beside it.
 
+    ``geoms`` may also be an iterator of ``(geometries, fields)`` chunks (at
+    least one), written one after the other (appended: a large layer is
+    never held whole; for the formats OGR appends to, such as GeoPackage).
+
     Raises
     ------
     InputError
         An extension that names no vector format, or several (``.json``,
         ``.kml``).
     """
+    import collections.abc
     import glob
     import warnings
 
@@ -665,13 +679,15 @@ def write_vector(path: PathLike, geoms: Any, fields: list, names: list, crs: Any
     p = os.fspath(path)
     driver = vector_format(p)
     name = layer or os.path.splitext(os.path.basename(p))[0]
-    wkb = shapely.to_wkb(np.asarray(geoms, dtype=object))
+    chunks = geoms if isinstance(geoms, collections.abc.Iterator) else iter([(geoms, fields)])
     if crs is None:
         log.warning("%s: no CRS (the source has none)", p)
     with atomic_output(p, overwrite) as tmp, warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="'crs' was not provided")  # said above
-        pyogrio.raw.write(tmp, wkb, fields, names, driver=driver, geometry_type=geometry_type,
-                          crs=crs.to_wkt() if hasattr(crs, "to_wkt") else crs, layer=name)
+        for i, (g, f) in enumerate(chunks):
+            pyogrio.raw.write(tmp, shapely.to_wkb(np.asarray(g, dtype=object)), f, names, driver=driver,
+                              geometry_type=geometry_type, crs=crs.to_wkt() if hasattr(crs, "to_wkt") else crs,
+                              layer=name, append=i > 0)
         tbase, pbase = os.path.splitext(tmp)[0], os.path.splitext(os.path.abspath(p))[0]
         for side in glob.glob(glob.escape(tbase) + ".*"):
             if side != tmp:

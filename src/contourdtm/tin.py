@@ -123,10 +123,8 @@ class TIN:
         if self.frame is None:
             return self.triangles
         x0, y0, x1, y1 = self.frame
-        p = self.xy[self.triangles]
-        keep = ((p[:, :, 0].max(axis=1) > x0) & (p[:, :, 0].min(axis=1) < x1) &
-                (p[:, :, 1].max(axis=1) > y0) & (p[:, :, 1].min(axis=1) < y1))
-        return self.triangles[keep]
+        return self.triangles[_reaching(np.ascontiguousarray(self.xy, dtype=np.float64),
+                                        np.ascontiguousarray(self.triangles, dtype=np.int64), x0, y0, x1, y1)]
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -145,6 +143,18 @@ class TIN:
         """Grid the TIN; see :func:`contourdtm.grid.grid_tin`."""
         from .grid import grid_tin
         return grid_tin(self, like=like, transform=transform, shape=shape, crs=crs, **kw)
+
+
+@numba.njit(cache=True, parallel=True)
+def _reaching(xy, tri, x0, y0, x1, y1):
+    """Whether each triangle's bounding box reaches into the box (x0, y0, x1, y1), the corners read one
+    triangle at a time (gathered at once, those of 39 M triangles take 1.9 GB)."""
+    keep = np.empty(len(tri), np.bool_)
+    for t in numba.prange(len(tri)):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        keep[t] = (max(xy[a, 0], xy[b, 0], xy[c, 0]) > x0 and min(xy[a, 0], xy[b, 0], xy[c, 0]) < x1 and
+                   max(xy[a, 1], xy[b, 1], xy[c, 1]) > y0 and min(xy[a, 1], xy[b, 1], xy[c, 1]) < y1)
+    return keep
 
 
 @numba.njit(cache=True)
