@@ -451,3 +451,28 @@ def test_an_unknown_vector_extension_is_refused_before_any_work(runner, tmp_path
         assert not out.exists() and not list(tmp_path.iterdir())
     res = runner.invoke(cli, ["check", str(CONE), "-o", str(tmp_path / "p.xyz")])
     assert res.exit_code == 2 and "cannot tell the vector format" in res.output
+
+
+def test_sigterm_stops_the_build_and_leaves_no_file(tmp_path):
+    """kill / timeout / a job scheduler: SIGTERM while gridding exits with 143 and removes the
+    temporary output, as an interrupt does."""
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "dtm.tif"
+    # 500 x 500 cells in 16-cell tiles: the first tile's line comes long before the last
+    p = subprocess.Popen([sys.executable, "-m", "contourdtm", "build", str(CONE), "-o", str(out), "--resolution", "2",
+                          "--tile-size", "16"], stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ, CONTOURDTM_PROGRESS="lines"))
+    try:
+        for line in p.stderr:
+            if line.startswith("progress: gridding"):
+                p.send_signal(signal.SIGTERM)
+                break
+        rest = p.stderr.read()
+        assert p.wait(timeout=120) == 143, rest
+    finally:
+        p.kill()
+    assert "Traceback" not in rest
+    assert not out.exists() and sorted(x.name for x in tmp_path.iterdir()) == []

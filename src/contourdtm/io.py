@@ -364,6 +364,9 @@ TIN_FORMATS = {".gpkg": "GeoPackage", ".xml": "LandXML 1.2", ".landxml": "LandXM
 _CHUNK = 1 << 16
 #: Triangles made into polygons and appended at a time by the GeoPackage TIN writer.
 _GPKG_CHUNK = 1 << 20
+#: Above this many triangles the GeoPackage TIN writer warns that it is slow (measured: 26.8 s for
+#: 4 M triangles; 39 M had not finished after 10 min, 7.9 GB written).
+_GPKG_LARGE = 5_000_000
 
 
 def tin_format(path: PathLike) -> str:
@@ -433,6 +436,9 @@ def write_tin(path: PathLike, tin: TIN, overwrite: bool = False) -> None:
     tin = split_four(tin)
     if ext == ".gpkg":
         tri = tin.triangles_in_frame()
+        if len(tri) > _GPKG_LARGE:
+            log.warning("%s: %d triangles as GeoPackage polygons take minutes and about 200 bytes each; .ply "
+                        "writes them some 30 times faster and smaller", path, len(tri))
 
         def chunks():  # a million triangles at a time: the polygons of a large TIN are never held whole
             for i in range(0, max(len(tri), 1), _GPKG_CHUNK):

@@ -38,10 +38,22 @@ overwrite_opt = click.option("--overwrite", is_flag=True, help="Replace existing
 interval_opt = click.option("--interval", type=float, default=None, help="Contour interval (default: detected).")
 
 
+def _terminated(signum, frame):
+    """SIGTERM (``kill``, ``timeout``, a scheduler ending a job): leave as SIGINT does, through the
+    ``finally`` blocks, so that the atomic writes remove their temporary files."""
+    raise SystemExit(128 + signum)
+
+
 def handle_errors(f):
-    """Bad input: one line, exit status 2, no traceback; nothing half-written."""
+    """Bad input: one line, exit status 2, no traceback; nothing half-written (also when the
+    process is terminated: SIGTERM exits with status 143, its temporary files removed)."""
     @functools.wraps(f)
     def wrapper(*args, **kwargs):
+        import signal
+        import threading
+
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGTERM, _terminated) if main else None
         try:
             return f(*args, **kwargs)
         except InputError as e:
@@ -60,4 +72,7 @@ def handle_errors(f):
                 raise
             click.echo(f"Error: internal error: {type(e).__name__}: {e} (run with -vv for details)", err=True)
             sys.exit(1)
+        finally:
+            if main:
+                signal.signal(signal.SIGTERM, previous)
     return wrapper
