@@ -440,10 +440,12 @@ def write_tin(path: PathLike, tin: TIN, overwrite: bool = False) -> None:
             log.warning("%s: %d triangles as GeoPackage polygons take minutes and about 200 bytes each; .ply "
                         "writes them some 30 times faster and smaller", path, len(tri))
 
+        xy, z, origin = tin.xy, tin.z, tin.origin
+
         def chunks():  # a million triangles at a time: the polygons of a large TIN are never held whole
             for i in range(0, max(len(tri), 1), _GPKG_CHUNK):
                 t = tri[i:i + _GPKG_CHUNK]
-                p = np.concatenate([tin.xy[t] + tin.origin, tin.z[t][:, :, None]], axis=2)
+                p = np.concatenate([xy[t] + origin, z[t][:, :, None]], axis=2)
                 yield shapely.polygons(np.concatenate([p, p[:, :1]], axis=1)), []
         write_vector(path, chunks(), [], [], tin.crs, "Polygon Z", overwrite=overwrite)
         log.info("wrote %s (%d triangles)", path, len(tri))
