@@ -173,6 +173,12 @@ def _nodes(xy, z, tri, breaks, t, P):
 
 
 @numba.njit(cache=True, inline="always")
+def _corner(n, s, k):
+    """The node (row of ``_nodes``' P) of corner k of sub-triangle s, of the ``n`` (1 or 4) a triangle is."""
+    return _FOUR[s, k] if n == 4 else k
+
+
+@numba.njit(cache=True, inline="always")
 def _raster_one(P, i0, i1, X0, ax, Y0, ey, cols, out):
     """One triangle (nodes 0, 1, 2 of P) at the cell centres of rows i0..i1 it holds."""
     x1, y1, z1, x2, y2, z2, x3, y3, z3 = P[0, 0], P[0, 1], P[0, 2], P[1, 0], P[1, 1], P[1, 2], P[2, 0], P[2, 1], P[2, 2]
@@ -200,12 +206,10 @@ def _raster_one(P, i0, i1, X0, ax, Y0, ey, cols, out):
 def _raster_element(xy, z, tri, breaks, t, i0, i1, X0, ax, Y0, ey, cols, out, P, Q):
     """Triangle t, or its four with breaks, at the cell centres of rows i0..i1."""
     n = _nodes(xy, z, tri, breaks, t, P)
-    if n == 1:
-        _raster_one(P, i0, i1, X0, ax, Y0, ey, cols, out)
-        return
-    for s in range(4):
+    for s in range(n):
         for k in range(3):
-            Q[k, 0], Q[k, 1], Q[k, 2] = P[_FOUR[s, k], 0], P[_FOUR[s, k], 1], P[_FOUR[s, k], 2]
+            q = _corner(n, s, k)
+            Q[k, 0], Q[k, 1], Q[k, 2] = P[q, 0], P[q, 1], P[q, 2]
         _raster_one(Q, i0, i1, X0, ax, Y0, ey, cols, out)
 
 
@@ -834,9 +838,9 @@ def _widen(lo, hi, R0, R1, cols, i, j, v):
 def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, Z):
     """Triangle t's extremes, or its four's with breaks, over the cells of rows R0..R1-1."""
     n = _nodes(xy, z, tri, breaks, t, P)
-    for s in range(4 if n == 4 else 1):
+    for s in range(n):
         for k in range(3):
-            q = _FOUR[s, k] if n == 4 else k
+            q = _corner(n, s, k)
             U[k] = (P[q, 0] - X0) / ax  # column coordinate of the cell edges
             V[k] = (P[q, 1] - Y0) / ey
             Z[k] = P[q, 2]
