@@ -118,23 +118,17 @@ class MedialAxis:
 
 
 def circumcentres(p: np.ndarray):
-    """Circumcentres and circumradii of triangles ``p`` (T, 3, 2)."""
-    a = p[:, 0]
-    b = p[:, 1] - a
-    c = p[:, 2] - a
-    d = 2.0 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
-    b2 = (b ** 2).sum(axis=1)
-    c2 = (c ** 2).sum(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ux = (c[:, 1] * b2 - b[:, 1] * c2) / d
-        uy = (b[:, 0] * c2 - c[:, 0] * b2) / d
-    return a + np.column_stack([ux, uy]), np.hypot(ux, uy)
+    """Circumcentres and circumradii of triangles ``p`` (T, 3, 2) (:func:`_centres_and_sides`)."""
+    p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 2)
+    xy, r, _ = _centres_and_sides(p, np.arange(len(p), dtype=np.int64).reshape(-1, 3))
+    return xy, r
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _centres_and_sides(pts, simp):
-    """:func:`circumcentres` of the triangles ``simp`` of ``pts`` (the same arithmetic), and per side k
-    (opposite corner k) whether the circumcentre is strictly on corner k's side of it."""
+    """Circumcentres and circumradii of the triangles ``simp`` of ``pts`` (NaN / inf for a degenerate
+    one), and per side k (opposite corner k) whether the circumcentre is strictly on corner k's side of
+    it."""
     m = len(simp)
     xy, r = np.empty((m, 2)), np.empty(m)
     side_ok = np.empty((m, 3), np.bool_)
