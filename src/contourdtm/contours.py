@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numba
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike
@@ -672,12 +673,25 @@ def _feature_size(xy, line, seg, k=8):
     mid = 0.5 * (p + q)
     length = np.hypot(*(q - p).T)
     kk = min(k, len(xy))
-    d, j = cKDTree(xy).query(mid, k=kk, workers=-1)
+    # a tree built for one query (sliding midpoint, not balanced: a third of the build and a faster query)
+    d, j = cKDTree(xy, balanced_tree=False, compact_nodes=False).query(mid, k=kk, workers=-1)
     d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
     kth = d[:, -1] if kk == k else np.full(len(mid), np.inf)
-    own = (line[j] == line[seg[:, 0]][:, None]) & (d <= 1.5 * length[:, None])
-    d = np.where(own, np.inf, d)
-    return d.min(axis=1), kth
+    return _nearest_other(d, j, np.ascontiguousarray(line), np.ascontiguousarray(line[seg[:, 0]]), length), kth
+
+
+@numba.njit(cache=True, parallel=True)
+def _nearest_other(d, j, line, seg_line, length):
+    """Per row: the least of the distances ``d`` to the samples ``j`` that are not on the segment's own
+    line within 1.5 segment lengths (inf if none)."""
+    out = np.empty(len(d))
+    for i in numba.prange(len(d)):
+        m = np.inf
+        for c in range(d.shape[1]):
+            if not (line[j[i, c]] == seg_line[i] and d[i, c] <= 1.5 * length[i]) and d[i, c] < m:
+                m = d[i, c]
+        out[i] = m
+    return out
 
 
 def _subdivide(xy, line, seg, piece, with_parent=False):
@@ -764,7 +778,7 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
         todo = flags & cut
         keep = np.flatnonzero(flags & ~cut)
         mid = 0.5 * (xy[seg[keep, 0]] + xy[seg[keep, 1]])
-        dnew, _ = cKDTree(xy[n0:]).query(mid, k=1, workers=-1)
+        dnew, _ = cKDTree(xy[n0:], balanced_tree=False, compact_nodes=False).query(mid, k=1, workers=-1)
         todo[keep[dnew <= kth[keep]]] = True
     return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices), flags
 

@@ -389,11 +389,19 @@ def frame_ring(faces: "Faces"):
     return idx[o], par[o]
 
 
+def _segment_index(seg, n):
+    """Each vertex's segments (CSR, by a stable counting sort): for the segments at vertex v,
+    ``partner[start[v]:start[v + 1]]`` are their other ends and ``which[...]`` their rows."""
+    seg = np.ascontiguousarray(seg, np.int64)
+    o, start = group(np.r_[seg[:, 0], seg[:, 1]], n)
+    return start, np.r_[seg[:, 1], seg[:, 0]][o], o % max(len(seg), 1)
+
+
 def _constrained(simplices, seg, n):
     """Whether edge k (opposite vertex k) of each triangle is one of the segments: ``np.isin`` of the
     edge keys in the segments' keys, by each vertex's few segment partners (CSR)."""
-    o, start = group(np.r_[seg[:, 0], seg[:, 1]], n)
-    return _constrained_kernel(simplices, start, np.r_[seg[:, 1], seg[:, 0]][o])
+    start, partner, _ = _segment_index(seg, n)
+    return _constrained_kernel(np.ascontiguousarray(simplices, np.int64), start, partner)
 
 
 @numba.njit(cache=True)
@@ -405,6 +413,33 @@ def _constrained_kernel(simplices, start, partner):
             for i in range(start[a], start[a + 1]):
                 if partner[i] == b:
                     out[t, k] = True
+    return out
+
+
+@numba.njit(cache=True)
+def _mark_segments(simplices, tt, kk, start, partner, which, nseg):
+    """The segments that are edge kk[i] (opposite vertex kk[i]) of triangle tt[i], for some i: ``np.isin``
+    of the segments' keys in those edges' keys."""
+    out = np.zeros(nseg, np.bool_)
+    for i in range(len(tt)):
+        a, b = simplices[tt[i], (kk[i] + 1) % 3], simplices[tt[i], (kk[i] + 2) % 3]
+        for j in range(start[a], start[a + 1]):
+            if partner[j] == b:
+                out[which[j]] = True
+    return out
+
+
+@numba.njit(cache=True)
+def _sides_on(simplices, start, partner, which, flag):
+    """Whether some edge of each triangle is a segment with ``flag``: ``np.isin(edge keys, keys of the
+    flagged segments).any(axis=1)``."""
+    out = np.zeros(len(simplices), np.bool_)
+    for t in range(len(simplices)):
+        for k in range(3):
+            a, b = simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
+            for j in range(start[a], start[a + 1]):
+                if partner[j] == b and flag[which[j]]:
+                    out[t] = True
     return out
 
 
@@ -576,17 +611,16 @@ def _encroached(pts, seg, simplices, segnear, min_len):
     near the map, longer than ``min_len``, with a triangle on either side whose
     angle opposite the segment is 90 degrees or more (its vertex is in the
     segment's diametral circle)."""
-    n = len(pts)
-    ek = _edge_keys(simplices, n)
-    segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
-    constrained = _constrained(np.ascontiguousarray(simplices, np.int64), np.ascontiguousarray(seg, np.int64), n)
+    simplices = np.ascontiguousarray(simplices, np.int64)
+    index = _segment_index(seg, len(pts))
+    constrained = _constrained_kernel(simplices, *index[:2])
     t, k = np.nonzero(constrained)
     o = pts[simplices[t, k]]
     p = pts[simplices[t, (k + 1) % 3]]
     q = pts[simplices[t, (k + 2) % 3]]
     dot = ((p - o) * (q - o)).sum(axis=1)
     enc = dot <= 1e-12 * ((p - q) ** 2).sum(axis=1)
-    bad = np.isin(segk, np.unique(ek[t[enc], k[enc]]))
+    bad = _mark_segments(simplices, t[enc], k[enc], *index, len(seg))
     seglen = np.hypot(*(pts[seg[:, 1]] - pts[seg[:, 0]]).T)
     return constrained, bad & (seglen > min_len) & segnear
 
@@ -609,11 +643,12 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     from .parallel import map_ordered
 
     n = len(pts)
+    simplices = np.ascontiguousarray(simplices, np.int64)
+    index = _segment_index(seg, n)
     ek = _edge_keys(simplices, n)
     segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
     order_k = np.argsort(segk)
-    t_can = np.flatnonzero((constrained & np.isin(ek, segk[can])).any(axis=1))
-    todo = np.unique(face[t_can])
+    todo = np.unique(face[_sides_on(simplices, *index, can)])
     # each face's vertices and segments (ascending), for all the faces at once: sorted (face, item) pairs
     in_todo = np.isin(face, todo, kind="table")  # face labels are small integers: a lookup table
     tt = np.flatnonzero(in_todo)
@@ -648,8 +683,8 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     new_nb.append(np.where(nb_keep >= 0, renum[np.maximum(nb_keep, 0)], -1))
     ntri = int(keep.sum())
     # contour segments: those of the faces kept as they were, and the refined faces' own
-    kept_keys = np.unique(ek[keep][constrained[keep]])
-    kept_seg = np.isin(segk, kept_keys) & ~segframe
+    tk, kk = np.nonzero(constrained & keep[:, None])
+    kept_seg = _mark_segments(simplices, tk, kk, *index, len(seg)) & ~segframe
     add_pts, add_line, segs, n_split = [], [], [seg[kept_seg]], 0
     base = n
     for (f, verts, _), (loc_pts, loc_line, loc_simp, loc_nb, loc_con, loc_seg, loc_split) in zip(tasks, results):
@@ -673,14 +708,30 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
             contour_seg, n_split)
 
 
-def _pairs(group, item, groups):
-    """The distinct items of each group (ascending), for the groups ``groups`` (ascending): the items
-    one group after the other, and each group's start."""
-    o = np.lexsort((item, group))
-    g, v = group[o], item[o]
-    new = np.r_[True, (g[1:] != g[:-1]) | (v[1:] != v[:-1])] if len(o) else np.zeros(0, bool)
-    g, v = g[new], v[new]
-    return v, np.searchsorted(g, np.r_[groups, np.iinfo(np.int64).max])
+def _pairs(labels, item, groups):
+    """The distinct items of each group (ascending), for the groups ``groups`` (ascending, non-negative
+    integers; ``labels``: each item's group): the items one group after the other, and each group's
+    start."""
+    n = int(max(labels.max(initial=-1), groups.max(initial=-1))) + 1
+    o, start = group(labels, n)  # the items by group (a stable counting sort)
+    return _pairs_kernel(np.ascontiguousarray(item, np.int64), o, start, np.ascontiguousarray(groups, np.int64))
+
+
+@numba.njit(cache=True)
+def _pairs_kernel(item, o, start, groups):
+    out = np.empty(len(item), np.int64)
+    gstart = np.empty(len(groups) + 1, np.int64)
+    m = 0
+    for i in range(len(groups)):
+        gstart[i] = m
+        g = groups[i]
+        v = np.sort(item[o[start[g]:start[g + 1]]])
+        for k in range(len(v)):
+            if k == 0 or v[k] != v[k - 1]:
+                out[m] = v[k]
+                m += 1
+    gstart[len(groups)] = m
+    return out[:m], gstart
 
 
 def _face_data(task, pts, line, seg, segframe, segnear, min_len, max_iter):
