@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import heapq
 import logging
 import time
 
@@ -934,6 +933,43 @@ def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols, breaks=None):
     return lo, hi
 
 
+@numba.njit(cache=True, inline="always")
+def _heap_push(hk, hi, n, key, idx):
+    """Push (key, idx) on the binary heap of the n items hk[:n], hi[:n], ordered by (key, idx) (the hole
+    moves up, the item is written once); returns n + 1."""
+    pos = n
+    while pos > 0:
+        up = (pos - 1) >> 1
+        if hk[up] < key or (hk[up] == key and hi[up] < idx):
+            break
+        hk[pos], hi[pos] = hk[up], hi[up]
+        pos = up
+    hk[pos], hi[pos] = key, idx
+    return n + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _heap_pop(hk, hi, n):
+    """The idx of the least item of the heap of n items, removed (n - 1 remain: the hole moves down
+    and the last item fills it)."""
+    top = hi[0]
+    n -= 1
+    key, idx = hk[n], hi[n]
+    pos = 0
+    while True:
+        c = 2 * pos + 1
+        if c >= n:
+            break
+        if c + 1 < n and (hk[c + 1] < hk[c] or (hk[c + 1] == hk[c] and hi[c + 1] < hi[c])):
+            c += 1
+        if key < hk[c] or (key == hk[c] and idx < hi[c]):
+            break
+        hk[pos], hi[pos] = hk[c], hi[c]
+        pos = c
+    hk[pos], hi[pos] = key, idx
+    return top
+
+
 @numba.njit(cache=True, nogil=True)
 def _flood(key, seed, guide):
     """Priority flood (8-connected) on ``key`` from the seed cells, the border and the cells next to NaN
@@ -945,18 +981,17 @@ def _flood(key, seed, guide):
     k = key.ravel()
     g = guide.ravel()
     sd = seed.ravel().copy()
-    pushed = np.zeros(n, np.bool_)
-    popped = np.zeros(n, np.bool_)
+    state = np.zeros(n, np.uint8)  # 0: not reached, 1: in the heap (or NaN), 2: flooded
     parent = np.full(n, -1, np.int64)
     filled = k.copy()
     order = np.empty(n, np.int64)
-    heap = [(0.0, np.int64(0))]
-    heap.pop()
+    hk, hi = np.empty(n), np.empty(n, np.int64)  # the heap: a cell enters it once
+    hn = 0
     for i in range(n):
         if np.isnan(k[i]):
-            pushed[i] = True
+            state[i] = 1
     for i in range(n):
-        if pushed[i]:
+        if state[i]:
             continue
         r, c = i // cols, i % cols
         s = sd[i] or r == 0 or c == 0 or r == rows - 1 or c == cols - 1
@@ -967,29 +1002,36 @@ def _flood(key, seed, guide):
                         s = True
         if s:
             sd[i] = True
-            pushed[i] = True
-            heapq.heappush(heap, (k[i], np.int64(i)))
+            state[i] = 1
+            hn = _heap_push(hk, hi, hn, k[i], i)
+    # the 8 neighbours, row by row
+    off = np.array([-cols - 1, -cols, -cols + 1, -1, 1, cols - 1, cols, cols + 1])
+    dro = np.array([-1, -1, -1, 0, 0, 1, 1, 1])
+    dco = np.array([-1, 0, 1, -1, 1, -1, 0, 1])
     m = 0
-    while len(heap):
-        _, i = heapq.heappop(heap)
+    while hn:
+        i = _heap_pop(hk, hi, hn)
+        hn -= 1
         order[m] = i
         m += 1
-        popped[i] = True
+        state[i] = 2
         r, c = i // cols, i % cols
-        best = np.inf
-        for dr in range(-1, 2):
-            for dc in range(-1, 2):
-                rr, cc = r + dr, c + dc
-                if (dr == 0 and dc == 0) or rr < 0 or cc < 0 or rr >= rows or cc >= cols:
-                    continue
-                j = rr * cols + cc
-                if popped[j] and not sd[i] and (g[j] < best or parent[i] < 0):
-                    best = g[j]
-                    parent[i] = j
-                if not pushed[j]:
-                    pushed[j] = True
-                    filled[j] = max(k[j], filled[i])
-                    heapq.heappush(heap, (filled[j], np.int64(j)))
+        fi = filled[i]
+        free = not sd[i]
+        best, p = np.inf, -1
+        inner = 0 < r < rows - 1 and 0 < c < cols - 1
+        for q in range(8):
+            if not inner and not (0 <= r + dro[q] < rows and 0 <= c + dco[q] < cols):
+                continue
+            j = i + off[q]
+            if state[j] == 2:
+                if free and (p < 0 or g[j] < best):  # the first flooded, then a lower guide
+                    best, p = g[j], j
+            elif state[j] == 0:
+                state[j] = 1
+                filled[j] = max(k[j], fi)
+                hn = _heap_push(hk, hi, hn, filled[j], j)
+        parent[i] = p
     return order[:m], parent, filled.reshape(rows, cols)
 
 
