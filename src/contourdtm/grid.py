@@ -843,13 +843,15 @@ def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols
             U[k] = (P[q, 0] - X0) / ax  # column coordinate of the cell edges
             V[k] = (P[q, 1] - Y0) / ey
             Z[k] = P[q, 2]
-        _footprint_one(R0, R1, rows, cols, lo, hi, U, V, Z)
+        _footprint_one(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], Z[0], Z[1], Z[2])
 
 
-@numba.njit(cache=True)
-def _footprint_one(R0, R1, rows, cols, lo, hi, U, V, Z):
+@numba.njit(cache=True, inline="always")
+def _footprint_one(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z2):
     """One triangle's extremes over the cells of rows R0..R1-1 (see :func:`_footprint_range`): its
-    corners' column and row coordinates U, V (of the cell edges) and elevations Z."""
+    corners' column and row coordinates u, v (of the cell edges) and elevations z. Inlined (in the
+    kernel's one call site): 25 % faster, for 4 s more of a first compile."""
+    U, V, Z = (u0, u1, u2), (v0, v1, v2), (z0, z1, z2)
     if not (np.isfinite(Z[0]) and np.isfinite(Z[1]) and np.isfinite(Z[2])):
         return
     umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
@@ -900,13 +902,17 @@ def _footprint_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r1o, X0, 
         R0 = s * _STRIP
         R1 = min(rows, R0 + _STRIP)
         P, U, V, Z = np.empty((6, 3)), np.empty(3), np.empty(3), np.empty(3)
-        for ii in range(start[max(0, R0 - _LONG)], start[R1]):
-            if r1o[ii] >= R0:
-                _footprint_element(xy, z, tri, breaks, order[ii], R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U,
-                                   V, Z)
-        for t in longs:
-            if r1[t] >= R0 and r0[t] < R1:
-                _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, Z)
+        a0, a1 = start[max(0, R0 - _LONG)], start[R1]
+        for ii in range(a0, a1 + len(longs)):  # the short triangles, then the long ones: one call site
+            if ii < a1:
+                if r1o[ii] < R0:
+                    continue
+                t = order[ii]
+            else:
+                t = longs[ii - a1]
+                if r1[t] < R0 or r0[t] >= R1:
+                    continue
+            _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, Z)
 
 
 def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols, breaks=None):
