@@ -180,6 +180,21 @@ def _reach_and_keep(order, parent, wpar, reach0, seed, radius):
     return reach, keep
 
 
+@numba.njit(cache=True, parallel=True)
+def _level_range(level, simp):
+    """The least and the greatest of the levels of each triangle's vertices (NaN: no level)."""
+    lo, hi = np.full(len(simp), np.nan), np.full(len(simp), np.nan)
+    for t in numba.prange(len(simp)):
+        for k in range(3):
+            v = level[simp[t, k]]
+            if not np.isnan(v):
+                if np.isnan(lo[t]) or v < lo[t]:
+                    lo[t] = v
+                if np.isnan(hi[t]) or v > hi[t]:
+                    hi[t] = v
+    return lo, hi
+
+
 def medial_axis(faces: Faces) -> MedialAxis:
     """Compute the Medial Axis graph of every face, with pointers and classes.
 
@@ -203,9 +218,9 @@ def medial_axis(faces: Faces) -> MedialAxis:
     # until none is left, so that no triangle folds over another.
     con = faces.constrained[inside]
     bad = ~np.isfinite(xy).all(axis=1) | (con & ~side_ok).any(axis=1)
-    nb_all = faces.neighbors[inside]
-    tt, kk = np.nonzero(~con & (nb_all >= 0))
-    nn = nb_all[tt, kk]
+    nb = faces.neighbors[inside]
+    tt, kk = np.nonzero(~con & (nb >= 0))  # the axis graph's edges: across the unconstrained edges
+    nn = nb[tt, kk]
     kn = (faces.neighbors[nn] == inside[tt][:, None]).argmax(axis=1)
     weak = ~side_ok[nn, kn]
     for _ in range(1000):
@@ -221,19 +236,14 @@ def medial_axis(faces: Faces) -> MedialAxis:
         r[bad] = np.min(np.hypot(*(p - cen[:, None, :]).transpose(2, 0, 1)), axis=1)
         log.info("axis: %d triangles clamped (circumcentre across a contour) and centred on their centroid",
                  n_clamped)
-    lv = faces.level[simp]
-    with np.errstate(all="ignore"):
-        lo = np.where(np.isnan(lv).all(axis=1), np.nan, np.nanmin(np.where(np.isnan(lv), np.inf, lv), axis=1))
-        hi = np.where(np.isnan(lv).all(axis=1), np.nan, np.nanmax(np.where(np.isnan(lv), -np.inf, lv), axis=1))
+    lo, hi = _level_range(np.ascontiguousarray(faces.level, dtype=np.float64), np.ascontiguousarray(simp, np.int64))
     face = faces.face[inside]
     main = hi > lo
     n = len(inside)
     # axis graph: triangles adjacent across an unconstrained edge
     vid = np.full(len(faces.simplices), -1, dtype=np.int64)
     vid[inside] = np.arange(n)
-    nb = faces.neighbors[inside]
-    tt, kk = np.nonzero(~con & (nb >= 0))
-    j = vid[nb[tt, kk]]
+    j = vid[nn]
     ok = (j > tt)
     e = np.column_stack([tt[ok], j[ok]])
     scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])

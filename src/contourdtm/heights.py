@@ -228,7 +228,7 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
         if not len(fp) and not np.isnan(z).any():
             break
         if len(fp):
-            zp[fp] = _mean_of_axis(faces, axis, z)[fp]
+            zp[fp] = _mean_of_axis(faces, axis, z, fp)
     still = np.isnan(z)
     z[still] = 0.5 * (lo_f[axis.face[still]] + hi_f[axis.face[still]])
     fp = fpts[np.isnan(zp[fpts])]
@@ -594,14 +594,18 @@ def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
     return out, near
 
 
-def _mean_of_axis(faces, axis, z_axis):
-    """For every point, the mean height of the axis vertices it is a pointer of."""
-    ok = np.isfinite(z_axis)
-    idx = axis.pointers[ok].ravel()
-    s = np.bincount(idx, weights=np.repeat(z_axis[ok], 3), minlength=len(faces.points))  # in order, as add.at
+def _mean_of_axis(faces, axis, z_axis, pts):
+    """For the points ``pts``, the mean height of the axis vertices (with a height) they are a pointer
+    of (NaN: none). Only the axis vertices that point at one of them are summed; their pointers in
+    the same order, so the sums are those over all."""
+    need = np.zeros(len(faces.points), bool)
+    need[pts] = True
+    rows = np.flatnonzero(need[axis.pointers].any(axis=1) & np.isfinite(z_axis))
+    idx = axis.pointers[rows].ravel()
+    s = np.bincount(idx, weights=np.repeat(z_axis[rows], 3), minlength=len(faces.points))  # in order, as add.at
     c = np.bincount(idx, minlength=len(faces.points)).astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return s / c
+        return s[pts] / c[pts]
 
 
 def _frame_profile(faces, fpts, zp, z_axis, axis):
@@ -609,7 +613,9 @@ def _frame_profile(faces, fpts, zp, z_axis, axis):
     ring, par = frame_ring(faces)
     known = faces.line[ring] >= 0
     out = np.full(len(faces.points), np.nan)
-    mean_adj = _mean_of_axis(faces, axis, z_axis)
+    mean_adj = np.full(len(faces.points), np.nan)
+    used = np.union1d(ring, fpts)  # the points whose mean is read below
+    mean_adj[used] = _mean_of_axis(faces, axis, z_axis, used)
     if known.any():
         m = len(ring)
         per = 2 * ((faces.frame[2] - faces.frame[0]) + (faces.frame[3] - faces.frame[1]))
