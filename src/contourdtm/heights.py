@@ -507,6 +507,13 @@ def _local_slope(faces, axis, width, map_frame, n_lines, c, fallback):
     if not len(has):
         return out
     cx = faces.points[c[has]]
+    # only the main vertices that point at one of these lines can count (below): the tree holds those
+    # (in their order, so that the hits and their sums are in the same order as among all)
+    on_line = np.zeros(n_lines, bool)
+    on_line[lc[has]] = True
+    pl = faces.line[axis.pointers[mv]]
+    sub = np.flatnonzero((on_line[np.maximum(pl, 0)] & (pl >= 0)).any(axis=1))
+    mv, wv = mv[sub], wv[sub]
     hits = cKDTree(axis.xy[mv]).query_ball_point(cx, r=3 * sigma[has])
     cnt = np.array([len(h) for h in hits])
     ci = np.repeat(np.arange(len(has)), cnt)
@@ -536,6 +543,19 @@ def _spot_sign(faces, one):
     return sign
 
 
+@numba.njit(cache=True, parallel=True)
+def _straddle(pts, simp, x0, y0, x1, y1, w):
+    """Whether each triangle's bounding box meets the strip of width ``w`` inside a side of the frame."""
+    out = np.zeros(len(simp), np.bool_)
+    for t in numba.prange(len(simp)):
+        a, b, c = simp[t, 0], simp[t, 1], simp[t, 2]
+        lx, hx = min(pts[a, 0], pts[b, 0], pts[c, 0]), max(pts[a, 0], pts[b, 0], pts[c, 0])
+        ly, hy = min(pts[a, 1], pts[b, 1], pts[c, 1]), max(pts[a, 1], pts[b, 1], pts[c, 1])
+        out[t] = ((lx <= x0 + w and hx >= x0) or (lx <= x1 and hx >= x1 - w) or
+                  (ly <= y0 + w and hy >= y0) or (ly <= y1 and hy >= y1 - w))
+    return out
+
+
 def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
     """Per face, the largest distance to a contour of a point of the map frame
     in that face, or of a point ``xy_in`` (in the map, in faces ``face_in``),
@@ -551,12 +571,10 @@ def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
 
     x0, y0, x1, y1 = map_frame
     eps = 1e-6 * max(x1 - x0, y1 - y0)
-    p = faces.points[faces.simplices]
-    lo, hi = p.min(axis=1), p.max(axis=1)
     # only the triangles that straddle a side of the frame
-    on = (((lo[:, 0] <= x0 + 2 * eps) & (hi[:, 0] >= x0)) | ((lo[:, 0] <= x1) & (hi[:, 0] >= x1 - 2 * eps)) |
-          ((lo[:, 1] <= y0 + 2 * eps) & (hi[:, 1] >= y0)) | ((lo[:, 1] <= y1) & (hi[:, 1] >= y1 - 2 * eps)))
-    xy = p[on].reshape(-1, 2)
+    on = _straddle(np.ascontiguousarray(faces.points, dtype=np.float64),
+                   np.ascontiguousarray(faces.simplices, dtype=np.int64), x0, y0, x1, y1, 2 * eps)
+    xy = faces.points[faces.simplices[on]].reshape(-1, 2)
     fid = np.repeat(faces.face[on].astype(np.float64), 3)
     tri = np.arange(len(xy)).reshape(-1, 3)
     nx = max(2, int(np.ceil((x1 - x0) / spacing)))
