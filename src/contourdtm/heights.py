@@ -265,13 +265,16 @@ def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame
     free[:npts] &= faces.line == FRAME
     if not free.any():
         return
+    # the edges with a free end: those of the free axis vertices and of the axis vertices with a free
+    # pointer (an axis-to-axis edge is one of both ends'; the bound below is a minimum, whatever the order)
+    ra = np.flatnonzero(free[npts:] | free[axis.pointers].any(axis=1))
     vid = np.full(len(faces.simplices), -1, dtype=np.int64)
     vid[axis.tri] = np.arange(n)
-    nb = faces.neighbors[axis.tri]
+    nb = faces.neighbors[axis.tri[ra]]
     nbv = np.where(nb >= 0, vid[np.maximum(nb, 0)], -1)
-    own = np.repeat(npts + np.arange(n), 3)
+    own = np.repeat(npts + ra, 3)
     a = np.r_[own, own[nbv.ravel() >= 0]]
-    b = np.r_[axis.pointers.ravel(), npts + nbv.ravel()[nbv.ravel() >= 0]]
+    b = np.r_[axis.pointers[ra].ravel(), npts + nbv.ravel()[nbv.ravel() >= 0]]
     # the edges (p, q) from a vertex in the map to a free one beyond it, either way round
     fwd, bwd = inside[a] & free[b], inside[b] & free[a]
     p, q = np.r_[a[fwd], b[bwd]], np.r_[b[fwd], a[bwd]]
