@@ -36,8 +36,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from ._sorting import group
 from .contours import ContourSet, Samples
@@ -793,18 +791,37 @@ def _cdt(pts, seg, holes=False):
     if holes:
         t.erase_outer_triangles_and_holes()
     tr = t.triangles_array()
-    simplices = tr["vertices"].astype(np.int64)
-    nb = tr["neighbors"].astype(np.int64)
-    nb[nb == pythoncdt.NO_NEIGHBOR] = -1
-    if not holes:
-        # what erase_super_triangle does, in numpy (twice as fast, the same arrays): the triangles that
-        # touch the super triangle's vertices 0, 1, 2 go, the others keep their order, renumbered
-        keep = (simplices >= 3).all(axis=1)
-        renum = np.full(len(simplices) + 1, -1, np.int64)
-        renum[:-1][keep] = np.arange(int(keep.sum()))
-        simplices, nb = simplices[keep] - 3, renum[nb[keep]]
-    # pythoncdt: neighbour i is across (v_i, v_i+1), i.e. opposite v_i+2
-    return simplices, nb[:, [1, 2, 0]]
+    # without holes, what erase_super_triangle does, here (twice as fast, the same arrays)
+    return _cdt_arrays(tr["vertices"], tr["neighbors"], pythoncdt.NO_NEIGHBOR, not holes)
+
+
+@numba.njit(cache=True)
+def _cdt_arrays(vert, nbr, none, erase_super):
+    """pythoncdt's triangles as (simplices, neighbors), int64, -1 for no neighbour, neighbour k across
+    the edge opposite vertex k (pythoncdt's neighbour i is across (v_i, v_i+1), i.e. opposite v_i+2).
+    With ``erase_super``, the triangles that touch the super triangle's vertices 0, 1, 2 go, the
+    others keep their order, renumbered (and the vertices shifted down by 3)."""
+    m = len(vert)
+    renum = np.empty(m, np.int64)
+    k = 0
+    for t in range(m):
+        if erase_super and (vert[t, 0] < 3 or vert[t, 1] < 3 or vert[t, 2] < 3):
+            renum[t] = -1
+        else:
+            renum[t] = k
+            k += 1
+    shift = 3 if erase_super else 0
+    simplices = np.empty((k, 3), np.int64)
+    nb = np.empty((k, 3), np.int64)
+    for t in range(m):
+        i = renum[t]
+        if i < 0:
+            continue
+        for c in range(3):
+            simplices[i, c] = np.int64(vert[t, c]) - shift
+            u = nbr[t, (c + 1) % 3]
+            nb[i, c] = -1 if u == none else renum[u]
+    return simplices, nb
 
 
 def _crossing_error(err, pts, line, contours):
@@ -873,13 +890,30 @@ def _check_duplicates(pts, line, contours):
 def _label(simplices, neighbors, constrained):
     """Connected components of triangles, not crossing constrained edges,
     numbered 0.. in the order of their first triangle."""
-    t = simplices.shape[0]
-    tt, kk = np.nonzero(~constrained & (neighbors >= 0))
-    nb = neighbors[tt, kk]
-    g = coo_matrix((np.ones(len(tt), np.int8), (tt, nb)), shape=(t, t))
-    _, lab = connected_components(g, directed=False)
-    _, first = np.unique(lab, return_index=True)
-    order = np.argsort(first)
-    newid = np.empty(len(first), dtype=np.int64)
-    newid[lab[first[order]]] = np.arange(len(first))
-    return newid[lab]
+    return _label_kernel(np.ascontiguousarray(neighbors, np.int64), np.ascontiguousarray(constrained))
+
+
+@numba.njit(cache=True)
+def _label_kernel(neighbors, constrained):
+    """:func:`_label`: each unlabelled triangle, in order, starts a component, filled through its
+    unconstrained edges (a depth-first walk)."""
+    lab = np.full(len(neighbors), -1, np.int64)
+    stack = np.empty(len(neighbors), np.int64)
+    nlab = 0
+    for t0 in range(len(neighbors)):
+        if lab[t0] >= 0:
+            continue
+        lab[t0] = nlab
+        stack[0] = t0
+        top = 1
+        while top:
+            top -= 1
+            t = stack[top]
+            for k in range(3):
+                u = neighbors[t, k]
+                if u >= 0 and not constrained[t, k] and lab[u] < 0:
+                    lab[u] = nlab
+                    stack[top] = u
+                    top += 1
+        nlab += 1
+    return lab
