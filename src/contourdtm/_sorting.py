@@ -20,3 +20,10 @@ def group(keys, n):
         order[fill[keys[i]]] = i
         fill[keys[i]] += 1
     return order, start
+
+
+def unique(a):
+    """``np.unique`` of a 1-D integer array, by a sort: numpy 2's hashing ``np.unique`` takes 40 times
+    as long on millions of distinct values."""
+    s = np.sort(np.asarray(a).ravel())
+    return s[np.r_[True, s[1:] != s[:-1]]] if len(s) else s

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ._sorting import group
+from ._sorting import group, unique
 from .contours import ContourSet, Samples
 from .errors import InputError
 
@@ -121,7 +121,7 @@ class Faces:
         ln = self.line[a]
         ok = ln >= 0
         nf = np.int64(self.n_faces + 1)
-        code = np.unique(ln[ok].astype(np.int64) * nf + self.face[t[ok]])  # the (line, face) pairs, sorted
+        code = unique(ln[ok].astype(np.int64) * nf + self.face[t[ok]])  # the (line, face) pairs, sorted
         pairs = np.column_stack([code // nf, code % nf])
         out = np.full((n_lines, 2), -1, dtype=np.int64)
         first = np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]
@@ -646,7 +646,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     ek = _edge_keys(simplices, n)
     segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
     order_k = np.argsort(segk)
-    todo = np.unique(face[_sides_on(simplices, *index, can)])
+    todo = unique(face[_sides_on(simplices, *index, can)])
     # each face's vertices and segments (ascending), for all the faces at once: sorted (face, item) pairs
     in_todo = np.isin(face, todo, kind="table")  # face labels are small integers: a lookup table
     tt = np.flatnonzero(in_todo)
@@ -700,7 +700,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     pts = np.vstack([pts] + add_pts)
     line = np.concatenate([line] + add_line)
     s = np.sort(np.vstack(segs), axis=1)
-    code = np.unique(s[:, 0] * np.int64(len(pts)) + s[:, 1])  # the rows' unique, as np.unique(axis=0) sorts them
+    code = unique(s[:, 0] * np.int64(len(pts)) + s[:, 1])  # the rows' unique, as np.unique(axis=0) sorts them
     contour_seg = np.column_stack([code // len(pts), code % len(pts)])
     return (np.vstack(new_simp), np.vstack(new_nb), np.vstack(new_con), np.concatenate(new_face), pts, line,
             contour_seg, n_split)
