@@ -160,10 +160,10 @@ def _midpoints(xy, ea, eb, out):
 def _edges(tri, n):
     """The edges of the triangles, sorted by (lower vertex, higher vertex) as ``np.unique`` of their
     codes ``lo * n + hi`` sorts them: (lo, hi) of each, and the edge of each side k (corner k to
-    corner k + 1) of each triangle. Sides are grouped by their lower vertex (a counting sort); each
-    vertex's few sides are sorted by their higher vertex in place (insertion sort; a sort for a vertex
-    with many) and merged, the vertices in parallel: a first pass counts each one's edges, a second
-    writes them."""
+    corner k + 1) of each triangle. Sides are grouped by their lower vertex (a counting sort), their
+    higher vertices gathered in that order (so that what follows reads in sequence); each vertex's few
+    sides are sorted by their higher vertex in place (insertion sort; a sort for a vertex with many)
+    and merged, the vertices in parallel: a first pass counts each one's edges, a second writes them."""
     m = len(tri)
     lo = np.empty(3 * m, np.int64)
     hi = np.empty(3 * m, np.int64)
@@ -172,25 +172,28 @@ def _edges(tri, n):
             p, q = tri[t, k], tri[t, (k + 1) % 3]
             lo[3 * t + k], hi[3 * t + k] = min(p, q), max(p, q)
     order, start = group(lo, n)
+    hs = lo  # done with: it now holds the higher vertices in that order (read in sequence below)
+    for i in numba.prange(3 * m):
+        hs[i] = hi[order[i]]
     count = np.zeros(n + 1, np.int64)
     for v in numba.prange(n):
         s0, s1 = start[v], start[v + 1]
         if s1 - s0 > 32:
-            grp = order[s0:s1].copy()
-            order[s0:s1] = grp[np.argsort(hi[grp], kind="mergesort")]
+            o = np.argsort(hs[s0:s1], kind="mergesort")
+            hs[s0:s1], order[s0:s1] = hs[s0:s1][o], order[s0:s1][o]
         else:
             for i in range(s0 + 1, s1):
-                x = order[i]
+                x, hx = order[i], hs[i]
                 j = i - 1
-                while j >= s0 and hi[order[j]] > hi[x]:
-                    order[j + 1] = order[j]
+                while j >= s0 and hs[j] > hx:
+                    order[j + 1], hs[j + 1] = order[j], hs[j]
                     j -= 1
-                order[j + 1] = x
+                order[j + 1], hs[j + 1] = x, hx
         c, prev = 0, -1
         for i in range(s0, s1):
-            if hi[order[i]] != prev:
+            if hs[i] != prev:
                 c += 1
-                prev = hi[order[i]]
+                prev = hs[i]
         count[v + 1] = c
     for v in range(n):
         count[v + 1] += count[v]
@@ -200,7 +203,7 @@ def _edges(tri, n):
     for v in numba.prange(n):
         ne, prev = count[v] - 1, -1
         for i in range(start[v], start[v + 1]):
-            h = hi[order[i]]
+            h = hs[i]
             if h != prev:
                 ne += 1
                 ea[ne], eb[ne] = v, h
