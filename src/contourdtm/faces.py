@@ -428,6 +428,20 @@ def _mark_segments(simplices, tt, kk, start, partner, which, nseg):
 
 
 @numba.njit(cache=True)
+def _side_rows(simplices, tt, kk, start, partner, which):
+    """The segment that is edge kk[i] (opposite vertex kk[i]) of triangle tt[i] (the first, of a
+    segment given twice), or -1."""
+    out = np.full(len(tt), -1, np.int64)
+    for i in range(len(tt)):
+        a, b = simplices[tt[i], (kk[i] + 1) % 3], simplices[tt[i], (kk[i] + 2) % 3]
+        for j in range(start[a], start[a + 1]):
+            if partner[j] == b:
+                out[i] = which[j]
+                break
+    return out
+
+
+@numba.njit(cache=True)
 def _sides_on(simplices, start, partner, which, flag):
     """Whether some edge of each triangle is a segment with ``flag``: ``np.isin(edge keys, keys of the
     flagged segments).any(axis=1)``."""
@@ -571,15 +585,15 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         simplices, neighbors = _cdt(pts, seg)
     except RuntimeError as e:
         raise _crossing_error(e, pts, line, contours) from None
-    constrained, can = _encroached(pts, seg, simplices, segnear, min_len)
+    constrained, can, enc = _encroached(pts, seg, simplices, segnear, min_len)
     face = _label(simplices, neighbors, constrained)
     n_split = 0
     contour_seg = seg[~segframe]
     if can.sum() > 5e-4 * len(seg):
         # then every face with segments to split, on its own (in parallel)
         simplices, neighbors, constrained, face, pts, line, contour_seg, n_split = _refine_faces(
-            pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, min_len, max_iter,
-            jobs, executor)
+            pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, enc, min_len,
+            max_iter, jobs, executor)
     neighbors = np.where(constrained, -1, neighbors)  # faces meet only across contours and the box
     if n_split:
         log.info("faces: split %d segments to make the triangulation conforming", n_split)
@@ -608,32 +622,55 @@ def _encroached(pts, seg, simplices, segnear, min_len):
     """Constrained edges of the triangles, and the segments to split: those
     near the map, longer than ``min_len``, with a triangle on either side whose
     angle opposite the segment is 90 degrees or more (its vertex is in the
-    segment's diametral circle)."""
+    segment's diametral circle); and those triangles' sides (triangles, sides)."""
     simplices = np.ascontiguousarray(simplices, np.int64)
     index = _segment_index(seg, len(pts))
     constrained = _constrained_kernel(simplices, *index[:2])
-    t, k = np.nonzero(constrained)
-    o = pts[simplices[t, k]]
-    p = pts[simplices[t, (k + 1) % 3]]
-    q = pts[simplices[t, (k + 2) % 3]]
-    dot = ((p - o) * (q - o)).sum(axis=1)
-    enc = dot <= 1e-12 * ((p - q) ** 2).sum(axis=1)
-    bad = _mark_segments(simplices, t[enc], k[enc], *index, len(seg))
+    t, k = _encroaching(np.ascontiguousarray(pts, dtype=np.float64), simplices, constrained)
+    bad = _mark_segments(simplices, t, k, *index, len(seg))
     seglen = np.hypot(*(pts[seg[:, 1]] - pts[seg[:, 0]]).T)
-    return constrained, bad & (seglen > min_len) & segnear
+    return constrained, bad & (seglen > min_len) & segnear, (t, k)
+
+
+@numba.njit(cache=True)
+def _encroaching(pts, simplices, constrained):
+    """The constrained sides (triangle, side k: the edge opposite vertex k) whose opposite angle is 90
+    degrees or more, in row-major order."""
+    n = 0
+    tt = np.empty(constrained.sum(), np.int64)
+    kk = np.empty(len(tt), np.int64)
+    for t in range(len(simplices)):
+        for k in range(3):
+            if constrained[t, k]:
+                o, p, q = simplices[t, k], simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
+                ux, uy = pts[p, 0] - pts[o, 0], pts[p, 1] - pts[o, 1]
+                vx, vy = pts[q, 0] - pts[o, 0], pts[q, 1] - pts[o, 1]
+                dot = ux * vx + uy * vy
+                dx, dy = pts[p, 0] - pts[q, 0], pts[p, 1] - pts[q, 1]
+                if dot <= 1e-12 * (dx * dx + dy * dy):
+                    tt[n], kk[n] = t, k
+                    n += 1
+    return tt[:n], kk[:n]
 
 
 #: what the worker processes of _refine_faces read (set before they fork)
 _SHARED: dict = {}
 
 
-def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, min_len,
+def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, enc, min_len,
                   max_iter, jobs, executor=None):
     """Make every face whose segments are encroached conforming, face by face:
     its own constrained Delaunay triangulation of its own points and segments
     (which is the whole map's, restricted to the face), split until Gabriel.
     A contour segment between two faces may so be split on one side only; the
-    surface stays continuous (both sides are at the contour's level)."""
+    surface stays continuous (both sides are at the contour's level).
+
+    A face is refined only where its own first round would split: where more
+    than 0.05 % of its segments are encroached from inside it (``enc``: the
+    whole map's encroaching triangle sides; the face's own triangulation is
+    the same triangles). The others keep the whole map's triangles: at 1e6
+    vertices (benchmarks/speed.py), 476 of the 1171 faces with an encroached
+    segment, 2.1 M of their 2.4 M vertices, which split nothing."""
     import concurrent.futures
     import multiprocessing
     import os
@@ -646,16 +683,27 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     ek = _edge_keys(simplices, n)
     segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
     order_k = np.argsort(segk)
-    todo = unique(face[_sides_on(simplices, *index, can)])
-    # each face's vertices and segments (ascending), for all the faces at once: sorted (face, item) pairs
-    in_todo = np.isin(face, todo, kind="table")  # face labels are small integers: a lookup table
-    tt = np.flatnonzero(in_todo)
-    verts, vstart = _pairs(np.repeat(face[tt], 3), simplices[tt].ravel(), todo)
+    cand = unique(face[_sides_on(simplices, *index, can)])  # the faces with a segment to split
+    # each face's segments (ascending), for all the faces at once: sorted (face, item) pairs
+    tt = np.flatnonzero(np.isin(face, cand, kind="table"))  # face labels are small integers: a lookup table
     con = constrained[tt]
-    keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), ek[tt][con], todo)
+    keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), ek[tt][con], cand)
     rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
     del tt, con, keys
-    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]]) for i, f in enumerate(todo)]
+    # the segments to split, per face, from inside it: the distinct (face, segment) of the encroaching sides
+    r = _side_rows(simplices, *enc, *index)
+    fe, r = face[enc[0]][r >= 0], r[r >= 0]
+    code = unique(fe[can[r]] * np.int64(len(seg)) + r[can[r]])
+    n_can = np.bincount(code // len(seg), minlength=int(face.max()) + 1)[cand]
+    split = np.flatnonzero((n_can > 5e-4 * np.diff(kstart)) & (max_iter > 0))
+    todo = cand[split]
+    # and the vertices of those refined
+    in_todo = np.isin(face, todo, kind="table")
+    tt = np.flatnonzero(in_todo)
+    verts, vstart = _pairs(np.repeat(face[tt], 3), simplices[tt].ravel(), todo)
+    del tt
+    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[k]:kstart[k + 1]])
+             for i, (f, k) in enumerate(zip(todo, split))]
     if executor is not None:  # each task carries its face's data (a Dask cluster's workers share nothing)
         results = map_ordered(executor, _refine_face, [_face_data(tk, pts, line, seg, segframe, segnear, min_len,
                                                                    max_iter) for tk in tasks])
@@ -753,7 +801,7 @@ def _refine_face(task):
     n_split = 0
     for it in range(g["max_iter"] + 1):
         simp, nb = _cdt(pts, seg, holes=True)
-        con, can = _encroached(pts, seg, simp, segnear, g["min_len"])
+        con, can, _ = _encroached(pts, seg, simp, segnear, g["min_len"])
         if can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
             break
         idx = np.flatnonzero(can)
