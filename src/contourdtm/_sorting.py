@@ -4,11 +4,23 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+#: Keys from which :func:`group` sorts in two chunks in parallel (a count per key and chunk: 16 bytes a key).
+PARALLEL_KEYS = 1 << 20
+
 
 @numba.njit(cache=True)
 def group(keys, n):
     """A stable counting sort of keys in [0, n): the order (``np.argsort(keys, kind="stable")``) and
-    each key's start in it (CSR: the elements of key k are ``order[start[k]:start[k + 1]]``)."""
+    each key's start in it (CSR: the elements of key k are ``order[start[k]:start[k + 1]]``). Many keys
+    are sorted in chunks in parallel (each chunk's elements of a key go after the earlier chunks'),
+    with the same result."""
+    if len(keys) >= PARALLEL_KEYS:
+        return _group_chunks(keys, n, 2)
+    return _group(keys, n)
+
+
+@numba.njit(cache=True)
+def _group(keys, n):
     start = np.zeros(n + 1, np.int64)
     for k in keys:
         start[k + 1] += 1
@@ -19,6 +31,32 @@ def group(keys, n):
     for i in range(len(keys)):
         order[fill[keys[i]]] = i
         fill[keys[i]] += 1
+    return order, start
+
+
+@numba.njit(cache=True, parallel=True)
+def _group_chunks(keys, n, nchunk):
+    m = len(keys)
+    size = (m + nchunk - 1) // nchunk
+    count = np.zeros((nchunk, n), np.int64)
+    for c in numba.prange(nchunk):
+        for i in range(c * size, min(m, (c + 1) * size)):
+            count[c, keys[i]] += 1
+    # each chunk's first place for each key: the key's start, then the earlier chunks' counts
+    start = np.zeros(n + 1, np.int64)
+    for k in range(n):
+        s = start[k]
+        for c in range(nchunk):
+            x = count[c, k]
+            count[c, k] = s
+            s += x
+        start[k + 1] = s
+    order = np.empty(m, np.int64)
+    for c in numba.prange(nchunk):
+        fill = count[c]
+        for i in range(c * size, min(m, (c + 1) * size)):
+            order[fill[keys[i]]] = i
+            fill[keys[i]] += 1
     return order, start
 
 

@@ -1,0 +1,29 @@
+"""The counting sort the stages share, serial and in chunks, against numpy."""
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from contourdtm._sorting import PARALLEL_KEYS, _group, _group_chunks, group, unique
+
+
+@settings(max_examples=50, deadline=None)
+@given(n=st.integers(1, 50), m=st.integers(0, 300), nchunk=st.integers(1, 5), seed=st.integers(0, 2**32 - 1))
+def test_group_is_a_stable_argsort_with_the_starts(n, m, nchunk, seed):
+    keys = np.random.default_rng(seed).integers(0, n, m)
+    expect = np.argsort(keys, kind="stable")
+    starts = np.r_[0, np.cumsum(np.bincount(keys, minlength=n))]
+    for order, start in (_group(keys, n), _group_chunks(keys, n, nchunk)):
+        assert np.array_equal(order, expect)
+        assert np.array_equal(start, starts)
+
+
+def test_group_of_many_keys_is_the_serial_sort():
+    keys = np.random.default_rng(1).integers(0, 1000, PARALLEL_KEYS + 7)
+    for a, b in zip(group(keys, 1000), _group(keys, 1000)):
+        assert np.array_equal(a, b)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.integers(-2**40, 2**40), max_size=200))
+def test_unique_is_numpys(values):
+    a = np.array(values, dtype=np.int64)
+    assert np.array_equal(unique(a), np.unique(a))
