@@ -214,7 +214,10 @@ def refinement_case():
     return cs, sample_contours(cs, 3.0, adaptive=False), local_frame(cs, (0, 0, 10, 10))
 
 
-def test_faces_are_refined_independently_of_the_number_of_processes():
+def test_faces_are_refined_independently_of_the_number_of_processes(monkeypatch):
+    import contourdtm.faces as faces_module
+
+    monkeypatch.setattr(faces_module, "POOL_VERTICES", 0)  # a pool for these few vertices too
     cs, s, fr = refinement_case()
     one = decompose(cs, s, fr, 3.0, jobs=1)
     two = decompose(cs, s, fr, 3.0, jobs=2)

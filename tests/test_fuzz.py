@@ -853,10 +853,13 @@ def _refined():
 
 
 @pytest.mark.parametrize("case", ["hills", "hills-tiles-of-64", "refined-faces-tiles-of-64"])
-def test_jobs_give_byte_identical_outputs(tmp_path, fixed_gpkg_date, case):
+def test_jobs_give_byte_identical_outputs(tmp_path, fixed_gpkg_date, case, monkeypatch):
     """--jobs 1 and --jobs 2: the same GeoTIFF and TIN bytes, on one tile and tile by tile (150 x 150
-    cells in tiles of 64: 9 tiles; 100 x 100: 4), with the faces refined in 2 processes, and the same
-    again at a UTM-like offset."""
+    cells in tiles of 64: 9 tiles; 100 x 100: 4), with the faces refined in 2 processes (a pool also
+    for these few vertices), and the same again at a UTM-like offset."""
+    import contourdtm.faces as faces_module
+
+    monkeypatch.setattr(faces_module, "POOL_VERTICES", 0)
     if case.startswith("hills"):
         (geoms, levels), size, cell, extra = _hills(), 1000.0, 1000.0 / 150, []
     else:

@@ -538,9 +538,10 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         Segments shorter than this are not split further (where two contours
         come closer than that, no grid of that resolution can tell them apart).
     jobs : int, optional
-        Processes for the faces that need splitting (default: all cores).
-        Each face is refined on its own, so the result does not depend on
-        ``jobs``.
+        Processes for the faces that need splitting (default: all cores),
+        when they hold :data:`POOL_VERTICES` vertices or more (fewer are
+        refined here). Each face is refined on its own, so the result does
+        not depend on ``jobs``.
     executor : optional
         Where to refine the faces instead (anything with ``submit``: a
         ``dask.distributed.Client``, each face a task carrying its data).
@@ -655,6 +656,10 @@ def _encroaching(pts, simplices, constrained):
 
 #: what the worker processes of _refine_faces read (set before they fork)
 _SHARED: dict = {}
+#: Vertices of the faces to refine from which they are refined in a process pool: below, forking the
+#: pool and sending the faces back costs more than it saves (at 1e6 vertices, benchmarks/speed.py:
+#: 272 k vertices, 1.5 s of work, took 0.4 s longer in 2 processes than in one).
+POOL_VERTICES = 1_000_000
 
 
 def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, enc, min_len,
@@ -712,7 +717,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
                        max_iter=max_iter)
         jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
         try:
-            if jobs > 1 and len(tasks) > 1:
+            if jobs > 1 and len(tasks) > 1 and len(verts) >= POOL_VERTICES:
                 ctx = multiprocessing.get_context("fork")
                 with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
                     results = list(ex.map(_refine_face, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
