@@ -707,26 +707,38 @@ def _subdivide(xy, line, seg, piece, with_parent=False):
     total_new = int(nnew.sum())
     if total_new == 0:
         return (xy, line, seg, np.arange(len(seg))) if with_parent else (xy, line, seg)
-    sid = np.repeat(np.arange(len(seg)), nnew)
-    k = np.arange(total_new) - np.repeat(np.cumsum(nnew) - nnew, nnew) + 1
-    t = k / npieces[sid]
-    new_xy = p[sid] + (q[sid] - p[sid]) * t[:, None]
-    new_idx = len(xy) + np.arange(total_new)
-    # chain of each segment: a, new..., b
-    chain_len = npieces + 1
-    cstart = np.r_[0, np.cumsum(chain_len)[:-1]]
-    chain = np.empty(int(chain_len.sum()), dtype=np.int64)
-    inner = np.ones(len(chain), bool)
-    inner[cstart] = False
-    inner[cstart + chain_len - 1] = False
-    chain[cstart] = seg[:, 0]
-    chain[cstart + chain_len - 1] = seg[:, 1]
-    chain[inner] = new_idx
-    is_last = np.zeros(len(chain), bool)
-    is_last[cstart + chain_len - 1] = True
-    a = np.flatnonzero(~is_last)
-    out = np.vstack([xy, new_xy]), np.r_[line, line[seg[sid, 0]]], np.column_stack([chain[a], chain[a + 1]])
-    return out + (np.repeat(np.arange(len(seg)), npieces),) if with_parent else out
+    xy, line, seg, parent = _subdivide_kernel(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(line),
+                                              np.ascontiguousarray(seg, dtype=np.int64), npieces, total_new)
+    return (xy, line, seg, parent) if with_parent else (xy, line, seg)
+
+
+@numba.njit(cache=True)
+def _subdivide_kernel(xy, line, seg, npieces, total_new):
+    """:func:`_subdivide`'s arrays: the new points appended in segment order (point k of a segment's
+    npieces - 1 at k / npieces of the way), each segment replaced by its pieces in order."""
+    n0, m = len(xy), len(seg)
+    oxy = np.empty((n0 + total_new, 2))
+    oxy[:n0] = xy
+    oline = np.empty(n0 + total_new, line.dtype)
+    oline[:n0] = line
+    oseg = np.empty((m + total_new, 2), np.int64)
+    parent = np.empty(m + total_new, np.int64)
+    v, s = n0, 0
+    for i in range(m):
+        a, b = seg[i, 0], seg[i, 1]
+        px, py, qx, qy = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1]
+        prev = a
+        for k in range(1, npieces[i]):
+            t = k / npieces[i]
+            oxy[v, 0], oxy[v, 1] = px + (qx - px) * t, py + (qy - py) * t
+            oline[v] = line[a]
+            oseg[s, 0], oseg[s, 1], parent[s] = prev, v, i
+            prev = v
+            v += 1
+            s += 1
+        oseg[s, 0], oseg[s, 1], parent[s] = prev, b, i
+        s += 1
+    return oxy, oline, oseg, parent
 
 
 def sample_contours(contours: ContourSet, spacing: float, adaptive: bool = True, passes: int = 4) -> Samples:
@@ -778,7 +790,10 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
         todo = flags & cut
         keep = np.flatnonzero(flags & ~cut)
         mid = 0.5 * (xy[seg[keep, 0]] + xy[seg[keep, 1]])
-        dnew, _ = cKDTree(xy[n0:], balanced_tree=False, compact_nodes=False).query(mid, k=1, workers=-1)
+        # (only a new sample within the largest of those k-th distances can count: the query stops there)
+        bound = np.nextafter(kth[keep].max(initial=0.0), np.inf)
+        dnew, _ = cKDTree(xy[n0:], balanced_tree=False, compact_nodes=False).query(
+            mid, k=1, workers=-1, distance_upper_bound=bound)
         todo[keep[dnew <= kth[keep]]] = True
     return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices), flags
 
