@@ -8,7 +8,7 @@ import numpy as np
 PARALLEL_KEYS = 1 << 20
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def group(keys, n):
     """A stable counting sort of keys in [0, n): the order (``np.argsort(keys, kind="stable")``) and
     each key's start in it (CSR: the elements of key k are ``order[start[k]:start[k + 1]]``). Many keys
@@ -19,7 +19,7 @@ def group(keys, n):
     return _group(keys, n)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _group(keys, n):
     start = np.zeros(n + 1, np.int64)
     for k in keys:
@@ -34,7 +34,7 @@ def _group(keys, n):
     return order, start
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def _group_chunks(keys, n, nchunk):
     m = len(keys)
     size = (m + nchunk - 1) // nchunk

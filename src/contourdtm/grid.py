@@ -120,7 +120,7 @@ class Grid:
         return to_xarray(self, **kw)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def _row_spans(xy, tri, Y0, ey, rows, lo_pad, hi_pad, r0, r1):
     """Per triangle, the first and last row its cells can be in: the rows of its centres' span
     (``lo_pad = hi_pad = 0``), or of its cell edges' span widened by the pads (-1, -1: none)."""
@@ -338,11 +338,18 @@ def grid_tin(tin, like=None, *, transform=None, shape=None, crs=None, resolution
 
 def _grid_whole(tin, spec, fit_contours=True, drainage=True) -> Grid:
     """:func:`grid_tin` of one window, computed whole."""
+    import concurrent.futures
+
     vals = rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)
-    ranges = cell_range(tin, spec) if (fit_contours or drainage) else None
-    if fit_contours:
+    with concurrent.futures.ThreadPoolExecutor(1) as ex:
+        # the fit's solve (serial, the GIL let go) beside the cell ranges (the kernels let it go too)
         n = tin.n_input
-        vals = fit_to_contours(vals, spec, tin.xy[:n] + tin.origin, tin.z[:n], bounds=ranges[:2])
+        fit = ex.submit(_fit_changes, vals, spec, tin.xy[:n] + tin.origin, tin.z[:n]) if fit_contours else None
+        ranges = cell_range(tin, spec) if (fit_contours or drainage) else None
+        if fit is not None:
+            used, z = fit.result()
+            vals = vals.copy()
+            vals.ravel()[used] = np.clip(z, ranges[0].ravel()[used], ranges[1].ravel()[used])
     _burn_spots(vals, spec, tin)
     grid = Grid(values=vals, spec=spec)
     if drainage:
@@ -591,14 +598,26 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
     ndarray
         The adjusted grid (a new array).
     """
+    out = values.copy()
+    used, z = _fit_changes(values, spec, xy, levels, damp)
+    if bounds is not None:
+        z = np.clip(z, bounds[0].ravel()[used], bounds[1].ravel()[used])
+    out.ravel()[used] = z
+    return out
+
+
+def _fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
+    """:func:`fit_to_contours` before the bounds: the cells it changes (flat indices) and their new
+    values. Pure numpy and scipy (SuperLU lets the GIL go): it runs in a thread beside the numba
+    kernels of :func:`cell_range` (see :func:`_grid_whole`)."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
     rows, cols = values.shape
-    out = values.copy()
+    none = np.zeros(0, np.int64), np.zeros(0)
     xy, lv = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(levels, dtype=np.float64)
     if rows < 2 or cols < 2 or len(lv) == 0:
-        return out
+        return none
     k, r0, c0, fr, fc = _bilinear_support(spec, xy)
     lv = lv[k]
     cells = np.column_stack([r0 * cols + c0, r0 * cols + c0 + 1, (r0 + 1) * cols + c0, (r0 + 1) * cols + c0 + 1])
@@ -607,7 +626,7 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
     use = np.isfinite(flat[cells]).all(axis=1)
     cells, w, lv = cells[use], w[use], lv[use]
     if not len(lv):
-        return out
+        return none
     # unknowns: only the cells some equation uses
     used, inv = np.unique(cells.ravel(), return_inverse=True)
     a = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(len(lv)), 4), inv.ravel())), shape=(len(lv), len(used)))
@@ -615,11 +634,7 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
     if not damp > 0:
         raise ValueError(f"damp must be positive, not {damp!r}")
     dz = spsolve((a.T @ a + damp ** 2 * sp.identity(len(used), format="csr")).tocsc(), a.T @ r)
-    z = flat[used] + dz
-    if bounds is not None:
-        z = np.clip(z, bounds[0].ravel()[used], bounds[1].ravel()[used])
-    out.ravel()[used] = z
-    return out
+    return used, flat[used] + dz
 
 
 def cell_range(tin, spec: GridSpec):
@@ -682,7 +697,7 @@ def _on_segments(p, q, X0, ax, Y0, ey, rows, cols, tol):
     return out[:, 0], out[:, 1], out[:, 2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _on_segments_pass(p, q, X0, ax, Y0, ey, rows, cols, tol, out, fill):
     """Counts (``fill`` False) or lists the centres on the segments (see :func:`_on_segments`)."""
     m = 0
@@ -795,7 +810,7 @@ def _bilinear_support(spec: GridSpec, xy):
     return k, r0, c0, row[k] - r0, col[k] - c0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _locate(xy, tri, X0, ax, Y0, ey, rows, cols):
     """Index of the triangle that holds each cell centre (-1: none; the last one on a shared edge)."""
     out = np.full(rows * cols, -1, np.int64)
@@ -895,7 +910,7 @@ def _footprint_one(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z
                 _widen(lo, hi, R0, R1, cols, gv, gu, zz)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def _footprint_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r1o, X0, ax, Y0, ey, rows, cols, lo, hi):
     nstrip = (rows + _STRIP - 1) // _STRIP
     for s in numba.prange(nstrip):
