@@ -395,15 +395,10 @@ def _segment_index(seg, n):
     return start, np.r_[seg[:, 1], seg[:, 0]][o], o % max(len(seg), 1)
 
 
-def _constrained(simplices, seg, n):
-    """Whether edge k (opposite vertex k) of each triangle is one of the segments: ``np.isin`` of the
-    edge keys in the segments' keys, by each vertex's few segment partners (CSR)."""
-    start, partner, _ = _segment_index(seg, n)
-    return _constrained_kernel(np.ascontiguousarray(simplices, np.int64), start, partner)
-
-
 @numba.njit(cache=True)
 def _constrained_kernel(simplices, start, partner):
+    """Whether edge k (opposite vertex k) of each triangle is one of the segments (each vertex's segments'
+    other ends: ``partner``, CSR, see :func:`_segment_index`)."""
     out = np.zeros(simplices.shape, np.bool_)
     for t in range(len(simplices)):
         for k in range(3):
@@ -587,7 +582,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     except RuntimeError as e:
         raise _crossing_error(e, pts, line, contours) from None
     constrained, can, enc = _encroached(pts, seg, simplices, segnear, min_len)
-    face = _label(simplices, neighbors, constrained)
+    face = _label(neighbors, constrained)
     n_split = 0
     contour_seg = seg[~segframe]
     if can.sum() > 5e-4 * len(seg):
@@ -940,7 +935,7 @@ def _check_duplicates(pts, line, contours):
         raise InputError(what, fid=_fid(contours, line, int(i1)), xy=pts[i1] + contours.origin)
 
 
-def _label(simplices, neighbors, constrained):
+def _label(neighbors, constrained):
     """Connected components of triangles, not crossing constrained edges,
     numbered 0.. in the order of their first triangle."""
     return _label_kernel(np.ascontiguousarray(neighbors, np.int64), np.ascontiguousarray(constrained))
