@@ -180,11 +180,11 @@ def _reach_and_keep(order, parent, wpar, reach0, seed, radius):
     return reach, keep
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _level_range(level, simp):
     """The least and the greatest of the levels of each triangle's vertices (NaN: no level)."""
     lo, hi = np.full(len(simp), np.nan), np.full(len(simp), np.nan)
-    for t in numba.prange(len(simp)):
+    for t in range(len(simp)):
         for k in range(3):
             v = level[simp[t, k]]
             if not np.isnan(v):

@@ -546,11 +546,11 @@ def _spot_sign(faces, one):
     return sign
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _straddle(pts, simp, x0, y0, x1, y1, w):
     """Whether each triangle's bounding box meets the strip of width ``w`` inside a side of the frame."""
     out = np.zeros(len(simp), np.bool_)
-    for t in numba.prange(len(simp)):
+    for t in range(len(simp)):
         a, b, c = simp[t, 0], simp[t, 1], simp[t, 2]
         lx, hx = min(pts[a, 0], pts[b, 0], pts[c, 0]), max(pts[a, 0], pts[b, 0], pts[c, 0])
         ly, hy = min(pts[a, 1], pts[b, 1], pts[c, 1]), max(pts[a, 1], pts[b, 1], pts[c, 1])

@@ -218,6 +218,18 @@ def _orient(xy, tri, tol):
     return keep
 
 
+def _lex_order(q):
+    """``np.lexsort((q[:, 1], q[:, 0]))`` of integer rows: by one stable sort of a combined key where
+    the two fit in 62 bits (twice as fast), else by lexsort."""
+    if not len(q):
+        return np.zeros(0, np.int64)
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    span = [int(hi[k]) - int(lo[k]) + 1 for k in (0, 1)]
+    if span[0] * span[1] < 2 ** 62:
+        return np.argsort((q[:, 0] - lo[0]) * np.int64(span[1]) + (q[:, 1] - lo[1]), kind="stable")
+    return np.lexsort((q[:, 1], q[:, 0]))
+
+
 def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, origin=None, n_input=0,
              stats=None, frame=None) -> TIN:
     """Build the paper's triangles from the faces, the axis and the heights."""
@@ -226,18 +238,23 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     # axis vertices that coincide (co-circular samples) are merged
     scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
     q = np.round(axis.xy / (1e-9 * scale)).astype(np.int64)
-    o = np.lexsort((q[:, 1], q[:, 0]))  # stable: each group's first is its lowest index (as np.unique's)
+    o = _lex_order(q)  # stable: each group's first is its lowest index (as np.unique's)
     qs = q[o]
     new = np.r_[True, (qs[1:] != qs[:-1]).any(axis=1)] if len(q) else np.zeros(0, bool)
     first = o[new]
     inv = np.empty(len(q), np.int64)
     inv[o] = np.cumsum(new) - 1
-    # keep merged vertices in first-appearance order (deterministic)
-    order = np.argsort(first, kind="stable")
+    # keep merged vertices in first-appearance order (deterministic): the firsts are distinct, so their
+    # sorted order (np.argsort(first)) is read off a mark per vertex
+    mark = np.zeros(len(q), bool)
+    mark[first] = True
+    rep = np.flatnonzero(mark)
+    gid = np.empty(len(q), np.int64)
+    gid[first] = np.arange(len(first))
+    order = gid[rep]
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     ax_id = npts + rank[inv]
-    rep = first[order]
 
     vid = np.full(len(faces.simplices), -1, dtype=np.int64)
     vid[axis.tri] = np.arange(n_ax)
