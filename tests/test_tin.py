@@ -326,3 +326,14 @@ def test_grid_defaults_to_the_map_frame():
     g = tin.grid(resolution=0.5)
     assert g.spec.shape == (20, 20) and g.spec.bounds == (0.0, 0.0, 10.0, 10.0)
     assert np.isfinite(g.values).all()
+
+
+def test_lex_order_is_lexsort_with_a_combined_key_and_without():
+    from contourdtm.tin import _lex_order
+
+    rng = np.random.default_rng(3)
+    for span in (5, 10**6, 2**40):  # duplicates; a key that fits in 62 bits; one that does not (lexsort)
+        q = rng.integers(-span, span, (2000, 2))
+        q[1000:] = q[:1000]
+        assert np.array_equal(_lex_order(q), np.lexsort((q[:, 1], q[:, 0])))
+    assert len(_lex_order(np.zeros((0, 2), np.int64))) == 0
