@@ -347,9 +347,7 @@ def _grid_whole(tin, spec, fit_contours=True, drainage=True) -> Grid:
         fit = ex.submit(_fit_changes, vals, spec, tin.xy[:n] + tin.origin, tin.z[:n]) if fit_contours else None
         ranges = cell_range(tin, spec) if (fit_contours or drainage) else None
         if fit is not None:
-            used, z = fit.result()
-            vals = vals.copy()
-            vals.ravel()[used] = np.clip(z, ranges[0].ravel()[used], ranges[1].ravel()[used])
+            vals = _with_changes(vals, *fit.result(), bounds=ranges[:2])
     _burn_spots(vals, spec, tin)
     grid = Grid(values=vals, spec=spec)
     if drainage:
@@ -598,8 +596,13 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
     ndarray
         The adjusted grid (a new array).
     """
+    return _with_changes(values, *_fit_changes(values, spec, xy, levels, damp), bounds=bounds)
+
+
+def _with_changes(values, used, z, bounds=None):
+    """A copy of ``values`` with the cells ``used`` (flat indices) set to ``z``, clipped to ``bounds``
+    (per-cell lower and upper limits)."""
     out = values.copy()
-    used, z = _fit_changes(values, spec, xy, levels, damp)
     if bounds is not None:
         z = np.clip(z, bounds[0].ravel()[used], bounds[1].ravel()[used])
     out.ravel()[used] = z
