@@ -214,14 +214,42 @@ def refinement_case():
     return cs, sample_contours(cs, 3.0, adaptive=False), local_frame(cs, (0, 0, 10, 10))
 
 
-def test_faces_are_refined_independently_of_the_number_of_processes(monkeypatch):
+def test_refined_faces_are_conforming():
+    cs, s, fr = refinement_case()
+    f = decompose(cs, s, fr, 3.0, jobs=1)
+    assert f.n_split > 0 and len(np.unique(f.face)) == f.n_faces
+    check_conforming(f, s)
+
+
+def several_faces_case():
+    """Contours of a wavy surface sampled coarsely: 17 faces to refine. Returns (contours, samples,
+    frame) for ``decompose(..., spacing=2)``."""
+    from conftest import contour_surface
+
+    geoms, levels, frame = contour_surface(lambda x, y: 30 * np.sin(x / 7) * np.cos(y / 5) + 0.3 * x, 30, 50.0,
+                                           5.0)
+    cs = from_lines(geoms, levels)
+    return cs, sample_contours(cs, 2.0, adaptive=False), local_frame(cs, frame)
+
+
+@pytest.mark.parametrize("workers", ["ProcessPoolExecutor", "ThreadPoolExecutor"])
+def test_faces_are_refined_independently_of_the_workers(monkeypatch, workers):
+    """jobs=2 refines the faces in a process pool (from POOL_VERTICES vertices) or in threads (below):
+    the same faces as one by one."""
+    import concurrent.futures
+
     import contourdtm.faces as faces_module
 
-    monkeypatch.setattr(faces_module, "POOL_VERTICES", 0)  # a pool for these few vertices too
-    cs, s, fr = refinement_case()
-    one = decompose(cs, s, fr, 3.0, jobs=1)
-    two = decompose(cs, s, fr, 3.0, jobs=2)
+    if workers == "ProcessPoolExecutor":
+        monkeypatch.setattr(faces_module, "POOL_VERTICES", 0)  # a pool for these few vertices too
+    made = []
+    real = getattr(concurrent.futures, workers)
+    monkeypatch.setattr(concurrent.futures, workers, lambda *a, **k: made.append(1) or real(*a, **k))
+    cs, s, fr = several_faces_case()
+    two = decompose(cs, s, fr, 2.0, jobs=2)
+    assert made, f"no {workers}"
+    one = decompose(cs, s, fr, 2.0, jobs=1)
+    assert len(made) == 1  # jobs=1: here
     assert one.n_split > 0 and len(np.unique(one.face)) == one.n_faces
     for name in ("points", "simplices", "neighbors", "constrained", "face", "seg"):
         np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
-    check_conforming(one, s)

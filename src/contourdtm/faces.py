@@ -395,7 +395,7 @@ def _segment_index(seg, n):
     return start, np.r_[seg[:, 1], seg[:, 0]][o], o % max(len(seg), 1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _constrained_kernel(simplices, start, partner):
     """Whether edge k (opposite vertex k) of each triangle is one of the segments (each vertex's segments'
     other ends: ``partner``, CSR, see :func:`_segment_index`)."""
@@ -409,7 +409,7 @@ def _constrained_kernel(simplices, start, partner):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _mark_segments(simplices, tt, kk, start, partner, which, nseg):
     """The segments that are edge kk[i] (opposite vertex kk[i]) of triangle tt[i], for some i: ``np.isin``
     of the segments' keys in those edges' keys."""
@@ -533,10 +533,12 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         Segments shorter than this are not split further (where two contours
         come closer than that, no grid of that resolution can tell them apart).
     jobs : int, optional
-        Processes for the faces that need splitting (default: all cores),
-        when they hold :data:`POOL_VERTICES` vertices or more (fewer are
-        refined here). Each face is refined on its own, so the result does
-        not depend on ``jobs``.
+        Workers for the faces that need splitting (default: all cores):
+        processes when they hold :data:`POOL_VERTICES` vertices or more,
+        threads when fewer (pythoncdt and the kernels let the GIL go; where
+        numba's threading layer is not thread-safe, one after the other).
+        Each face is refined on its own, so the result does not depend on
+        ``jobs``.
     executor : optional
         Where to refine the faces instead (anything with ``submit``: a
         ``dask.distributed.Client``, each face a task carrying its data).
@@ -628,7 +630,7 @@ def _encroached(pts, seg, simplices, segnear, min_len):
     return constrained, bad & (seglen > min_len) & segnear, (t, k)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _encroaching(pts, simplices, constrained):
     """The constrained sides (triangle, side k: the edge opposite vertex k) whose opposite angle is 90
     degrees or more, in row-major order."""
@@ -675,7 +677,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     import multiprocessing
     import os
 
-    from .parallel import map_ordered
+    from .parallel import kernels_thread_safe, map_ordered
 
     n = len(pts)
     simplices = np.ascontiguousarray(simplices, np.int64)
@@ -716,6 +718,10 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
                 ctx = multiprocessing.get_context("fork")
                 with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
                     results = list(ex.map(_refine_face, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
+            elif jobs > 1 and len(tasks) > 1 and kernels_thread_safe():
+                # pythoncdt and the kernels let the GIL go: the faces in threads, the results in order
+                with concurrent.futures.ThreadPoolExecutor(jobs) as ex:
+                    results = list(ex.map(_refine_face, tasks))
             else:
                 results = [_refine_face(tk) for tk in tasks]
         finally:
@@ -843,7 +849,7 @@ def _cdt(pts, seg, holes=False):
     return _cdt_arrays(tr["vertices"], tr["neighbors"], pythoncdt.NO_NEIGHBOR, not holes)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _cdt_arrays(vert, nbr, none, erase_super):
     """pythoncdt's triangles as (simplices, neighbors), int64, -1 for no neighbour, neighbour k across
     the edge opposite vertex k (pythoncdt's neighbour i is across (v_i, v_i+1), i.e. opposite v_i+2).

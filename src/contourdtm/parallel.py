@@ -14,9 +14,32 @@ import logging
 import os
 import warnings
 
+import numba
+import numpy as np
+
 log = logging.getLogger(__name__)
 
-__all__ = ["submit", "map_ordered", "dask_client"]
+__all__ = ["submit", "map_ordered", "dask_client", "kernels_thread_safe"]
+
+
+def kernels_thread_safe() -> bool:
+    """Whether numba's parallel kernels may run in several threads at once: its threading layer is
+    ``omp`` or ``tbb`` (its ``workqueue`` layer, where neither is installed, aborts the process when two
+    threads use it at once). The layer is chosen at the first parallel kernel; one is run if none has."""
+    import numba
+
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel has run yet
+        _first_parallel(np.zeros(1))
+        layer = numba.threading_layer()
+    return layer in ("omp", "tbb")
+
+
+@numba.njit(cache=True, parallel=True)
+def _first_parallel(a):
+    for i in numba.prange(len(a)):
+        a[i] += 1.0
 
 
 def _is_dask(executor) -> bool:
