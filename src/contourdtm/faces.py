@@ -682,14 +682,13 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     n = len(pts)
     simplices = np.ascontiguousarray(simplices, np.int64)
     index = _segment_index(seg, n)
-    ek = _edge_keys(simplices, n)
     segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
     order_k = np.argsort(segk)
     cand = unique(face[_sides_on(simplices, *index, can)])  # the faces with a segment to split
     # each face's segments (ascending), for all the faces at once: sorted (face, item) pairs
     tt = np.flatnonzero(np.isin(face, cand, kind="table"))  # face labels are small integers: a lookup table
     con = constrained[tt]
-    keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), ek[tt][con], cand)
+    keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), _edge_keys(simplices[tt], n)[con], cand)
     rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
     del tt, con, keys
     # the segments to split, per face, from inside it: the distinct (face, segment) of the encroaching sides
