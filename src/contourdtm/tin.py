@@ -205,8 +205,9 @@ def _fans(simp, con, nb, vid, clamped, ax_id):
 
 @numba.njit(cache=True, parallel=True)
 def _orient(xy, tri, tol):
-    """Whether each triangle has three distinct vertices and twice its area above ``tol``; those
-    clockwise are turned counter-clockwise in place."""
+    """The triangles with three distinct vertices and twice their area above ``tol``, in order, those
+    clockwise turned counter-clockwise (``tri`` is changed in place; the rows kept are a new array,
+    written in one pass: ``tri[keep]`` of millions of rows takes 5 times as long)."""
     keep = np.empty(len(tri), np.bool_)
     for t in numba.prange(len(tri)):
         a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
@@ -215,7 +216,13 @@ def _orient(xy, tri, tol):
         keep[t] = a != b and b != c and a != c and abs(area2) > tol
         if keep[t] and area2 < 0:
             tri[t, 1], tri[t, 2] = c, b
-    return keep
+    out = np.empty((keep.sum(), 3), tri.dtype)
+    m = 0
+    for t in range(len(tri)):
+        if keep[t]:
+            out[m, 0], out[m, 1], out[m, 2] = tri[t, 0], tri[t, 1], tri[t, 2]
+            m += 1
+    return out
 
 
 def _lex_order(q):
@@ -266,7 +273,7 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     xy = np.vstack([faces.points[:npts], axis.xy[rep]])
     z = np.r_[heights.points[:npts], heights.axis[rep]]
     # drop degenerate triangles (merged vertices, zero area), the others counter-clockwise
-    tri = tri[_orient(xy, tri, 1e-14 * scale * scale)]
+    tri = _orient(xy, tri, 1e-14 * scale * scale)
     kind = np.r_[np.select([faces.line[:npts] >= 0, faces.line[:npts] == SPOT], [CONTOUR_VERTEX, SPOT_VERTEX],
                            FRAME_VERTEX),
                  np.full(len(rep), AXIS_VERTEX)].astype(np.int8)
@@ -274,7 +281,7 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     st = dict(stats or {})
     st.update(n_triangles=int(len(tri)), n_vertices=int(len(xy)), n_axis_vertices=int(len(rep)),
               n_faces=int(faces.n_faces), n_split=int(faces.n_split), n_clamped=int(axis.n_clamped))
-    return TIN(xy=xy, z=z, triangles=tri.astype(np.int64), vertex_kind=kind, vertex_line=vline,
+    return TIN(xy=xy, z=z, triangles=tri, vertex_kind=kind, vertex_line=vline,
                origin=np.asarray(origin if origin is not None else np.zeros(2)), crs=crs, n_input=n_input,
                axis=axis, axis_z=heights.axis, axis_kind=heights.kind, faces=faces, stats=st,
                frame=tuple(frame) if frame is not None else None)
