@@ -102,8 +102,23 @@ def _pchip_slope(before, edge, boundary):
     return 0.0
 
 
+@numba.njit(cache=True, inline="always")
+def _in_frame(inside, tri, t):
+    return inside[tri[t, 0]] and inside[tri[t, 1]] and inside[tri[t, 2]]
+
+
 @numba.njit(cache=True, parallel=True)
-def _break_kernel(xy, z, tri, ea, eb, start, corner, tri_in, inside, zm):
+def _side_breaks(zm, side_edge):
+    """``zm[side_edge]``: each side's break from its edge's (gathered in parallel)."""
+    out = np.empty(side_edge.shape)
+    for t in numba.prange(len(side_edge)):
+        for k in range(3):
+            out[t, k] = zm[side_edge[t, k]]
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _break_kernel(xy, z, tri, ea, eb, start, corner, inside, zm):
     """The elevation of each edge's break (see :func:`break_at_half_heights`)."""
     for e in numba.prange(len(ea)):
         a, b = ea[e], eb[e]
@@ -126,8 +141,8 @@ def _break_kernel(xy, z, tri, ea, eb, start, corner, tri_in, inside, zm):
         # a vertex beyond the map frame does not count
         ta = _beyond(xy, tri, start, corner, a, -ux, -uy)
         tb = _beyond(xy, tri, start, corner, b, ux, uy)
-        ta = ta if ta >= 0 and tri_in[ta] else -1
-        tb = tb if tb >= 0 and tri_in[tb] else -1
+        ta = ta if ta >= 0 and _in_frame(inside, tri, ta) else -1
+        tb = tb if tb >= 0 and _in_frame(inside, tri, tb) else -1
         ma = _pchip_slope(_slope_along(xy, z, tri, ta, ux, uy) if ta >= 0 else 0.0, slope, ta < 0)
         mb = _pchip_slope(_slope_along(xy, z, tri, tb, ux, uy) if tb >= 0 else 0.0, slope, tb < 0)
         zm[e] = mid + h * (ma - mb) / 8.0
@@ -262,11 +277,11 @@ def half_height_breaks(tin: TIN) -> TIN:
     corner, start = group(tri.ravel(), n)
     zm = np.empty(len(a))
     _break_kernel(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64), tri, a, b,
-                  start, corner, inside[tri].all(axis=1), inside, zm)
+                  start, corner, inside, zm)
     del corner, start  # the TIN is large: what is done with goes before the breaks are made
     st = dict(tin.stats)
     st.update(n_triangles=4 * m, n_vertices=int(n + len(a)), n_breaks=len(a))
-    return dataclasses.replace(tin, breaks=zm[inv], stats=st)
+    return dataclasses.replace(tin, breaks=_side_breaks(zm, inv), stats=st)
 
 
 def split_four(tin: TIN) -> TIN:
