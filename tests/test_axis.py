@@ -165,3 +165,21 @@ def test_frame_only_vertices():
     assert fr.any()
     assert np.isnan(ax.lo[fr]).all() and np.isnan(ax.hi[fr]).all()
     assert (tin.faces.line[ax.pointers[fr]] < 0).all()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_axis_graph_matrix_is_scipys(seed):
+    """axis._graph makes the CSR matrix scipy's coo_matrix(...).tocsr() makes (the same Dijkstra input)."""
+    import scipy.sparse as sp
+
+    from contourdtm.axis import _graph
+
+    rng = np.random.default_rng(seed)
+    n = 60
+    pairs = {tuple(sorted(p)) for p in rng.integers(0, n, (200, 2)).tolist() if p[0] != p[1]}
+    e = np.array(sorted(pairs), np.int64)[rng.permutation(len(pairs))]
+    w = rng.random(len(e))
+    ref = sp.coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
+    g = _graph(e, w, n)
+    for k in ("data", "indices", "indptr"):
+        np.testing.assert_array_equal(getattr(g, k), getattr(ref, k))

@@ -31,9 +31,10 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from ._sorting import group
 from .faces import FRAME, Faces
 
 __all__ = ["MedialAxis", "medial_axis", "KINDS", "PRUNE_RATIO"]
@@ -195,6 +196,53 @@ def _level_range(level, simp):
     return lo, hi
 
 
+@numba.njit(cache=True, parallel=True)
+def _back_sides(neighbors, nn, inside, tt):
+    """The side of each triangle ``nn[i]`` whose neighbour is ``inside[tt[i]]`` (the first; 0 where none):
+    ``(neighbors[nn] == inside[tt][:, None]).argmax(axis=1)``."""
+    out = np.zeros(len(nn), np.int64)
+    for i in numba.prange(len(nn)):
+        for k in range(3):
+            if neighbors[nn[i], k] == inside[tt[i]]:
+                out[i] = k
+                break
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _lengths(xy, a, b):
+    """``hypot(xy[a] - xy[b])`` per pair (0 where ``b`` is negative)."""
+    out = np.zeros(len(a))
+    for i in numba.prange(len(a)):
+        if b[i] >= 0:
+            out[i] = np.hypot(xy[a[i], 0] - xy[b[i], 0], xy[a[i], 1] - xy[b[i], 1])
+    return out
+
+
+def _graph(e, w, n):
+    """The symmetric sparse matrix of the undirected edges ``e`` (each pair once) with weights ``w``: the
+    CSR matrix ``coo_matrix((w, w), (e, e reversed)).tocsr()`` makes (columns ascending in each row), made
+    by a counting sort and a sort of each row's few columns."""
+    rows, cols, data = np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]], np.r_[w, w]
+    o, start = group(rows, n)
+    o = _sort_rows(o, start, cols)
+    return csr_matrix((data[o], cols[o], start), shape=(n, n))
+
+
+@numba.njit(cache=True, parallel=True)
+def _sort_rows(o, start, cols):
+    """``o`` with each row's entries (``o[start[v]:start[v + 1]]``) sorted by column (insertion sort)."""
+    for v in numba.prange(len(start) - 1):
+        for i in range(start[v] + 1, start[v + 1]):
+            x = o[i]
+            j = i - 1
+            while j >= start[v] and cols[o[j]] > cols[x]:
+                o[j + 1] = o[j]
+                j -= 1
+            o[j + 1] = x
+    return o
+
+
 def medial_axis(faces: Faces) -> MedialAxis:
     """Compute the Medial Axis graph of every face, with pointers and classes.
 
@@ -221,8 +269,7 @@ def medial_axis(faces: Faces) -> MedialAxis:
     nb = faces.neighbors[inside]
     tt, kk = np.nonzero(~con & (nb >= 0))  # the axis graph's edges: across the unconstrained edges
     nn = nb[tt, kk]
-    kn = (faces.neighbors[nn] == inside[tt][:, None]).argmax(axis=1)
-    weak = ~side_ok[nn, kn]
+    weak = ~side_ok[nn, _back_sides(faces.neighbors, nn, inside, tt)]
     for _ in range(1000):
         spread = bad[tt] & ~bad[nn] & weak
         if not spread.any():
@@ -247,8 +294,8 @@ def medial_axis(faces: Faces) -> MedialAxis:
     ok = (j > tt)
     e = np.column_stack([tt[ok], j[ok]])
     scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
-    w = np.maximum(np.hypot(*(xy[e[:, 0]] - xy[e[:, 1]]).T), 1e-12 * scale)
-    g = coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
+    w = np.maximum(_lengths(xy, e[:, 0], e[:, 1]), 1e-12 * scale)
+    g = _graph(e, w, n)
     # roots: main vertices; in faces without a main vertex, the vertex of largest radius
     has_main = np.zeros(faces.n_faces, bool)
     has_main[face[main]] = True
@@ -269,7 +316,7 @@ def medial_axis(faces: Faces) -> MedialAxis:
     if unreached.any():  # cannot happen for a connected face; keep them as their own roots
         t[unreached] = 0.0
         src[unreached] = np.flatnonzero(unreached)
-    wpar = np.where(pred >= 0, np.hypot(*(xy - xy[np.maximum(pred, 0)]).T), 0.0)
+    wpar = _lengths(xy, np.arange(n), pred)
     order = np.argsort(-t, kind="stable")
     seed = main.copy()
     seed[roots] = True
