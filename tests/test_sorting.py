@@ -2,7 +2,7 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from contourdtm._sorting import PARALLEL_KEYS, _group, _group_chunks, group, unique
+from contourdtm._sorting import PARALLEL_KEYS, _group, _group_chunks, group, isin, unique
 
 
 @settings(max_examples=50, deadline=None)
@@ -27,3 +27,12 @@ def test_group_of_many_keys_is_the_serial_sort():
 def test_unique_is_numpys(values):
     a = np.array(values, dtype=np.int64)
     assert np.array_equal(unique(a), np.unique(a))
+
+
+@settings(max_examples=50, deadline=None)
+@given(n=st.integers(0, 300), m=st.integers(0, 40), span=st.integers(1, 2**40), seed=st.integers(0, 2**32 - 1))
+def test_isin_is_numpys(n, m, span, seed):
+    rng = np.random.default_rng(seed)
+    b = rng.integers(-span, span, m)
+    a = np.r_[rng.integers(-span, span, n), b[: m // 2]]  # some members
+    assert np.array_equal(isin(a, b), np.isin(a, b))

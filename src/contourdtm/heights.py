@@ -52,6 +52,7 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ._sorting import isin
 from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
 from .contours import ContourSet
 from .faces import FRAME, SPOT, Faces, frame_ring
@@ -145,8 +146,8 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     in_one = one[axis.face]
     fpts = np.flatnonzero((faces.line == FRAME) & (pface >= 0))
     fpts_one = fpts[one[pface[fpts]]]
-    d_ax = tree.query(axis.xy[in_one])[0] if in_one.any() else np.zeros(0)
-    d_fr = tree.query(faces.points[fpts_one])[0] if len(fpts_one) else np.zeros(0)
+    d_ax = tree.query(axis.xy[in_one], workers=-1)[0] if in_one.any() else np.zeros(0)
+    d_fr = tree.query(faces.points[fpts_one], workers=-1)[0] if len(fpts_one) else np.zeros(0)
     dmax = np.zeros(nf)
     np.maximum.at(dmax, axis.face[in_one], d_ax)
     np.maximum.at(dmax, pface[fpts_one], d_fr)
@@ -299,7 +300,7 @@ def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame
     # (only the places of the vertices bounded here matter: the others' groups have no bound)
     scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
     key = np.round(axis.xy / (1e-9 * scale)).astype(np.int64)
-    cand = np.flatnonzero(np.isin(key[:, 0], key[np.isfinite(u[npts:]), 0]))
+    cand = np.flatnonzero(isin(key[:, 0], key[np.isfinite(u[npts:]), 0]))
     _, grp = np.unique(key[cand], axis=0, return_inverse=True)
     grp = grp.ravel()
     gmin = np.full(grp.max() + 1 if len(cand) else 0, np.inf)
@@ -596,12 +597,12 @@ def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
         xs, ys = spec.centres()
         px, py = np.meshgrid(xs, ys)
         ok = np.isfinite(f)
-        d, c = tree.query(np.column_stack([px.ravel()[ok], py.ravel()[ok]]))
+        d, c = tree.query(np.column_stack([px.ravel()[ok], py.ravel()[ok]]), workers=-1)
         ds.append(d)
         cs.append(c)
         fs.append(np.rint(f[ok]).astype(np.int64))
     if xy_in is not None and len(xy_in):
-        d, c = tree.query(xy_in)
+        d, c = tree.query(xy_in, workers=-1)
         ds.append(d)
         cs.append(c)
         fs.append(np.asarray(face_in, dtype=np.int64))
