@@ -504,9 +504,7 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
         start = np.searchsorted(flat[cells], np.arange(1, nreg + 2))
         cost = _option_costs(cells, start, parent, guide.ravel(), depressed.ravel(),
                              np.where(valid, FV, np.inf).ravel(), *_vertex_support(tin, spec), cols)
-        from scipy import ndimage
-        idx = np.arange(1, nreg + 1)
-        feasible = np.asarray(ndimage.maximum((FV > U).astype(np.int8), lab, idx)) == 0
+        feasible = ~_any_per_label(lab, FV > U, nreg)[1:]
         # fill where it replicates the contours better, or as well with a smaller change
         eps = 1e-9 * (1.0 + np.abs(cost[:, 1]))
         tie = np.abs(cost[:, 3] - cost[:, 1]) <= eps
@@ -518,9 +516,7 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
         # FV stays the filled surface of V1: filling is monotone and idempotent, and V <= V1 <= FV, so
         # fill(V) <= fill(V1) <= fill(FV) = fill(V) (the same outlets; the values are copies, not sums)
         depressed = valid & (FV > V1) & (FB <= V1)
-    src = np.where(depressed, V1, np.inf).ravel()
-    M = _carve_min(order, parent, src, np.where(valid, V1, np.inf).ravel(), depressed.ravel()).reshape(V.shape)
-    W = np.where(valid, np.maximum(np.minimum(V1, M), B), V)
+    W = _carve(order, parent, V1, V, B, valid, depressed)
     d = W - V
     stats.update(lowered=int((d < 0).sum()), raised=int((d > 0).sum()),
                  max_lowering=float(max(0.0, -np.nanmin(d))), max_raising=float(max(0.0, np.nanmax(d))))
@@ -1059,17 +1055,38 @@ def _flood(key, seed, guide):
     return order[:m], parent, filled.reshape(rows, cols)
 
 
-@numba.njit(cache=True)
-def _carve_min(order, parent, src, v, depressed):
-    """The lowest ``src`` upstream of each cell along the flood's tree, passed on from a cell to its
-    parent while the cell is depressed or lowered by it (a cell that drains at its own value stops it)."""
-    M = src.copy()
+@numba.njit(cache=True, nogil=True)
+def _carve(order, parent, V1, V, B, valid, depressed):
+    """The carved grid: each valid cell lowered to M, the lowest value of a depressed cell upstream of
+    it along the flood's tree (passed on from a cell to its parent while the cell is depressed or
+    lowered by it: a cell that drains at its own value stops it), but not below B:
+    ``where(valid, maximum(minimum(V1, M), B), V)``."""
+    v1, b, val, dep = V1.ravel(), B.ravel(), valid.ravel(), depressed.ravel()
+    n = len(v1)
+    M = np.empty(n)
+    for i in range(n):
+        M[i] = v1[i] if dep[i] else np.inf
     for ii in range(len(order) - 1, -1, -1):
         i = order[ii]
         p = parent[i]
-        if p >= 0 and (depressed[i] or M[i] < v[i]) and M[i] < M[p]:
+        if p >= 0 and (dep[i] or M[i] < (v1[i] if val[i] else np.inf)) and M[i] < M[p]:
             M[p] = M[i]
-    return M
+    W = V.copy().ravel()
+    for i in range(n):
+        if val[i]:  # V1, B and M are not NaN there
+            W[i] = max(min(v1[i], M[i]), b[i])
+    return W.reshape(V.shape)
+
+
+@numba.njit(cache=True, nogil=True)
+def _any_per_label(lab, flag, n):
+    """Per label 0..n, whether ``flag`` holds in some cell of it."""
+    out = np.zeros(n + 1, np.bool_)
+    lb, fl = lab.ravel(), flag.ravel()
+    for i in range(len(lb)):
+        if fl[i]:
+            out[lb[i]] = True
+    return out
 
 
 @numba.njit(cache=True)
