@@ -857,14 +857,16 @@ def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols
             U[k] = (P[q, 0] - X0) / ax  # column coordinate of the cell edges
             V[k] = (P[q, 1] - Y0) / ey
             Z[k] = P[q, 2]
-        _footprint_one(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], Z[0], Z[1], Z[2])
+        # the middle one's corners and sides are those of the three others (its sides reversed): its inside only
+        _footprint_one(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], Z[0], Z[1], Z[2], s < 3)
 
 
 @numba.njit(cache=True, inline="always")
-def _footprint_one(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z2):
+def _footprint_one(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z2, sides):
     """One triangle's extremes over the cells of rows R0..R1-1 (see :func:`_footprint_range`): its
-    corners' column and row coordinates u, v (of the cell edges) and elevations z. Inlined (in the
-    kernel's one call site): 25 % faster, for 4 s more of a first compile."""
+    corners' column and row coordinates u, v (of the cell edges) and elevations z; its corners and sides
+    only with ``sides`` (else the cell corners inside it only). Inlined (in the kernel's one call site):
+    25 % faster, for 4 s more of a first compile."""
     U, V, Z = (u0, u1, u2), (v0, v1, v2), (z0, z1, z2)
     if not (np.isfinite(Z[0]) and np.isfinite(Z[1]) and np.isfinite(Z[2])):
         return
@@ -872,9 +874,9 @@ def _footprint_one(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z
     vmin, vmax = min(V[0], V[1], V[2]), max(V[0], V[1], V[2])
     if umax < 0 or vmax < 0 or umin > cols or vmin > rows:
         return
-    for k in range(3):
+    for k in range(3 if sides else 0):
         _widen(lo, hi, R0, R1, cols, int(np.floor(V[k])), int(np.floor(U[k])), Z[k])
-    for k in range(3):
+    for k in range(3 if sides else 0):
         ua, va, za = U[k], V[k], Z[k]
         ub, vb, zb = U[(k + 1) % 3], V[(k + 1) % 3], Z[(k + 1) % 3]
         if ua != ub:
