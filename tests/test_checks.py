@@ -160,3 +160,20 @@ def test_intersecting_lines_by_segments_equal_whole_lines(seed, n):
     want = sorted(set(zip(i[i < j].tolist(), j[i < j].tolist())))
     a, b = _intersecting_lines(g)
     assert list(zip(a.tolist(), b.tolist())) == want
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12))
+def test_intersecting_lines_are_the_pairs_that_intersect(seed, n):
+    """By pieces of PIECE segments: the same pairs as testing every pair of whole lines."""
+    from contourdtm.checks import PIECE, _intersecting_lines
+
+    rng = np.random.default_rng(seed)
+    lines = []
+    for _ in range(n):
+        k = int(rng.integers(2, 3 * PIECE))  # lines of one piece and of several
+        lines.append(shapely.LineString(np.cumsum(rng.normal(size=(k, 2)), axis=0) + rng.uniform(0, 20, 2)))
+    geoms = np.array(lines, dtype=object)
+    i, j = _intersecting_lines(geoms)
+    expect = [(a, b) for a in range(n) for b in range(a + 1, n) if geoms[a].intersects(geoms[b])]
+    assert list(zip(i.tolist(), j.tolist())) == expect

@@ -131,24 +131,37 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
     return out
 
 
+#: Segments of a piece of line in :func:`_intersecting_lines`' tree.
+PIECE = 8
+
+
 def _intersecting_lines(geoms):
-    """The pairs (i < j, sorted) of lines that intersect, found segment by segment: the lines' own
-    segments in an STRtree (nested contours have nested bounding boxes, so a tree of whole lines
-    tests nearly every pair; on benchmarks/speed.py's 1e6-vertex contours: 21 s, by segments a few
-    seconds). Two lines intersect if and only if a segment of one meets a segment of the other."""
+    """The pairs (i < j, sorted) of lines that intersect, found piece by piece: pieces of
+    :data:`PIECE` segments of the lines in an STRtree (nested contours have nested bounding boxes,
+    so a tree of whole lines tests nearly every pair; on benchmarks/speed.py's 1e6-vertex contours:
+    21 s; by single segments 2.0 s, of which 1.4 s to make a million geometries; by pieces 0.6 s,
+    the same pairs). Two lines intersect if and only if a piece of one meets a piece of the other
+    (the pieces cover each line, consecutive pieces sharing a vertex); GEOS tests the pieces exactly."""
     xy, idx = shapely.get_coordinates(geoms, return_index=True)
-    same = idx[1:] == idx[:-1]
-    a = np.flatnonzero(same)
-    if not len(a):
+    n = len(xy)
+    last = np.r_[idx[1:] != idx[:-1], True]  # the last vertex of each line
+    start = np.flatnonzero(np.r_[True, last[:-1]])
+    pos = np.arange(n) - np.repeat(start, np.diff(np.r_[start, n]))
+    s = np.flatnonzero((pos % PIECE == 0) & ~last)  # the pieces' first vertices
+    if not len(s):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    segs = shapely.linestrings(np.stack([xy[a], xy[a + 1]], axis=1))
-    line = idx[a]
-    # the pairs whose boxes meet, of two lines (most are a line's own consecutive segments, which touch),
+    ends = np.flatnonzero(last)
+    e = np.minimum(s + PIECE, ends[np.searchsorted(ends, s)])
+    k = e - s + 1
+    vert = np.repeat(s - np.r_[0, np.cumsum(k)[:-1]], k) + np.arange(k.sum())
+    pieces = shapely.linestrings(xy[vert], indices=np.repeat(np.arange(len(s)), k))
+    line = idx[s]
+    # the pairs whose boxes meet, of two lines (most are a line's own consecutive pieces, which touch),
     # then those that intersect: the same pairs as the query with the predicate, 3 times faster
-    si, sj = shapely.STRtree(segs).query(segs)
+    si, sj = shapely.STRtree(pieces).query(pieces)
     keep = line[si] < line[sj]
     si, sj = si[keep], sj[keep]
-    hit = shapely.intersects(segs[si], segs[sj])
+    hit = shapely.intersects(pieces[si], pieces[sj])
     li, lj = line[si[hit]], line[sj[hit]]
     pairs = np.unique(np.column_stack([li, lj]), axis=0) if len(li) else np.zeros((0, 2), np.int64)
     return pairs[:, 0], pairs[:, 1]
