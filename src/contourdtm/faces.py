@@ -655,7 +655,8 @@ def _encroaching(pts, simplices, constrained):
 _SHARED: dict = {}
 #: Vertices of the faces to refine from which they are refined in a process pool: below, forking the
 #: pool and sending the faces back costs more than it saves (at 1e6 vertices, benchmarks/speed.py:
-#: 272 k vertices, 1.5 s of work, took 0.4 s longer in 2 processes than in one).
+#: 272 k vertices, 1.5 s of work, took 0.4 s longer in 2 processes than in one), and they are refined
+#: in threads (the same faces 0.65 s sooner there).
 POOL_VERTICES = 1_000_000
 
 
