@@ -4,7 +4,8 @@ Usage: python benchmarks/eval_invariants.py RESULTS_DIR
 (RESULTS_DIR is the --out folder of ../shared/eval/evaluate.py: it holds
 <case>/grid_template.tif and <case>/ci<CI>/contours.gpkg.)
 
-For each case: build the TIN as `contourdtm build --like` does, then assert
+For each case: build the TIN as `contourdtm build --like` does (the contours repaired and
+checked, sampled at the median segment, at least the cell), then assert
 (tests/conftest.py:check_invariants): no TIN edge crosses a contour, no
 triangle has its three vertices on one contour (of the smooth surface's four
 triangles for each one, made), every input contour vertex is
@@ -20,6 +21,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
 import contourdtm  # noqa: E402
 from conftest import check_invariants  # noqa: E402
+from contourdtm.pipeline import default_spacing, prepare_contours  # noqa: E402
 
 root = sys.argv[1]
 for gpkg in sorted(glob.glob(os.path.join(root, "*", "ci*", "contours.gpkg"))):
@@ -28,7 +30,10 @@ for gpkg in sorted(glob.glob(os.path.join(root, "*", "ci*", "contours.gpkg"))):
     t0 = time.perf_counter()
     cs = contourdtm.read_contours(gpkg, field="ELEV")
     spec = contourdtm.read_grid_spec(like)
-    tin = contourdtm.build_tin(cs, frame=spec.bounds, spacing=min(spec.resolution))
+    # as the CLI builds it: repaired and checked, the samples at the median segment (at least the cell)
+    cell = min(spec.resolution)
+    cs = prepare_contours(cs, spec.bounds, snap_tolerance=cell)
+    tin = contourdtm.build_tin(cs, frame=spec.bounds, spacing=default_spacing(cs, cell))
     t1 = time.perf_counter()
     try:
         check_invariants(tin, cs.geometries(), cs.levels, grid=tin.grid(like=spec))
