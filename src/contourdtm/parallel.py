@@ -26,8 +26,6 @@ def kernels_thread_safe() -> bool:
     """Whether numba's parallel kernels may run in several threads at once: its threading layer is
     ``omp`` or ``tbb`` (its ``workqueue`` layer, where neither is installed, aborts the process when two
     threads use it at once). The layer is chosen at the first parallel kernel; one is run if none has."""
-    import numba
-
     try:
         layer = numba.threading_layer()
     except ValueError:  # no parallel kernel has run yet
@@ -38,6 +36,7 @@ def kernels_thread_safe() -> bool:
 
 @numba.njit(cache=True, parallel=True)
 def _first_parallel(a):
+    """A parallel kernel that does next to nothing: running it makes numba choose its threading layer."""
     for i in numba.prange(len(a)):
         a[i] += 1.0
 
