@@ -144,15 +144,16 @@ def test_levels_jumping_more_than_one_interval(tmp_path):
 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2 ** 16), n=st.integers(2, 25))
-def test_intersecting_lines_by_segments_equal_whole_lines(seed, n):
-    """The segment-by-segment search finds exactly the pairs a tree of whole lines finds (crossings,
-    touches at a vertex or mid-segment, overlaps, shared end points)."""
-    from contourdtm.checks import _intersecting_lines
+def test_intersecting_lines_by_pieces_equal_whole_lines(seed, n):
+    """The piece-by-piece search finds exactly the pairs a tree of whole lines finds (crossings,
+    touches at a vertex or mid-segment, overlaps, shared end points), for lines of one piece of
+    PIECE segments and of several."""
+    from contourdtm.checks import PIECE, _intersecting_lines
 
     rng = np.random.default_rng(seed)
     lines = []
     for _ in range(n):
-        k = rng.integers(2, 8)
+        k = rng.integers(2, 3 * PIECE)
         xy = np.round(rng.uniform(0, 10, (k, 2)), 0)  # on a coarse lattice: touches and overlaps happen
         lines.append(shapely.LineString(xy) if len(np.unique(xy, axis=0)) > 1 else shapely.LineString([(0, 0), (1, 0)]))
     g = np.array(lines, dtype=object)
@@ -160,20 +161,3 @@ def test_intersecting_lines_by_segments_equal_whole_lines(seed, n):
     want = sorted(set(zip(i[i < j].tolist(), j[i < j].tolist())))
     a, b = _intersecting_lines(g)
     assert list(zip(a.tolist(), b.tolist())) == want
-
-
-@settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12))
-def test_intersecting_lines_are_the_pairs_that_intersect(seed, n):
-    """By pieces of PIECE segments: the same pairs as testing every pair of whole lines."""
-    from contourdtm.checks import PIECE, _intersecting_lines
-
-    rng = np.random.default_rng(seed)
-    lines = []
-    for _ in range(n):
-        k = int(rng.integers(2, 3 * PIECE))  # lines of one piece and of several
-        lines.append(shapely.LineString(np.cumsum(rng.normal(size=(k, 2)), axis=0) + rng.uniform(0, 20, 2)))
-    geoms = np.array(lines, dtype=object)
-    i, j = _intersecting_lines(geoms)
-    expect = [(a, b) for a in range(n) for b in range(a + 1, n) if geoms[a].intersects(geoms[b])]
-    assert list(zip(i.tolist(), j.tolist())) == expect
