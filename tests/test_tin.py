@@ -205,6 +205,49 @@ def test_hills_constant_branch_mode_keeps_invariants(hills_case):
     check_invariants(tin, geoms, levels, resolution=10.0)
 
 
+def saddle_lines(gap, s=1e-3, half=500.0, n=101):
+    """z = 100 + s (y^2 - x^2) contoured every 10 over [-half, half]^2 by hand, the two 100 lines
+    (the saddle's X) passing ``gap`` apart at the saddle (0, 0), as gdal_contour's do when a DEM cell
+    is at the level there."""
+    geoms, levels = [], []
+    t = np.linspace(-half, half, n)
+    for lv in np.arange(60.0, 141.0, IV):
+        k = (lv - 100.0) / s
+        if lv == 100.0:
+            branches = [np.column_stack([-(np.abs(t) + gap / 2), t]), np.column_stack([np.abs(t) + gap / 2, t])]
+        elif lv > 100:
+            y = np.sqrt(t * t + k)
+            branches = [np.column_stack([t, y]), np.column_stack([t, -y])]
+        else:
+            x = np.sqrt(t * t - k)
+            branches = [np.column_stack([x, t]), np.column_stack([-x, t])]
+        for b in branches:
+            g = shapely.clip_by_rect(shapely.LineString(b), -half, -half, half, half)
+            if not g.is_empty:
+                geoms.append(g)
+                levels.append(lv)
+    return geoms, levels
+
+
+@pytest.mark.parametrize("gap", [1e-9, 1e-6])
+def test_contours_of_one_level_that_nearly_touch_leave_no_hole_and_keep_their_level(gap):
+    """At a neck the axis gets a vertex at the level (no hole, no bump between the two lines). With
+    the map-wide degeneracy tolerance of before, the needles of a 1e-9 m gap went and left a hole
+    at the saddle (NaN there); at 1e-6 the saddle took 100.07, the axis' height either side."""
+    geoms, levels = saddle_lines(gap)
+    frame = (-500.0, -500.0, 500.0, 500.0)
+    tin = contourdtm.build_tin(geoms, levels, frame=frame)
+    assert tin.stats["n_necks"] >= 1
+    spec = contourdtm.GridSpec(contourdtm.grid.Affine(1e-3, 0, -5e-4, 0, -1e-3, 5e-4), (1, 1))  # a centre at (0, 0)
+    v = contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)[0, 0]
+    assert abs(v - 100.0) <= 1e-6 * IV  # measured: 0 (1e-9), 0 (1e-6)
+    a2 = signed_area2(tin)
+    assert (a2 > 0).all()
+    x0, y0, x1, y1 = tin.faces.frame
+    assert a2.sum() / 2 == pytest.approx((x1 - x0) * (y1 - y0), rel=1e-9)
+    check_invariants(tin, geoms, levels, resolution=8.0)
+
+
 # --------------------------------------------------------------- TIN structure
 
 def test_triangles_tile_the_box_counter_clockwise(cone_case):

@@ -15,7 +15,12 @@ triangle with axis vertex v:
 * otherwise, with v' the axis vertex across (a, b): the triangles (v, v', a)
   and (v, v', b), base on the axis, apex on a contour. (v, v') is the Voronoi
   edge between a and b, so these triangles tile the Voronoi cells of a and b
-  and never fold, even where a Delaunay triangle is obtuse.
+  and never fold, even where a Delaunay triangle is obtuse;
+* where (a, b) joins two contour points much closer than v and v' are to its
+  midpoint m (two contours nearly touch, as gdal_contour's lines of one level
+  do at a saddle cell), m is an axis vertex at the mean of a and b, and (v, m),
+  (m, v') are the bases: the axis is nearest the contours at m, and the Voronoi
+  edge alone would carry the heights of v and v' across the neck.
 
 Hence every triangle has at least one axis vertex (no triangle has its three
 vertices on one contour: no flat bands), and no triangle leaves its face (no
@@ -157,8 +162,26 @@ def _reaching(xy, tri, x0, y0, x1, y1):
     return keep
 
 
+#: A side (a, b) between two contour points is a neck when its half length is below this fraction of
+#: the distance from its midpoint to the nearer of the two axis vertices across it (see :func:`_fans`).
+NECK = 0.1
+
+
+@numba.njit(cache=True, inline="always")
+def _neck(pxy, pline, axy, a, b, i, j, delta):
+    """Whether side (a, b), between the axis vertices i and j, is a neck (see :func:`_fans`)."""
+    if pline[a] < 0 or pline[b] < 0:
+        return False
+    mx, my = 0.5 * (pxy[a, 0] + pxy[b, 0]), 0.5 * (pxy[a, 1] + pxy[b, 1])
+    ux, uy, wx, wy = axy[i, 0] - mx, axy[i, 1] - my, axy[j, 0] - mx, axy[j, 1] - my
+    if ux * wx + uy * wy >= 0:  # the Voronoi edge does not cross the side
+        return False
+    h = 0.5 * np.hypot(pxy[b, 0] - pxy[a, 0], pxy[b, 1] - pxy[a, 1])
+    return h < delta * min(np.hypot(ux, uy), np.hypot(wx, wy))
+
+
 @numba.njit(cache=True)
-def _fans(simp, con, nb, vid, clamped, ax_id):
+def _fans(simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
     """The triangles of the axis triangles' sides (see the module's notes): for each side k (edge
     opposite corner k, from corner k + 1 to k + 2) of each axis triangle i (axis vertex ``ax_id[i]``,
     its neighbour across that side ``nb[i, k]``, whose axis triangle is ``vid[nb]``):
@@ -166,13 +189,21 @@ def _fans(simp, con, nb, vid, clamped, ax_id):
     * a contour or frame segment, a side without a neighbour, or a side of or next to a clamped
       triangle: (a, b, v), base on the contour (or the edge), apex on the axis;
     * otherwise, once per pair (from the lower axis triangle): (a, v, v') and (b, v, v'), base on
-      the axis (the Voronoi edge v v'), apex on a contour point.
+      the axis (the Voronoi edge v v'), apex on a contour point;
+    * except at a neck: a side between two contour points, crossed by its Voronoi edge, and shorter
+      than ``2 delta`` times the distance from its midpoint m to v or v'. There two contours come
+      close (at a saddle, gdal_contour's lines of one level pass micrometres apart), the axis is
+      nearest them at m, and the Voronoi edge alone would carry the heights of v and v' across
+      it; m becomes an axis vertex (``neck_id`` on, in order) and the four (a, v, m), (a, m, v'),
+      (b, v, m), (b, m, v') replace the two.
 
     Rows: for k = 0, 1, 2 in turn, the first kind, then the (a, v, v') ones, then the (b, v, v') ones,
-    each in the order of the axis triangles."""
+    each in the order of the axis triangles; then the necks' four each. Also returns the necks'
+    sides (a, b), in the order of their vertices."""
     n = len(simp)
     kind = np.zeros((n, 3), np.int8)
     cnt = np.zeros((3, 2), np.int64)
+    n_neck = 0
     for k in range(3):
         for i in range(n):
             has = nb[i, k] >= 0
@@ -181,10 +212,17 @@ def _fans(simp, con, nb, vid, clamped, ax_id):
                 kind[i, k] = 1
                 cnt[k, 0] += 1
             elif j > i:
-                kind[i, k] = 2
-                cnt[k, 1] += 1
-    out = np.empty((cnt[:, 0].sum() + 2 * cnt[:, 1].sum(), 3), np.int64)
+                if _neck(pxy, pline, axy, simp[i, (k + 1) % 3], simp[i, (k + 2) % 3], i, j, delta):
+                    kind[i, k] = 3
+                    n_neck += 1
+                else:
+                    kind[i, k] = 2
+                    cnt[k, 1] += 1
+    out = np.empty((cnt[:, 0].sum() + 2 * cnt[:, 1].sum() + 4 * n_neck, 3), np.int64)
+    necks = np.empty((n_neck, 2), np.int64)
     pos = 0
+    q = 0
+    p4 = len(out) - 4 * n_neck
     for k in range(3):
         o, p1 = pos, pos + cnt[k, 0]
         p2 = p1 + cnt[k, 1]
@@ -200,20 +238,34 @@ def _fans(simp, con, nb, vid, clamped, ax_id):
                 out[p2, 0], out[p2, 1], out[p2, 2] = b, v, vv
                 p1 += 1
                 p2 += 1
-    return out
+            elif kind[i, k] == 3:
+                vv, m = ax_id[vid[nb[i, k]]], neck_id + q
+                necks[q, 0], necks[q, 1] = a, b
+                out[p4, 0], out[p4, 1], out[p4, 2] = a, v, m
+                out[p4 + 1, 0], out[p4 + 1, 1], out[p4 + 1, 2] = a, m, vv
+                out[p4 + 2, 0], out[p4 + 2, 1], out[p4 + 2, 2] = b, v, m
+                out[p4 + 3, 0], out[p4 + 3, 1], out[p4 + 3, 2] = b, m, vv
+                p4 += 4
+                q += 1
+    return out, necks
 
 
 @numba.njit(cache=True, parallel=True)
-def _orient(xy, tri, tol):
-    """The triangles with three distinct vertices and twice their area above ``tol``, in order, those
-    clockwise turned counter-clockwise (``tri`` is changed in place; the rows kept are a new array,
-    written in one pass: numpy's ``tri[keep]`` of the 9.7 M rows at 1e6 vertices took 0.6 s)."""
+def _orient(xy, tri, rel):
+    """The triangles with three distinct vertices and twice their area above ``rel`` times the sum of
+    its two products' magnitudes (its rounding error is below 4e-16 of that sum, Shewchuk's bound), in
+    order, those clockwise turned counter-clockwise (``tri`` is changed in place; the rows kept are a
+    new array, written in one pass: numpy's ``tri[keep]`` of the 9.7 M rows at 1e6 vertices took 0.6 s).
+    The test is relative to the triangle, not to the map: the needles of a neck, micrometres wide
+    and metres long, stay (a tolerance of 1e-14 of the map's size squared dropped them on a 47 km
+    map, and left a hole)."""
     keep = np.empty(len(tri), np.bool_)
     for t in numba.prange(len(tri)):
         a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
-        area2 = ((xy[b, 0] - xy[a, 0]) * (xy[c, 1] - xy[a, 1]) -
-                 (xy[b, 1] - xy[a, 1]) * (xy[c, 0] - xy[a, 0]))
-        keep[t] = a != b and b != c and a != c and abs(area2) > tol
+        p = (xy[b, 0] - xy[a, 0]) * (xy[c, 1] - xy[a, 1])
+        q = (xy[b, 1] - xy[a, 1]) * (xy[c, 0] - xy[a, 0])
+        area2 = p - q
+        keep[t] = a != b and b != c and a != c and abs(area2) > rel * (abs(p) + abs(q))
         if keep[t] and area2 < 0:
             tri[t, 1], tri[t, 2] = c, b
     out = np.empty((keep.sum(), 3), tri.dtype)
@@ -268,18 +320,23 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     simp = faces.simplices[axis.tri]
     con = faces.constrained[axis.tri]
     nb = faces.neighbors[axis.tri]
-    tri = _fans(np.ascontiguousarray(simp, dtype=np.int64), np.ascontiguousarray(con),
-                np.ascontiguousarray(nb, dtype=np.int64), vid, np.ascontiguousarray(axis.clamped), ax_id)
-    xy = np.vstack([faces.points[:npts], axis.xy[rep]])
-    z = np.r_[heights.points[:npts], heights.axis[rep]]
+    tri, necks = _fans(np.ascontiguousarray(simp, dtype=np.int64), np.ascontiguousarray(con),
+                       np.ascontiguousarray(nb, dtype=np.int64), vid, np.ascontiguousarray(axis.clamped), ax_id,
+                       np.ascontiguousarray(faces.points, dtype=np.float64), np.ascontiguousarray(faces.line),
+                       np.ascontiguousarray(axis.xy, dtype=np.float64), NECK, npts + len(rep))
+    # a neck's vertex: the midpoint of its side, at the mean of its two contour points (the paper's
+    # main-line rule; of one level, that level)
+    xy = np.vstack([faces.points[:npts], axis.xy[rep], faces.points[necks].mean(axis=1)])
+    z = np.r_[heights.points[:npts], heights.axis[rep], heights.points[necks].mean(axis=1)]
     # drop degenerate triangles (merged vertices, zero area), the others counter-clockwise
-    tri = _orient(xy, tri, 1e-14 * scale * scale)
+    tri = _orient(xy, tri, 1e-12)
     kind = np.r_[np.select([faces.line[:npts] >= 0, faces.line[:npts] == SPOT], [CONTOUR_VERTEX, SPOT_VERTEX],
                            FRAME_VERTEX),
-                 np.full(len(rep), AXIS_VERTEX)].astype(np.int8)
-    vline = np.r_[np.where(faces.line[:npts] >= 0, faces.line[:npts], -1), np.full(len(rep), -1)]
+                 np.full(len(rep) + len(necks), AXIS_VERTEX)].astype(np.int8)
+    vline = np.r_[np.where(faces.line[:npts] >= 0, faces.line[:npts], -1), np.full(len(rep) + len(necks), -1)]
     st = dict(stats or {})
-    st.update(n_triangles=int(len(tri)), n_vertices=int(len(xy)), n_axis_vertices=int(len(rep)),
+    st.update(n_triangles=int(len(tri)), n_vertices=int(len(xy)), n_axis_vertices=int(len(rep) + len(necks)),
+              n_necks=int(len(necks)),
               n_faces=int(faces.n_faces), n_split=int(faces.n_split), n_clamped=int(axis.n_clamped))
     return TIN(xy=xy, z=z, triangles=tri, vertex_kind=kind, vertex_line=vline,
                origin=np.asarray(origin if origin is not None else np.zeros(2)), crs=crs, n_input=n_input,
