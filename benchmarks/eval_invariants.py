@@ -30,10 +30,10 @@ for gpkg in sorted(glob.glob(os.path.join(root, "*", "ci*", "contours.gpkg"))):
     t0 = time.perf_counter()
     cs = contourdtm.read_contours(gpkg, field="ELEV")
     spec = contourdtm.read_grid_spec(like)
-    # as the CLI builds it: repaired and checked, the samples at the median segment (at least the cell)
+    # as the CLI builds it: repaired and checked, at the scale of the median segment (at least the cell), not densified
     cell = min(spec.resolution)
     cs = prepare_contours(cs, spec.bounds, snap_tolerance=cell)
-    tin = contourdtm.build_tin(cs, frame=spec.bounds, spacing=default_spacing(cs, cell))
+    tin = contourdtm.build_tin(cs, frame=spec.bounds, spacing=default_spacing(cs, cell), densify=0.0)
     t1 = time.perf_counter()
     try:
         check_invariants(tin, cs.geometries(), cs.levels, grid=tin.grid(like=spec))

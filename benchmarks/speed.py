@@ -226,7 +226,8 @@ def one_contourdtm(contours, template, out):
     def progress(name):  # on stderr as it goes, so that a run killed at the timeout tells how far it got
         print(f"stage {name} started at {time.perf_counter() - t_start:.2f} s", file=sys.stderr, flush=True)
     progress("faces..smoothing (build_tin)")
-    tin = build_tin(cs, frame=spec.bounds, spacing=default_spacing(cs, res), progress=progress)  # as the CLI
+    tin = build_tin(cs, frame=spec.bounds, spacing=default_spacing(cs, res), densify=0.0,  # as the CLI
+                    progress=progress)
     progress("grid")
     st.update(tin.stats["timings"])
     t = time.perf_counter()

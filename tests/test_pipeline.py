@@ -170,3 +170,30 @@ def test_clipped_frame_no_nodata_no_cliff(clipped_case):
             assert (v >= lv[0] - 1e-9).all() and (v <= lv[-1] + 1e-9).all(), (c["name"], lv, v.min(), v.max())
         else:
             assert (np.abs(v - lv[0]) < IV).all(), (c["name"], lv, v.min(), v.max())
+
+
+def test_densify_only_when_asked():
+    """By default the contours' own vertices are the sample (refined where the Medial Axis needs it);
+    ``densify`` (and an explicit ``spacing``) first splits every longer segment."""
+    rings = [shapely.Point(500, 500).buffer(r, 8).exterior for r in (100, 200, 300, 400)]
+    levels = [140.0, 130.0, 120.0, 110.0]
+    frame = (0, 0, 1000, 1000)
+    own = contourdtm.build_tin(rings, levels, frame=frame)
+    dense = contourdtm.build_tin(rings, levels, frame=frame, densify=10.0)
+    assert own.stats["spacing"] == dense.stats["spacing"]  # the same scale: the median segment
+    for tin in (own, dense):
+        c = tin.vertex_kind == contourdtm.tin.CONTOUR_VERTEX
+        # every input vertex is in the TIN with its level
+        for ring, lv in zip(rings, levels):
+            pts = np.asarray(ring.coords)[:-1]
+            d = np.hypot(*(tin.xy[c][None, :, :] + tin.origin - pts[:, None, :]).transpose(2, 0, 1))
+            hit = d.argmin(axis=1)
+            assert d[np.arange(len(pts)), hit].max() < 1e-9
+            np.testing.assert_array_equal(tin.z[c][hit], lv)
+    for tin in (dense, contourdtm.build_tin(rings, levels, frame=frame, spacing=10.0)):
+        seg = tin.faces.seg
+        assert np.hypot(*(tin.faces.points[seg[:, 1]] - tin.faces.points[seg[:, 0]]).T).max() <= 10.0 + 1e-9
+    seg = own.faces.seg
+    assert np.hypot(*(own.faces.points[seg[:, 1]] - own.faces.points[seg[:, 0]]).T).max() > 10.0
+    n_own, n_dense = ((t.vertex_kind == contourdtm.tin.CONTOUR_VERTEX).sum() for t in (own, dense))
+    assert n_own < n_dense

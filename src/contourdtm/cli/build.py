@@ -84,8 +84,8 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
                                                               label="building", file=sys.stderr)
         bar.__enter__()
     try:
-        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or default_spacing(cs, res), interval=interval,
-                        jobs=jobs, axis_heights_mode=axis_heights,
+        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or default_spacing(cs, res), densify=spacing or 0.0,
+                        interval=interval, jobs=jobs, axis_heights_mode=axis_heights,
                         progress=(lambda s: bar.update(1, s)) if bar else None, spots=spots, strict=strict,
                         surface=surface, executor=executor)
     finally:
@@ -224,7 +224,8 @@ def _fmt_bytes(n):
               help="Distance between successive offsets (default: the contour sample spacing).")
 @interval_opt
 @click.option("--spacing", type=float, default=None,
-              help="Densify contours to this spacing (default: the median input segment, at least the cell size).")
+              help="Densify contours to this spacing first (default: none, the contours' own vertices; the "
+                   "triangulation splits segments where the Medial Axis needs it).")
 @click.option("--axis-heights", type=click.Choice(["linear", "constant"]), default="linear", show_default=True,
               help="Branch elevations: varying along the branch (paper Fig. 7) or constant (Fig. 6).")
 @click.option("--surface", type=click.Choice(["linear", "smooth"]), default="smooth", show_default=True,
