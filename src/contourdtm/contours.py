@@ -680,12 +680,12 @@ def _feature_size(xy, line, seg, k=8):
     return _nearest_other(d, j, np.ascontiguousarray(line), np.ascontiguousarray(line[seg[:, 0]]), length), kth
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _nearest_other(d, j, line, seg_line, length):
     """Per row: the least of the distances ``d`` to the samples ``j`` that are not on the segment's own
     line within 1.5 segment lengths (inf if none)."""
     out = np.empty(len(d))
-    for i in range(len(d)):
+    for i in numba.prange(len(d)):
         m = np.inf
         for c in range(d.shape[1]):
             if not (line[j[i, c]] == seg_line[i] and d[i, c] <= 1.5 * length[i]) and d[i, c] < m:
