@@ -199,7 +199,7 @@ def _fans(simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
 
     Rows: for k = 0, 1, 2 in turn, the first kind, then the (a, v, v') ones, then the (b, v, v') ones,
     each in the order of the axis triangles; then the necks' four each. Also returns the necks'
-    sides (a, b), in the order of their vertices."""
+    sides (a, b): row q is that of the neck vertex ``neck_id + q``."""
     n = len(simp)
     kind = np.zeros((n, 3), np.int8)
     cnt = np.zeros((3, 2), np.int64)
