@@ -269,3 +269,27 @@ def nested_squares(levels=(100.0, 110.0), step=150.0, x0=500000.0, y0=5200000.0)
                                         (x0 + 500 + h, y0 + 500 + h), (x0 + 500 - h, y0 + 500 + h),
                                         (x0 + 500 - h, y0 + 500 - h)]))
     return out
+
+
+def saddle_lines(gap, s=1e-3, half=500.0, n=101):
+    """z = 100 + s (y^2 - x^2) contoured every 10 over [-half, half]^2 by hand, the two 100 lines
+    (the saddle's X) passing ``gap`` apart at the saddle (0, 0), as gdal_contour's do when a DEM cell
+    is at the level there (``gap=0``: touching there, each at its vertex (0, 0))."""
+    geoms, levels = [], []
+    t = np.linspace(-half, half, n)
+    for lv in np.arange(60.0, 141.0, 10.0):
+        k = (lv - 100.0) / s
+        if lv == 100.0:
+            branches = [np.column_stack([-(np.abs(t) + gap / 2), t]), np.column_stack([np.abs(t) + gap / 2, t])]
+        elif lv > 100:
+            y = np.sqrt(t * t + k)
+            branches = [np.column_stack([t, y]), np.column_stack([t, -y])]
+        else:
+            x = np.sqrt(t * t - k)
+            branches = [np.column_stack([x, t]), np.column_stack([-x, t])]
+        for b in branches:
+            g = shapely.clip_by_rect(shapely.LineString(b), -half, -half, half, half)
+            if not g.is_empty:
+                geoms.append(g)
+                levels.append(lv)
+    return geoms, levels

@@ -456,3 +456,33 @@ def test_refine_samples_measures_again_only_what_changed(seed, min_piece):
     np.testing.assert_array_equal(got.xy, xy)
     np.testing.assert_array_equal(got.seg, seg)
     np.testing.assert_array_equal(gflags, flags)
+
+
+# ---------------------------------------------------------------- separate_touches
+
+def test_separate_touches_moves_each_vertex_into_its_own_turn():
+    from contourdtm.contours import TOUCH_SHIFT, separate_touches
+
+    left = shapely.LineString([(-10, 10), (0, 0), (-10, -10)])    # ">" with its tip at (0, 0)
+    right = shapely.LineString([(10, 20), (0, 0), (10, -20)])     # "<", the same tip
+    ring = shapely.LinearRing([(0, 0), (5, 30), (-5, 30)])        # a ring whose first vertex is there
+    cs = from_lines([left, right], [5.0, 5.0])
+    out = separate_touches(cs, [(0.0, 0.0)])
+    assert out.repairs == {"vertices where contours of one level touched moved apart": 2}
+    moved = out.coords + out.origin
+    step = TOUCH_SHIFT * np.hypot(10, 10)
+    np.testing.assert_allclose(moved[1], (-step, 0.0), atol=1e-12)                # towards (-10, 0)
+    np.testing.assert_allclose(moved[4], (TOUCH_SHIFT * np.hypot(10, 20), 0.0), atol=1e-12)
+    assert not shapely.intersects(*out.geometries())
+    np.testing.assert_array_equal(np.delete(moved, [1, 4], axis=0), np.delete(cs.coords + cs.origin, [1, 4], axis=0))
+    # a ring's vertex wraps: its neighbours are its last and its second
+    r = separate_touches(from_lines([ring, right], [5.0, 5.0]), [(0.0, 0.0)])
+    assert (r.coords + r.origin)[0, 1] > 0 and not shapely.intersects(*r.geometries())
+    # left alone: a line that ends there, a vertex between collinear segments, a point at no vertex
+    end = from_lines([shapely.LineString([(0, 0), (-10, 0)]), right], [5.0, 5.0])
+    assert separate_touches(end, [(0.0, 0.0)]) is end
+    straight = from_lines([shapely.LineString([(-10, 0), (0, 0), (10, 0)]),
+                           shapely.LineString([(-10, 10), (0, 0), (10, 10)])], [5.0, 5.0])
+    assert separate_touches(straight, [(0.0, 0.0)]).repairs == {
+        "vertices where contours of one level touched moved apart": 1}  # only the "v" moves
+    assert separate_touches(cs, [(3.0, 3.0)]) is cs

@@ -19,7 +19,7 @@ from contourdtm.contours import clip_contours
 from contourdtm.smooth import split_four
 from contourdtm.tin import AXIS_VERTEX, CONTOUR_VERTEX, FRAME_VERTEX
 
-from conftest import cell_centres, check_invariants, contour_polygons, contour_surface
+from conftest import cell_centres, check_invariants, contour_polygons, contour_surface, saddle_lines
 
 L, IV = 1000.0, 10.0
 
@@ -205,30 +205,6 @@ def test_hills_constant_branch_mode_keeps_invariants(hills_case):
     check_invariants(tin, geoms, levels, resolution=10.0)
 
 
-def saddle_lines(gap, s=1e-3, half=500.0, n=101):
-    """z = 100 + s (y^2 - x^2) contoured every 10 over [-half, half]^2 by hand, the two 100 lines
-    (the saddle's X) passing ``gap`` apart at the saddle (0, 0), as gdal_contour's do when a DEM cell
-    is at the level there."""
-    geoms, levels = [], []
-    t = np.linspace(-half, half, n)
-    for lv in np.arange(60.0, 141.0, IV):
-        k = (lv - 100.0) / s
-        if lv == 100.0:
-            branches = [np.column_stack([-(np.abs(t) + gap / 2), t]), np.column_stack([np.abs(t) + gap / 2, t])]
-        elif lv > 100:
-            y = np.sqrt(t * t + k)
-            branches = [np.column_stack([t, y]), np.column_stack([t, -y])]
-        else:
-            x = np.sqrt(t * t - k)
-            branches = [np.column_stack([x, t]), np.column_stack([-x, t])]
-        for b in branches:
-            g = shapely.clip_by_rect(shapely.LineString(b), -half, -half, half, half)
-            if not g.is_empty:
-                geoms.append(g)
-                levels.append(lv)
-    return geoms, levels
-
-
 @pytest.mark.parametrize("gap", [1e-9, 1e-6])
 def test_contours_of_one_level_that_nearly_touch_leave_no_hole_and_keep_their_level(gap):
     """At a neck the axis gets a vertex at the level (no hole, no bump between the two lines). With
@@ -246,6 +222,24 @@ def test_contours_of_one_level_that_nearly_touch_leave_no_hole_and_keep_their_le
     x0, y0, x1, y1 = tin.faces.frame
     assert a2.sum() / 2 == pytest.approx((x1 - x0) * (y1 - y0), rel=1e-9)
     check_invariants(tin, geoms, levels, resolution=8.0)
+
+
+def test_contours_of_one_level_that_touch_at_the_saddle_are_moved_apart_and_keep_their_level():
+    """Two lines of one level that touch at a vertex (the saddle's X drawn as two lines) were refused
+    ("contours touch"); build moves the two vertices apart by 1e-4 of a segment, says so, and the
+    saddle keeps its level."""
+    geoms, levels = saddle_lines(0.0)
+    frame = (-500.0, -500.0, 500.0, 500.0)
+    cs = contourdtm.pipeline.prepare_contours(contourdtm.contours.from_lines(geoms, levels), frame, snap_tolerance=8.0)
+    assert cs.repairs == {"vertices where contours of one level touched moved apart": 2}
+    tin = contourdtm.build_tin(cs, frame=frame)
+    spec = contourdtm.GridSpec(contourdtm.grid.Affine(1e-3, 0, -5e-4, 0, -1e-3, 5e-4), (1, 1))  # a centre at (0, 0)
+    v = contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)[0, 0]
+    assert abs(v - 100.0) <= 1e-6 * IV  # measured: 0
+    grid = contourdtm.build(geoms, levels, resolution=8.0, bounds=frame)
+    assert np.isfinite(grid.values).all()
+    assert abs(grid.values[62, 62] - 100.0) <= 1e-3 * IV  # the cell centred on the saddle; measured 1.5e-6
+    check_invariants(tin, cs.geometries(), cs.levels, resolution=8.0)
 
 
 # --------------------------------------------------------------- TIN structure

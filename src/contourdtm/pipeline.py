@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike
 
 from .axis import medial_axis
 from .contours import (ContourSet, clip_contours, detect_interval, extend_to_frame, from_lines, refine_samples,
-                       sample_contours, snap_gaps)
+                       sample_contours, separate_touches, snap_gaps)
 from .faces import Faces, close_beyond_frame, decompose
 from .errors import InputError
 from .grid import Grid, GridSpec
@@ -242,10 +242,12 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
     ``snap_tolerance`` apart are closed (:func:`contourdtm.contours.snap_gaps`),
     line ends at most ``snap_tolerance`` short of the frame are extended to it
     (:func:`contourdtm.contours.extend_to_frame`); then the checks of
-    ``contourdtm check`` (:func:`contourdtm.checks.check_contours`) run:
-    contours that cross, touch, overlap or cross themselves raise
-    :class:`InputError` with the first one's location, the other problems are
-    logged as warnings.
+    ``contourdtm check`` (:func:`contourdtm.checks.check_contours`) run.
+    Contours of one level that touch at a vertex (a saddle at the level) are
+    moved apart by a hair there (:func:`contourdtm.contours.separate_touches`)
+    and checked again. Contours that cross, still touch, overlap or cross
+    themselves raise :class:`InputError` with the first one's location, the
+    other problems are logged as warnings.
 
     Returns
     -------
@@ -256,6 +258,13 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
 
     cs = extend_to_frame(snap_gaps(contours, snap_tolerance, frame=frame), snap_tolerance, frame)
     problems = check_contours(cs, frame=frame, interval=interval)
+    for _ in range(4):  # a touch is reported at one point per pair of lines: a pair may touch again
+        touches = [(p.x, p.y) for p in problems if p.kind == "touch"]
+        moved = separate_touches(cs, touches) if touches else cs
+        if moved is cs:
+            break
+        cs = moved
+        problems = check_contours(cs, frame=frame, interval=interval)
     fatal = [p for p in problems if p.kind in FATAL]
     if fatal:
         more = f" (and {len(fatal) - 1} more; contourdtm check lists them)" if len(fatal) > 1 else ""
