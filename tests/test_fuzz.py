@@ -85,13 +85,8 @@ from scipy.spatial import cKDTree
 from contourdtm import io
 from contourdtm.checks import FATAL
 from contourdtm.cli.main import cli
-from contourdtm.contours import (
-    MERGE_TOL,
-    clip_contours,
-    detect_interval,
-    extend_to_frame,
-    snap_gaps,
-)
+from contourdtm.contours import MERGE_TOL, clip_contours, detect_interval
+from contourdtm.pipeline import prepare_contours
 from contourdtm.qc import tin_checks
 
 PROFILE = os.environ.get("CONTOURDTM_FUZZ", "ci")
@@ -273,6 +268,27 @@ def m_almost_touching(draw, s):
     s.notes.append(f"feature {b + 1} pulled to {gap / s.cell:.1e} cell of feature {a + 1}")
 
 
+def m_touching(draw, s):
+    """A vertex of a line put on the nearest other line: they touch there (two lines of one level: a
+    saddle at the level, which build moves apart; of two levels: a crossing, refused)."""
+    idx = _line_indices(s)
+    assume(len(idx) >= 2)
+    a = _pick(draw, idx)
+    ca = _coords(s.geoms[a])
+    v = shapely.Point(ca[draw(st.integers(0, len(ca) - 1))])
+    others = [j for j in idx if j != a]
+    b = others[int(np.argmin([shapely.distance(v, s.geoms[j]) for j in others]))]
+    if draw(st.booleans()):
+        s.levels[b] = s.levels[a]
+    lb = s.geoms[b]
+    cb = _coords(lb)
+    cum = np.r_[0, np.cumsum(np.hypot(*np.diff(cb, axis=0).T))]
+    k = int(np.clip(np.searchsorted(cum, shapely.line_locate_point(lb, v)), 1, len(cb) - 1))
+    s.geoms[b] = shapely.LineString(np.insert(cb, k, np.asarray(v.coords[0]), axis=0))
+    assume(not shapely.is_empty(s.geoms[b]))
+    s.notes.append(f"feature {b + 1} (level {s.levels[b]:g}) made to touch feature {a + 1} (level {s.levels[a]:g})")
+
+
 def m_spike(draw, s):
     """A vertex far out and back (exactly back, or back to a point just beside)."""
     i = _pick(draw, _line_indices(s))
@@ -428,7 +444,8 @@ def m_extent(draw, s):
 
 
 MUTATIONS = {"duplicate": m_duplicate, "near_duplicate": m_near_duplicate, "tiny_ring": m_tiny_ring,
-             "almost_touching": m_almost_touching, "spike": m_spike, "single": m_single, "one_level": m_one_level,
+             "almost_touching": m_almost_touching, "touching": m_touching, "spike": m_spike, "single": m_single,
+             "one_level": m_one_level,
              "crossing": m_crossing, "open_inside": m_open_inside, "mixed": m_mixed, "multi": m_multi,
              "nonfinite": m_nonfinite, "empty": m_empty, "z_only": m_z_only, "duplicate_feature": m_duplicate_feature,
              "revisit": m_revisit, "extent": m_extent}
@@ -580,8 +597,9 @@ def check_outputs(scene, src, d, text):
     frame = spec.bounds
     res = min(spec.resolution)
     cs0 = io.read_contours(src)
-    # the contours as build sees them: gaps snapped, ends extended to the frame, clipped to it
-    cs = clip_contours(extend_to_frame(snap_gaps(cs0, res, frame=frame), res, frame), frame)
+    # the contours as build sees them: gaps snapped, ends extended to the frame, touches of one level moved
+    # apart, clipped to it
+    cs = clip_contours(prepare_contours(cs0, frame, snap_tolerance=res), frame)
     tri, _ = io.read_tin(d / "tin.gpkg")
     txyz = np.unique(tri.reshape(-1, 3), axis=0)
     size = max(frame[2] - frame[0], frame[3] - frame[1])
