@@ -244,33 +244,8 @@ def m_tiny_ring(draw, s):
     s.notes.append(f"tiny ring feature {len(s.geoms)} (r {r / s.cell:.1e} cell) level {lv:g}")
 
 
-def m_almost_touching(draw, s):
-    """A vertex pulled out of a line to 1e-9..1e-3 cells from the nearest other line."""
-    idx = _line_indices(s)
-    assume(len(idx) >= 2)
-    a = _pick(draw, idx)
-    ca = _coords(s.geoms[a])
-    v = shapely.Point(ca[draw(st.integers(0, len(ca) - 1))])
-    others = [j for j in idx if j != a]
-    d = [shapely.distance(v, s.geoms[j]) for j in others]
-    b = others[int(np.argmin(d))]
-    gap = _log_uniform(draw, 1e-9, 1e-3) * s.cell
-    lb = s.geoms[b]
-    p = shapely.line_interpolate_point(lb, shapely.line_locate_point(lb, v))
-    vp = np.asarray(p.coords[0]) - np.asarray(v.coords[0])
-    dist = float(np.hypot(*vp))
-    assume(dist > 2 * gap)
-    q = np.asarray(v.coords[0]) + vp / dist * gap
-    cb = _coords(lb)
-    cum = np.r_[0, np.cumsum(np.hypot(*np.diff(cb, axis=0).T))]
-    k = int(np.clip(np.searchsorted(cum, shapely.line_locate_point(lb, v)), 1, len(cb) - 1))
-    s.geoms[b] = shapely.LineString(np.insert(cb, k, q, axis=0))
-    s.notes.append(f"feature {b + 1} pulled to {gap / s.cell:.1e} cell of feature {a + 1}")
-
-
-def m_touching(draw, s):
-    """A vertex of a line put on the nearest other line: they touch there (two lines of one level: a
-    saddle at the level, which build moves apart; of two levels: a crossing, refused)."""
+def _vertex_and_nearest_line(draw, s):
+    """A vertex v of a line a, and the nearest other line b: (a, v, b)."""
     idx = _line_indices(s)
     assume(len(idx) >= 2)
     a = _pick(draw, idx)
@@ -278,14 +253,37 @@ def m_touching(draw, s):
     v = shapely.Point(ca[draw(st.integers(0, len(ca) - 1))])
     others = [j for j in idx if j != a]
     b = others[int(np.argmin([shapely.distance(v, s.geoms[j]) for j in others]))]
+    return a, v, b
+
+
+def _insert_beside(line, v, q):
+    """``line`` with the point q inserted where v projects on it."""
+    cb = _coords(line)
+    cum = np.r_[0, np.cumsum(np.hypot(*np.diff(cb, axis=0).T))]
+    k = int(np.clip(np.searchsorted(cum, shapely.line_locate_point(line, v)), 1, len(cb) - 1))
+    return shapely.LineString(np.insert(cb, k, q, axis=0))
+
+
+def m_almost_touching(draw, s):
+    """A vertex pulled out of a line to 1e-9..1e-3 cells from the nearest other line."""
+    a, v, b = _vertex_and_nearest_line(draw, s)
+    gap = _log_uniform(draw, 1e-9, 1e-3) * s.cell
+    lb = s.geoms[b]
+    p = shapely.line_interpolate_point(lb, shapely.line_locate_point(lb, v))
+    vp = np.asarray(p.coords[0]) - np.asarray(v.coords[0])
+    dist = float(np.hypot(*vp))
+    assume(dist > 2 * gap)
+    s.geoms[b] = _insert_beside(lb, v, np.asarray(v.coords[0]) + vp / dist * gap)
+    s.notes.append(f"feature {b + 1} pulled to {gap / s.cell:.1e} cell of feature {a + 1}")
+
+
+def m_touching(draw, s):
+    """A vertex of a line put on the nearest other line: they touch there (two lines of one level: a
+    saddle at the level, which build moves apart; of two levels: a crossing, refused)."""
+    a, v, b = _vertex_and_nearest_line(draw, s)
     if draw(st.booleans()):
         s.levels[b] = s.levels[a]
-    lb = s.geoms[b]
-    cb = _coords(lb)
-    cum = np.r_[0, np.cumsum(np.hypot(*np.diff(cb, axis=0).T))]
-    k = int(np.clip(np.searchsorted(cum, shapely.line_locate_point(lb, v)), 1, len(cb) - 1))
-    s.geoms[b] = shapely.LineString(np.insert(cb, k, np.asarray(v.coords[0]), axis=0))
-    assume(not shapely.is_empty(s.geoms[b]))
+    s.geoms[b] = _insert_beside(s.geoms[b], v, np.asarray(v.coords[0]))
     s.notes.append(f"feature {b + 1} (level {s.levels[b]:g}) made to touch feature {a + 1} (level {s.levels[a]:g})")
 
 
