@@ -205,6 +205,12 @@ def test_hills_constant_branch_mode_keeps_invariants(hills_case):
     check_invariants(tin, geoms, levels, resolution=10.0)
 
 
+def at_the_saddle(tin):
+    """The TIN's value at (0, 0), as the gridding evaluates it (a one-cell grid centred there)."""
+    spec = contourdtm.GridSpec(contourdtm.grid.Affine(1e-3, 0, -5e-4, 0, -1e-3, 5e-4), (1, 1))
+    return contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)[0, 0]
+
+
 @pytest.mark.parametrize("gap", [1e-9, 1e-6])
 def test_contours_of_one_level_that_nearly_touch_leave_no_hole_and_keep_their_level(gap):
     """At a neck the axis gets a vertex at the level (no hole, no bump between the two lines). With
@@ -214,8 +220,7 @@ def test_contours_of_one_level_that_nearly_touch_leave_no_hole_and_keep_their_le
     frame = (-500.0, -500.0, 500.0, 500.0)
     tin = contourdtm.build_tin(geoms, levels, frame=frame)
     assert tin.stats["n_necks"] >= 1
-    spec = contourdtm.GridSpec(contourdtm.grid.Affine(1e-3, 0, -5e-4, 0, -1e-3, 5e-4), (1, 1))  # a centre at (0, 0)
-    v = contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)[0, 0]
+    v = at_the_saddle(tin)
     assert abs(v - 100.0) <= 1e-6 * IV  # measured: 0 (1e-9), 0 (1e-6)
     a2 = signed_area2(tin)
     assert (a2 > 0).all()
@@ -233,8 +238,7 @@ def test_contours_of_one_level_that_touch_at_the_saddle_are_moved_apart_and_keep
     cs = contourdtm.pipeline.prepare_contours(contourdtm.contours.from_lines(geoms, levels), frame, snap_tolerance=8.0)
     assert cs.repairs == {"vertices where contours of one level touched moved apart": 2}
     tin = contourdtm.build_tin(cs, frame=frame)
-    spec = contourdtm.GridSpec(contourdtm.grid.Affine(1e-3, 0, -5e-4, 0, -1e-3, 5e-4), (1, 1))  # a centre at (0, 0)
-    v = contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)[0, 0]
+    v = at_the_saddle(tin)
     assert abs(v - 100.0) <= 1e-6 * IV  # measured: 0
     grid = contourdtm.build(geoms, levels, resolution=8.0, bounds=frame)
     assert np.isfinite(grid.values).all()
