@@ -183,3 +183,34 @@ def test_axis_graph_matrix_is_scipys(seed):
     g = _graph(e, w, n)
     for k in ("data", "indices", "indptr"):
         np.testing.assert_array_equal(getattr(g, k), getattr(ref, k))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_nearest_root_is_dijkstra_on_the_whole_graph(seed):
+    """axis._nearest_root searches only the edges with an end that is not a root; it gives the lengths,
+    roots and predecessors (random lengths: no ties) of scipy's Dijkstra from all roots on every edge, and
+    each predecessor is one step of a shortest path to the vertex's root."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from contourdtm.axis import _graph, _lengths, _nearest_root
+
+    rng = np.random.default_rng(seed)
+    n = 80
+    xy = rng.random((n, 2)) * 10
+    pairs = {tuple(sorted(p)) for p in rng.integers(0, n, (160, 2)).tolist() if p[0] != p[1]}
+    e = np.array(sorted(pairs), np.int64)
+    roots = np.sort(rng.choice(n - 1, 25, replace=False)) + 1  # vertex 0 is never a root
+    t, pred, src = _nearest_root(xy, e, roots, n, 10.0)
+    w = _lengths(xy, e[:, 0], e[:, 1])
+    tr, pr, sr = dijkstra(_graph(e, w, n), directed=False, indices=roots, min_only=True, return_predecessors=True)
+    np.testing.assert_allclose(t, tr, rtol=1e-12)
+    reached = np.isfinite(tr)
+    np.testing.assert_array_equal(src[reached], sr[reached])
+    np.testing.assert_array_equal(pred[reached], np.where(pr[reached] < 0, -1, pr[reached]))  # random: no ties
+    assert (src[~reached] == -1).all() and (pred[~reached] == -1).all()
+    assert (pred[roots] == -1).all() and (t[roots] == 0).all() and (src[roots] == roots).all()
+    inner = np.flatnonzero(reached & (pred >= 0))
+    assert len(inner) > 10
+    step = np.hypot(*(xy[inner] - xy[pred[inner]]).T)
+    np.testing.assert_allclose(t[pred[inner]] + step, t[inner], rtol=1e-12)
+    assert (src[pred[inner]] == src[inner]).all()

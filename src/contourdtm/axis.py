@@ -219,6 +219,32 @@ def _lengths(xy, a, b):
     return out
 
 
+def _nearest_root(xy, e, roots, n, scale):
+    """Per axis vertex, the length of the shortest path along the axis edges ``e`` to a root, its
+    predecessor on that path (-1 at a root) and the root (Dijkstra from all roots at once).
+
+    No shortest path runs along an edge between two roots (the second root is nearer), so only the
+    edges with an end that is not a root are searched, from the roots at their ends: at 10^6 vertices
+    (benchmarks/speed.py) 0.6 M of the 2.8 M edges. The other roots have length 0 and no predecessor,
+    as Dijkstra gives them; vertices no root reaches get an infinite length."""
+    root = np.zeros(n, bool)
+    root[roots] = True
+    e = e[~(root[e[:, 0]] & root[e[:, 1]])]
+    t, pred, src = np.full(n, np.inf), np.full(n, -1, np.int64), np.full(n, -1, np.int64)
+    t[roots], src[roots] = 0.0, roots
+    touched = np.zeros(n, bool)
+    touched[e.ravel()] = True
+    sources = roots[touched[roots]]
+    if len(sources):
+        w = np.maximum(_lengths(xy, e[:, 0], e[:, 1]), 1e-12 * scale)
+        ts, ps, ss = dijkstra(_graph(e, w, n), directed=False, indices=sources, min_only=True,
+                              return_predecessors=True)
+        reached = np.isfinite(ts)
+        t[reached], pred[reached], src[reached] = ts[reached], ps[reached], ss[reached]
+        pred[pred < 0] = -1
+    return t, pred, src
+
+
 def _graph(e, w, n):
     """The symmetric sparse matrix of the undirected edges ``e`` (each pair once) with weights ``w``: the
     CSR matrix ``coo_matrix((w, w), (e, e reversed)).tocsr()`` makes (columns ascending in each row), made
@@ -293,9 +319,6 @@ def medial_axis(faces: Faces) -> MedialAxis:
     j = vid[nn]
     ok = (j > tt)
     e = np.column_stack([tt[ok], j[ok]])
-    scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
-    w = np.maximum(_lengths(xy, e[:, 0], e[:, 1]), 1e-12 * scale)
-    g = _graph(e, w, n)
     # roots: main vertices; in faces without a main vertex, the vertex of largest radius
     has_main = np.zeros(faces.n_faces, bool)
     has_main[face[main]] = True
@@ -308,10 +331,8 @@ def medial_axis(faces: Faces) -> MedialAxis:
         empty = np.zeros(0, np.int64)
         return MedialAxis(inside, xy, r, simp, face, np.zeros(0, np.int8), lo, hi, np.zeros((0, 2), np.int64),
                           empty, np.zeros(0), empty, np.zeros(0), np.zeros(0, bool))
-    t, pred, src = dijkstra(g, directed=False, indices=roots, min_only=True, return_predecessors=True)
-    pred = pred.astype(np.int64)
-    pred[pred < 0] = -1
-    src = src.astype(np.int64)
+    t, pred, src = _nearest_root(xy, e, roots, n, max(faces.frame[2] - faces.frame[0],
+                                                       faces.frame[3] - faces.frame[1]))
     unreached = ~np.isfinite(t)
     if unreached.any():  # cannot happen for a connected face; keep them as their own roots
         t[unreached] = 0.0
