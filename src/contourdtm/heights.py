@@ -52,7 +52,7 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._sorting import isin
+from ._sorting import group, isin
 from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
 from .contours import ContourSet
 from .faces import FRAME, SPOT, Faces, frame_ring
@@ -355,7 +355,7 @@ def _main_heights(faces, axis, main):
     seg = faces.seg
     ends = np.r_[seg[:, 0], seg[:, 1]]
     other = np.r_[seg[:, 1], seg[:, 0]]
-    o = np.argsort(ends, kind="stable")
+    o, _ = group(ends, npt)  # np.argsort(ends, kind="stable"), by a counting sort
     ends, other = ends[o], other[o]
     first = np.r_[True, ends[1:] != ends[:-1]]
     nb1 = np.full(npt, -1, dtype=np.int64)

@@ -180,7 +180,7 @@ def _neck(pxy, pline, axy, a, b, i, j, delta):
     return h < delta * min(np.hypot(ux, uy), np.hypot(wx, wy))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _fans(simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
     """The triangles of the axis triangles' sides (see the module's notes): for each side k (edge
     opposite corner k, from corner k + 1 to k + 2) of each axis triangle i (axis vertex ``ax_id[i]``,
@@ -199,54 +199,75 @@ def _fans(simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
 
     Rows: for k = 0, 1, 2 in turn, the first kind, then the (a, v, v') ones, then the (b, v, v') ones,
     each in the order of the axis triangles; then the necks' four each. Also returns the necks'
-    sides (a, b): row q is that of the neck vertex ``neck_id + q``."""
+    sides (a, b): row q is that of the neck vertex ``neck_id + q``.
+
+    In parallel over blocks of axis triangles: a first pass classifies the sides and counts each
+    block's rows of each kind, a second writes them where those counts put them (the same rows, in
+    the same order, as one pass in turn would)."""
     n = len(simp)
     kind = np.zeros((n, 3), np.int8)
-    cnt = np.zeros((3, 2), np.int64)
-    n_neck = 0
-    for k in range(3):
-        for i in range(n):
-            has = nb[i, k] >= 0
-            j = vid[max(nb[i, k], 0)]
-            if con[i, k] or not has or clamped[i] or clamped[j]:
-                kind[i, k] = 1
-                cnt[k, 0] += 1
-            elif j > i:
-                if _neck(pxy, pline, axy, simp[i, (k + 1) % 3], simp[i, (k + 2) % 3], i, j, delta):
-                    kind[i, k] = 3
-                    n_neck += 1
-                else:
-                    kind[i, k] = 2
-                    cnt[k, 1] += 1
-    out = np.empty((cnt[:, 0].sum() + 2 * cnt[:, 1].sum() + 4 * n_neck, 3), np.int64)
-    necks = np.empty((n_neck, 2), np.int64)
+    nblk = max(1, min(n, 512))
+    bs = (n + nblk - 1) // nblk
+    cnt = np.zeros((3, nblk, 3), np.int64)  # per side k and block: rows of each kind (1, 2 and 3: a neck)
+    for blk in numba.prange(nblk):
+        for k in range(3):
+            for i in range(blk * bs, min(n, (blk + 1) * bs)):
+                has = nb[i, k] >= 0
+                j = vid[max(nb[i, k], 0)]
+                if con[i, k] or not has or clamped[i] or clamped[j]:
+                    kind[i, k] = 1
+                elif j > i:
+                    if _neck(pxy, pline, axy, simp[i, (k + 1) % 3], simp[i, (k + 2) % 3], i, j, delta):
+                        kind[i, k] = 3
+                    else:
+                        kind[i, k] = 2
+                if kind[i, k]:
+                    cnt[k, blk, kind[i, k] - 1] += 1
+    # each block's first row of each kind: per k, the first kind, then the (a, v, v'), then the (b, v, v');
+    # then the necks' four each, in the order of k, then of the axis triangles
+    first = np.empty((3, nblk, 3), np.int64)
     pos = 0
-    q = 0
-    p4 = len(out) - 4 * n_neck
     for k in range(3):
-        o, p1 = pos, pos + cnt[k, 0]
-        p2 = p1 + cnt[k, 1]
-        pos = p2 + cnt[k, 1]
-        for i in range(n):
-            a, b, v = simp[i, (k + 1) % 3], simp[i, (k + 2) % 3], ax_id[i]
-            if kind[i, k] == 1:
-                out[o, 0], out[o, 1], out[o, 2] = a, b, v
-                o += 1
-            elif kind[i, k] == 2:
-                vv = ax_id[vid[nb[i, k]]]
-                out[p1, 0], out[p1, 1], out[p1, 2] = a, v, vv
-                out[p2, 0], out[p2, 1], out[p2, 2] = b, v, vv
-                p1 += 1
-                p2 += 1
-            elif kind[i, k] == 3:
-                vv, m = ax_id[vid[nb[i, k]]], neck_id + q
-                necks[q, 0], necks[q, 1] = a, b
-                out[p4, 0], out[p4, 1], out[p4, 2] = a, v, m
-                out[p4 + 1, 0], out[p4 + 1, 1], out[p4 + 1, 2] = a, m, vv
-                out[p4 + 2, 0], out[p4 + 2, 1], out[p4 + 2, 2] = b, v, m
-                out[p4 + 3, 0], out[p4 + 3, 1], out[p4 + 3, 2] = b, m, vv
-                p4 += 4
-                q += 1
+        n1, n2 = cnt[k, :, 0].sum(), cnt[k, :, 1].sum()
+        o, p1 = pos, pos + n1
+        for blk in range(nblk):
+            first[k, blk, 0], first[k, blk, 1] = o, p1
+            o += cnt[k, blk, 0]
+            p1 += cnt[k, blk, 1]
+        pos += n1 + 2 * n2
+    n_neck = cnt[:, :, 2].sum()
+    q = 0
+    for k in range(3):
+        for blk in range(nblk):
+            first[k, blk, 2] = q
+            q += cnt[k, blk, 2]
+    out = np.empty((pos + 4 * n_neck, 3), np.int64)
+    necks = np.empty((n_neck, 2), np.int64)
+    for blk in numba.prange(nblk):
+        for k in range(3):
+            o, p1, q = first[k, blk, 0], first[k, blk, 1], first[k, blk, 2]
+            p2 = p1 + cnt[k, :, 1].sum()
+            p4 = pos + 4 * q
+            for i in range(blk * bs, min(n, (blk + 1) * bs)):
+                a, b, v = simp[i, (k + 1) % 3], simp[i, (k + 2) % 3], ax_id[i]
+                if kind[i, k] == 1:
+                    out[o, 0], out[o, 1], out[o, 2] = a, b, v
+                    o += 1
+                elif kind[i, k] == 2:
+                    vv = ax_id[vid[nb[i, k]]]
+                    out[p1, 0], out[p1, 1], out[p1, 2] = a, v, vv
+                    out[p2, 0], out[p2, 1], out[p2, 2] = b, v, vv
+                    p1 += 1
+                    p2 += 1
+                elif kind[i, k] == 3:
+                    vv, m = ax_id[vid[nb[i, k]]], neck_id + q
+                    necks[q, 0], necks[q, 1] = a, b
+                    out[p4, 0], out[p4, 1], out[p4, 2] = a, v, m
+                    out[p4 + 1, 0], out[p4 + 1, 1], out[p4 + 1, 2] = a, m, vv
+                    out[p4 + 2, 0], out[p4 + 2, 1], out[p4 + 2, 2] = b, v, m
+                    out[p4 + 3, 0], out[p4 + 3, 1], out[p4 + 3, 2] = b, m, vv
+                    p4 += 4
+                    q += 1
     return out, necks
 
 
