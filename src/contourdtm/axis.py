@@ -296,11 +296,12 @@ def medial_axis(faces: Faces) -> MedialAxis:
     tt, kk = np.nonzero(~con & (nb >= 0))  # the axis graph's edges: across the unconstrained edges
     nn = nb[tt, kk]
     weak = ~side_ok[nn, _back_sides(faces.neighbors, nn, inside, tt)]
+    wt, wn = tt[weak], nn[weak]  # only the weak edges can spread it
     for _ in range(1000):
-        spread = bad[tt] & ~bad[nn] & weak
+        spread = bad[wt] & ~bad[wn]
         if not spread.any():
             break
-        bad[nn[spread]] = True
+        bad[wn[spread]] = True
     n_clamped = int(bad.sum())
     if n_clamped:
         p = faces.points[simp[bad]]
