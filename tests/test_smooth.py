@@ -77,6 +77,49 @@ def test_breaks_keep_contours_and_old_vertices(hill):
     check_invariants(sm, geoms, levels)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_breaks_do_not_depend_on_the_order_of_the_triangles(hill, seed):
+    """The same TIN, its triangles shuffled and their corners rotated, has the same break on every edge
+    but for rounding (also where the ray beyond an end runs along a side between a triangle inside the
+    frame and one reaching beyond it)."""
+    import dataclasses
+
+    _, _, tin, _ = hill
+    rng = np.random.default_rng(seed)
+    tri = tin.triangles[rng.permutation(len(tin.triangles))]
+    tri = np.take_along_axis(tri, (np.arange(3) + rng.integers(0, 3, len(tri))[:, None]) % 3, axis=1)
+    other = dataclasses.replace(tin, triangles=tri)
+
+    def by_edge(t):
+        b = half_height_breaks(t).breaks
+        side = np.stack([t.triangles, np.roll(t.triangles, -1, axis=1)], axis=2).reshape(-1, 2)
+        return dict(zip(map(tuple, np.sort(side, axis=1).tolist()), b.ravel().tolist()))
+
+    a, b = by_edge(tin), by_edge(other)
+    assert a.keys() == b.keys()
+    np.testing.assert_allclose([b[k] for k in a], list(a.values()), rtol=1e-13, atol=0)
+
+
+def test_a_ray_along_a_side_takes_the_triangle_inside_the_frame(hill):
+    """Beyond b, edge a-b's ray runs along side b-c, between a triangle inside the frame (b, c, d) and
+    one reaching beyond it (b, e, c): the one inside gives the slope, in either order of the two."""
+    import dataclasses
+
+    _, _, tin, _ = hill
+    xy = np.array([[-2.0, 1], [0, 1], [2, 1], [0, 3], [1, -1]])  # a, b, c, d, e (e beyond y = 0)
+    z = np.array([0.0, 1, 3, 3, -5])
+    t0, t1, t2, t3 = [0, 1, 3], [1, 2, 3], [1, 4, 2], [0, 4, 1]
+    got = []
+    for tri in ([t0, t1, t2, t3], [t0, t2, t1, t3]):
+        small = dataclasses.replace(tin, xy=xy, z=z, triangles=np.array(tri), breaks=None, frame=(-10, 0, 10, 10),
+                                    vertex_kind=np.zeros(5, np.int8), vertex_line=np.zeros(5, np.int64))
+        got.append(half_height_breaks(small).breaks[0, 0])  # side a-b of the first triangle
+    # PCHIP at b: the harmonic mean of 0.5 (a-b) and 1 (along b-c, in both triangles on it); at a the edge's
+    # own slope (nothing beyond a): break = 0.5 + 2 * (0.5 - 2 / 3) / 8
+    assert got[0] == got[1]
+    assert got[0] == pytest.approx(0.5 + 2 * (0.5 - 2 / 3) / 8, abs=1e-12)
+
+
 def test_breaks_lie_between_their_ends_no_new_extrema(hill):
     _, _, tin, sm = hill
     n = len(tin.xy)

@@ -36,3 +36,25 @@ def test_isin_is_numpys(n, m, span, seed):
     b = rng.integers(-span, span, m)
     a = np.r_[rng.integers(-span, span, n), b[: m // 2]]  # some members
     assert np.array_equal(isin(a, b), np.isin(a, b))
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 300), seed=st.integers(0, 2**32 - 1), bits=st.integers(1, 10))
+def test_spatial_order_is_the_z_order_of_the_cells(n, seed, bits):
+    """spatial_order: a permutation, by the Z-order (Morton) code of each point's cell on a 2^bits grid
+    over the bounds, ties in input order; elements by their centroids."""
+    from contourdtm._sorting import spatial_order
+
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2)) * [300.0, 40.0] + [1e5, -7.0]
+    o = spatial_order(xy, bits=bits)
+    assert np.array_equal(np.sort(o), np.arange(n))
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    cell = np.clip(((xy - lo) / (np.where(hi > lo, hi - lo, 1) * (1 + 1e-12)) * 2**bits).astype(np.int64), 0,
+                   2**bits - 1)
+    code = sum(((cell[:, 0] >> b) & 1) << (2 * b) | ((cell[:, 1] >> b) & 1) << (2 * b + 1) for b in range(bits))
+    assert np.array_equal(o, np.argsort(code, kind="stable"))
+    el = rng.integers(0, n, (50, 3))
+    centroid = xy[el].mean(axis=1)
+    inside = spatial_order(np.vstack([xy, centroid]), np.c_[np.arange(n, n + 50)], bounds=(*lo, *hi), bits=bits)
+    assert np.array_equal(spatial_order(xy, el, bounds=(*lo, *hi), bits=bits), inside)

@@ -316,10 +316,12 @@ def test_naive_delaunay_breaks_the_invariants(plane_case):
 
 def test_crossing_edges_are_detected(plane_case):
     _, geoms, levels, frame, tin = plane_case
-    # join the first vertices of the two lowest contours across the contour between
+    # join the middle vertices of the two lowest contours across the contour between (parallel lines:
+    # the edge crosses it), with the axis vertex nearest the first as the third
     cs = contourdtm.from_lines(geoms, levels)
-    a, c = cs.offsets[0], cs.offsets[2]
-    ax = np.flatnonzero(tin.vertex_kind == AXIS_VERTEX)[0]
+    a, c = [(cs.offsets[i] + cs.offsets[i + 1]) // 2 for i in (0, 2)]
+    axv = np.flatnonzero(tin.vertex_kind == AXIS_VERTEX)
+    ax = axv[np.argmin(np.hypot(*(tin.xy[axv] - tin.xy[a]).T))]
     bad = dataclasses.replace(tin, triangles=np.vstack([tin.triangles, [[a, c, ax]]]), breaks=None)
     with pytest.raises(AssertionError, match="cross a contour"):
         check_invariants(bad, geoms, levels, resolution=50.0)

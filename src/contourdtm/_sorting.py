@@ -1,4 +1,5 @@
-"""A compiled counting sort, shared by the stages that group elements by a small integer key."""
+"""A compiled counting sort, shared by the stages that group elements by a small integer key, and the
+Z-order (Morton) order of points or elements on the map, made with it."""
 from __future__ import annotations
 
 import numba
@@ -58,6 +59,50 @@ def _group_chunks(keys, n, nchunk):
             order[fill[keys[i]]] = i
             fill[keys[i]] += 1
     return order, start
+
+
+#: Bits per axis of the Z-order grid of :func:`spatial_order` (2^10 x 2^10 cells over the bounds).
+Z_BITS = 10
+
+
+@numba.njit(cache=True, parallel=True)
+def _z_codes(xy, el, x0, y0, sx, sy, bits):
+    """The Z-order code (x and y cell bits interleaved, x in the even bits) of the mean of each row's
+    points ``xy[el[i]]``, on a grid of 2^bits cells a side (``sx``, ``sy``: cells per map unit)."""
+    out = np.empty(len(el), np.int64)
+    top = (1 << bits) - 1
+    for i in numba.prange(len(el)):
+        x, y = 0.0, 0.0
+        for k in range(el.shape[1]):
+            x += xy[el[i, k], 0]
+            y += xy[el[i, k], 1]
+        u = min(max(int((x / el.shape[1] - x0) * sx), 0), top)
+        v = min(max(int((y / el.shape[1] - y0) * sy), 0), top)
+        c = 0
+        for b in range(bits):
+            c |= ((u >> b) & 1) << (2 * b)
+            c |= ((v >> b) & 1) << (2 * b + 1)
+        out[i] = c
+    return out
+
+
+def spatial_order(xy, el=None, bounds=None, bits: int = Z_BITS):
+    """The order of the points ``xy`` (or of the elements ``el``, rows of point indices, by their
+    centroids) along a Z-order curve over ``bounds`` (xmin, ymin, xmax, ymax; default the points'),
+    on a grid of ``2^bits`` cells a side (what lies outside counts in the nearest cell); within a
+    cell, their own order (a stable counting sort): what is near on the map is near in the order,
+    and the order is deterministic."""
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    el = np.arange(len(xy), dtype=np.int64)[:, None] if el is None else np.ascontiguousarray(el, dtype=np.int64)
+    if not len(el):
+        return np.zeros(0, np.int64)
+    if bounds is None:
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+    else:
+        lo, hi = np.asarray(bounds[:2], np.float64), np.asarray(bounds[2:], np.float64)
+    span = np.where(hi > lo, hi - lo, 1.0) * (1 + 1e-12)
+    codes = _z_codes(xy, el, lo[0], lo[1], (1 << bits) / span[0], (1 << bits) / span[1], bits)
+    return group(codes, 1 << (2 * bits))[0]
 
 
 def unique(a):

@@ -38,8 +38,10 @@ TIN files.
 Assumptions: where no triangle lies beyond an end (the outer boundary of the
 TIN), the end takes the edge's own slope (no curvature there). An edge with an
 end beyond the map frame keeps its planar midpoint, and a triangle reaching
-beyond it gives no slope (the end is then a boundary): out there the surface
-is a construction (the contours continued, Fig. 8), not terrain to be curved.
+beyond it gives no slope (the end is then a boundary, unless the ray beyond
+the end runs along a side whose other triangle lies inside: that one gives
+it, whatever the order of the triangles): out there the surface is a
+construction (the contours continued, Fig. 8), not terrain to be curved.
 """
 from __future__ import annotations
 
@@ -55,10 +57,21 @@ __all__ = ["half_height_breaks", "split_four", "break_at_half_heights"]
 
 
 @numba.njit(cache=True, inline="always")
-def _beyond(xy, tri, start, corner, v, wx, wy):
-    """The triangle whose corner at vertex v contains the ray from v in direction (wx, wy), or -1."""
+def _in_frame(inside, tri, t):
+    return inside[tri[t, 0]] and inside[tri[t, 1]] and inside[tri[t, 2]]
+
+
+@numba.njit(cache=True, inline="always")
+def _beyond(xy, tri, start, corner, v, wx, wy, inside):
+    """The triangle whose corner at vertex v contains the ray from v in direction (wx, wy), or -1; with
+    ``inside`` (per vertex; empty: all count), only a triangle with its three vertices inside counts.
+    Where the ray runs along a side, both triangles on it contain it: the first in ``corner``'s order
+    is taken, and the filter, applied in the search, makes that choice independent of the order
+    wherever the triangles on either side have the same slope along the ray (they share that side)."""
     for c in corner[start[v]:start[v + 1]]:
         t, k = c // 3, c % 3
+        if len(inside) and not _in_frame(inside, tri, t):
+            continue
         a, b = tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]
         d1x, d1y = xy[a, 0] - xy[v, 0], xy[a, 1] - xy[v, 1]
         d2x, d2y = xy[b, 0] - xy[v, 0], xy[b, 1] - xy[v, 1]
@@ -72,7 +85,7 @@ def _beyond(xy, tri, start, corner, v, wx, wy):
 @numba.njit(cache=True, parallel=True)
 def _beyond_kernel(xy, tri, start, corner, qv, qd, out):
     for q in numba.prange(len(qv)):
-        out[q] = _beyond(xy, tri, start, corner, qv[q], qd[q, 0], qd[q, 1])
+        out[q] = _beyond(xy, tri, start, corner, qv[q], qd[q, 0], qd[q, 1], np.zeros(0, np.bool_))
 
 
 @numba.njit(cache=True, inline="always")
@@ -100,11 +113,6 @@ def _pchip_slope(before, edge, boundary):
     if before * edge > 0:
         return 2 * before * edge / (before + edge)
     return 0.0
-
-
-@numba.njit(cache=True, inline="always")
-def _in_frame(inside, tri, t):
-    return inside[tri[t, 0]] and inside[tri[t, 1]] and inside[tri[t, 2]]
 
 
 @numba.njit(cache=True, parallel=True)
@@ -139,10 +147,8 @@ def _break_kernel(xy, z, tri, ea, eb, start, corner, inside, zm):
         slope = (z[b] - z[a]) / hh
         # the triangles beyond a (coming towards it along the edge) and beyond b (going on past it); one with
         # a vertex beyond the map frame does not count
-        ta = _beyond(xy, tri, start, corner, a, -ux, -uy)
-        tb = _beyond(xy, tri, start, corner, b, ux, uy)
-        ta = ta if ta >= 0 and _in_frame(inside, tri, ta) else -1
-        tb = tb if tb >= 0 and _in_frame(inside, tri, tb) else -1
+        ta = _beyond(xy, tri, start, corner, a, -ux, -uy, inside)
+        tb = _beyond(xy, tri, start, corner, b, ux, uy, inside)
         ma = _pchip_slope(_slope_along(xy, z, tri, ta, ux, uy) if ta >= 0 else 0.0, slope, ta < 0)
         mb = _pchip_slope(_slope_along(xy, z, tri, tb, ux, uy) if tb >= 0 else 0.0, slope, tb < 0)
         zm[e] = mid + h * (ma - mb) / 8.0

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numba
 import numpy as np
 
+from ._sorting import spatial_order
 from .axis import MedialAxis
 from .faces import SPOT, Faces
 from .heights import Heights
@@ -57,11 +58,13 @@ class TIN:
     ----------
     xy : ndarray (n, 2)
         Vertex coordinates relative to ``origin``. The first ``n_input``
-        vertices are the input contour vertices, in input order.
+        vertices are the input contour vertices, in input order; then the
+        other points of the faces, then the axis vertices, in Z-order on the
+        map (:func:`contourdtm._sorting.spatial_order`).
     z : ndarray (n,)
         Vertex elevations.
     triangles : ndarray (m, 3)
-        Vertex indices, counter-clockwise.
+        Vertex indices, counter-clockwise; in Z-order of their centroids.
     vertex_kind : ndarray (n,) of int8
         ``CONTOUR_VERTEX``, ``FRAME_VERTEX``, ``AXIS_VERTEX``,
         ``SPOT_VERTEX`` (a spot height, carrying its value) or
@@ -298,6 +301,16 @@ def _orient(xy, tri, rel):
     return out
 
 
+@numba.njit(cache=True, parallel=True)
+def _renumbered(tri, order, where):
+    """``where[tri[order]]``: the rows in that order, their vertices renumbered (in parallel)."""
+    out = np.empty((len(order), 3), np.int64)
+    for i in numba.prange(len(order)):
+        for k in range(3):
+            out[i, k] = where[tri[order[i], k]]
+    return out
+
+
 def _lex_order(q):
     """``np.lexsort((q[:, 1], q[:, 0]))`` of integer rows: by one stable sort of a combined key where
     the two fit in 62 bits (twice as fast), else by lexsort."""
@@ -351,6 +364,14 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     z = np.r_[heights.points[:npts], heights.axis[rep], heights.points[necks].mean(axis=1)]
     # drop degenerate triangles (merged vertices, zero area), the others counter-clockwise
     tri = _orient(xy, tri, 1e-12)
+    # the axis vertices (after the faces' points, which keep their order, the input vertices first) and the
+    # triangles in Z-order on the map, so that what is near on the map is near in memory for the stages that
+    # follow (at 1e6 vertices, benchmarks/speed.py: smoothing 4.7-5.0 -> 2.6-3.2 s, gridding 20-26 -> 17-18 s)
+    order, torder = spatial_order(xy[npts:], bounds=faces.frame), spatial_order(xy, tri, bounds=faces.frame)
+    where = np.arange(len(xy))
+    where[npts + order] = np.arange(npts, len(xy))
+    xy[npts:], z[npts:] = xy[npts:][order], z[npts:][order]
+    tri = _renumbered(tri, torder, where)
     kind = np.r_[np.select([faces.line[:npts] >= 0, faces.line[:npts] == SPOT], [CONTOUR_VERTEX, SPOT_VERTEX],
                            FRAME_VERTEX),
                  np.full(len(rep) + len(necks), AXIS_VERTEX)].astype(np.int8)
