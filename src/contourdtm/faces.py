@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ._sorting import group, unique
+from ._sorting import group, spatial_order, unique
 from .contours import ContourSet, Samples
 from .errors import InputError
 
@@ -611,9 +611,21 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     fr = np.zeros(nf, bool)
     fr[face[(line[simplices] == FRAME).any(axis=1)]] = True
     level[line == SPOT] = sz
+    # the triangles in Z-order on the map (what is near on the map is near in memory for the stages that
+    # follow: at 1e6 vertices, benchmarks/speed.py, axis 2.7-3.9 -> 2.0-2.6 s, heights 4.3-4.7 -> 3.3-4.1 s)
+    simplices, neighbors, constrained, face = _in_order(simplices, neighbors, constrained, face,
+                                                        spatial_order(pts, simplices, bounds=frame))
     return Faces(points=pts, line=line, level=level, simplices=simplices, neighbors=neighbors,
                  constrained=constrained, face=face, face_lo=lo, face_hi=hi, face_frame=fr,
                  frame=tuple(frame), n_split=n_split, seg=contour_seg)
+
+
+def _in_order(simplices, neighbors, constrained, face, order):
+    """The triangles in ``order``, their neighbours renumbered."""
+    where = np.empty(len(order), np.int64)
+    where[order] = np.arange(len(order))
+    nb = neighbors[order]
+    return simplices[order], np.where(nb >= 0, where[np.maximum(nb, 0)], -1), constrained[order], face[order]
 
 
 def _encroached(pts, seg, simplices, segnear, min_len):
