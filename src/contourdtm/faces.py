@@ -67,7 +67,8 @@ class Faces:
         points.
     simplices, neighbors : ndarray (T, 3)
         Delaunay triangles and their neighbours (neighbour k is across the edge
-        opposite vertex k), as scipy gives them.
+        opposite vertex k), as scipy gives them; the triangles in Z-order of
+        their centroids on the map (:func:`contourdtm._sorting.spatial_order`).
     constrained : ndarray (T, 3) of bool
         Whether edge k of a triangle is a contour or frame segment.
     face : ndarray (T,)
