@@ -84,8 +84,9 @@ def _beyond(xy, tri, start, corner, v, wx, wy, inside):
 
 @numba.njit(cache=True, parallel=True)
 def _beyond_kernel(xy, tri, start, corner, qv, qd, out):
+    every = np.zeros(0, np.bool_)  # no frame filter
     for q in numba.prange(len(qv)):
-        out[q] = _beyond(xy, tri, start, corner, qv[q], qd[q, 0], qd[q, 1], np.zeros(0, np.bool_))
+        out[q] = _beyond(xy, tri, start, corner, qv[q], qd[q, 0], qd[q, 1], every)
 
 
 @numba.njit(cache=True, inline="always")
