@@ -6,6 +6,8 @@ import pytest
 import shapely
 from affine import Affine
 
+from hypothesis import given, settings, strategies as st
+
 import contourdtm
 from contourdtm.grid import Grid, GridSpec, grid_tin, rasterize, spec_from_bounds
 
@@ -187,6 +189,83 @@ def _filled(z, outlet=None):
     out[0, :] = out[-1, :] = out[:, 0] = out[:, -1] = True
     seed[out] = z[out]
     return reconstruction(seed, z, method="erosion", footprint=np.ones((3, 3)))
+
+
+def _reference_flood(key, seed, guide):
+    """The plain priority flood the fast kernels must agree with (every cell through the heap, ordered
+    by (filled level, cell index)): the filled surface, and each cell's parent, among its neighbours
+    flooded before it the one with the lowest ``guide``, the first (row by row) on a tie; -1 for the
+    outlets (the seeds, the border, the cells next to NaN)."""
+    import heapq
+
+    rows, cols = key.shape
+    k, g = key.ravel(), guide.ravel()
+    nbrs = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc]
+    state = np.where(np.isnan(k), 1, 0)
+    filled, parent, outlet = k.copy(), np.full(k.size, -1), np.zeros(k.size, bool)
+    heap = []
+    for i in np.flatnonzero(state == 0):
+        r, c = divmod(int(i), cols)
+        border = r in (0, rows - 1) or c in (0, cols - 1)
+        if seed.ravel()[i] or border or np.isnan(key[r - 1:r + 2, c - 1:c + 2]).any():
+            outlet[i], state[i] = True, 1
+            heapq.heappush(heap, (k[i], int(i)))
+    while heap:
+        _, i = heapq.heappop(heap)
+        state[i] = 2
+        r, c = divmod(i, cols)
+        best, p = np.inf, -1
+        for dr, dc in nbrs:
+            if 0 <= r + dr < rows and 0 <= c + dc < cols:
+                j = (r + dr) * cols + c + dc
+                if state[j] == 2 and (p < 0 or g[j] < best):
+                    best, p = g[j], j
+                elif state[j] == 0:
+                    state[j] = 1
+                    filled[j] = max(k[j], filled[i])
+                    heapq.heappush(heap, (filled[j], j))
+        parent[i] = -1 if outlet[i] else p
+    return filled.reshape(key.shape), parent
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1), rows=st.integers(1, 14), cols=st.integers(1, 14),
+       levels=st.integers(1, 6), nan=st.floats(0.0, 0.3), seeds=st.floats(0.0, 0.1))
+def test_fill_and_flood_tree_match_the_plain_priority_flood(seed, rows, cols, levels, nan, seeds):
+    """Random grids of a few levels (so flats and ties everywhere), with nodata and seed cells: the
+    climb-then-flood fill gives the same filled surface, and the lazily found parents (the flats
+    numbered as the flood takes them) the same tree, cell for cell."""
+    from contourdtm.grid import _fill, _flood_tree, _outlets, _parent
+
+    rng = np.random.default_rng(seed)
+    key = rng.integers(0, levels, (rows, cols)).astype(float)
+    key[rng.random(key.shape) < nan] = np.nan
+    sd = rng.random(key.shape) < seeds
+    guide = np.where(np.isnan(key), np.inf, rng.integers(0, 3, key.shape).astype(float))
+    ref_filled, ref_parent = _reference_flood(key, sd, guide)
+    outlet = _outlets(np.isfinite(key), sd)
+    filled = _fill(key, outlet)
+    np.testing.assert_array_equal(filled, ref_filled)
+    tree = _flood_tree(filled, guide, outlet)
+    for i in np.flatnonzero(np.isfinite(key)):
+        assert _parent(tree, i) == ref_parent[i]
+
+
+def test_fill_of_a_pit_behind_a_rim():
+    """A bowl whose rim is lowest on one side: it fills to that side's level; the slope outside and the
+    rim keep their values."""
+    from contourdtm.grid import _fill, _outlets
+
+    y, x = np.mgrid[0:21, 0:21]
+    r = np.hypot(x - 10, y - 10)
+    key = np.where(r < 6, r, 12 - r) + 0.05 * x  # the rim (r = 6) is lowest at x = 4
+    filled = _fill(key, _outlets(np.ones(key.shape, bool), np.zeros(key.shape, bool)))
+    ref, _ = _reference_flood(key, np.zeros(key.shape, bool), key)
+    np.testing.assert_array_equal(filled, ref)
+    inside = r < 3
+    assert (filled[inside] > key[inside]).all()
+    assert np.ptp(filled[inside]) == 0.0 and 5.2 < filled[10, 10] < 6.3  # the rim's lowest, about 6 + 0.05 * 4
+    np.testing.assert_array_equal(filled[r > 6.5], key[r > 6.5])
 
 
 def v_valley(side=1.0, down=0.2, ang=0.3, x0=30.0, interval=2.0, size=100.0):

@@ -488,10 +488,11 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
     B = np.where(valid, np.where(spot, V, np.minimum(B, V)), np.nan)
     U = np.where(spot, V, np.maximum(U, V))
     if keep == "grid":
-        _, _, FB0 = _flood(B, np.zeros(V.shape, np.bool_), B)
-        dep &= FB0 > B
+        dep &= _fill(B, _outlets(valid, np.zeros(V.shape, np.bool_))) > B
     guide = np.where(valid, V, np.inf)
-    order, parent, FB, (_, _, FV) = _floods((B, dep, guide), (V, dep, guide))
+    outlet = _outlets(valid, dep)
+    FB, FV = _fills((B, outlet), (V, outlet))
+    tree = _flood_tree(FB, guide, outlet)  # the paths of the carving: a priority flood on B
     # depressed cells that can drain without going below B (FB: the lowest level B lets them drain at)
     depressed = valid & (FV > V) & (FB <= V)
     lab, nreg = _label8(depressed)
@@ -502,7 +503,7 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
         cells = np.flatnonzero(flat)
         cells = cells[np.argsort(flat[cells], kind="stable")]
         start = np.searchsorted(flat[cells], np.arange(1, nreg + 2))
-        cost = _option_costs(cells, start, parent, guide.ravel(), depressed.ravel(),
+        cost = _option_costs(cells, start, tree, guide.ravel(), depressed.ravel(),
                              np.where(valid, FV, np.inf).ravel(), *_vertex_support(tin, spec), cols)
         feasible = ~_any_per_label(lab, FV > U, nreg)[1:]
         # fill where it replicates the contours better, or as well with a smaller change
@@ -516,12 +517,12 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
         # FV stays the filled surface of V1: filling is monotone and idempotent, and V <= V1 <= FV, so
         # fill(V) <= fill(V1) <= fill(FV) = fill(V) (the same outlets; the values are copies, not sums)
         depressed = valid & (FV > V1) & (FB <= V1)
-    W = _carve(order, parent, V1, V, B, valid, depressed)
+    W = _carve(tree, V1, V, B, valid, depressed)
     d = W - V
     stats.update(lowered=int((d < 0).sum()), raised=int((d > 0).sum()),
                  max_lowering=float(max(0.0, -np.nanmin(d))), max_raising=float(max(0.0, np.nanmax(d))))
     if report or log.isEnabledFor(logging.INFO):
-        _, _, FW = _flood(W, dep, np.where(valid, W, np.inf))
+        FW = _fill(W, outlet)
         stats["residual_cells"] = int((valid & (FW > W)).sum())
     stats["seconds"] = time.perf_counter() - t0
     log.info("drainage: %d depressions, %d carved, %d filled (%d cells lowered, by %.3g at most; %d raised, by %.3g "
@@ -532,12 +533,11 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
     return (out, stats) if report else out
 
 
-def _floods(*args):
-    """:func:`_flood` of each argument tuple, in threads (the kernel releases the GIL)."""
+def _fills(*args):
+    """:func:`_fill` of each argument tuple, in threads (the kernel releases the GIL)."""
     import concurrent.futures
     with concurrent.futures.ThreadPoolExecutor(len(args)) as ex:
-        first, *rest = [f.result() for f in [ex.submit(_flood, *a) for a in args]]
-    return (*first, *rest)
+        return [f.result() for f in [ex.submit(_fill, *a) for a in args]]
 
 
 def _label8(mask):
@@ -993,86 +993,207 @@ def _heap_pop(hk, hi, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def _flood(key, seed, guide):
-    """Priority flood (8-connected) on ``key`` from the seed cells, the border and the cells next to NaN
-    (NaN cells are skipped). Returns the cells in the order flooded, each cell's parent (-1 for the
-    seeds): among its neighbours flooded before it, the one with the lowest ``guide``, and the filled
-    key (the lowest level each cell drains at). Ties are broken by cell index: deterministic."""
-    rows, cols = key.shape
-    n = rows * cols
-    k = key.ravel()
-    g = guide.ravel()
-    sd = seed.ravel().copy()
-    state = np.zeros(n, np.uint8)  # 0: not reached, 1: in the heap (or NaN), 2: flooded
-    parent = np.full(n, -1, np.int64)
-    filled = k.copy()
-    order = np.empty(n, np.int64)
-    hk, hi = np.empty(n), np.empty(n, np.int64)  # the heap: a cell enters it once
-    hn = 0
-    for i in range(n):
-        if np.isnan(k[i]):
-            state[i] = 1
-    for i in range(n):
-        if state[i]:
+def _outlets(valid, seed):
+    """The cells a flood drains from: the valid seed cells, the border and the cells next to nodata."""
+    rows, cols = valid.shape
+    ok, sd = valid.ravel(), seed.ravel()
+    out = np.zeros(rows * cols, np.bool_)
+    for i in range(rows * cols):
+        if not ok[i]:
             continue
         r, c = i // cols, i % cols
         s = sd[i] or r == 0 or c == 0 or r == rows - 1 or c == cols - 1
-        if not s:
-            for dr in range(-1, 2):
-                for dc in range(-1, 2):
-                    if np.isnan(k[(r + dr) * cols + c + dc]):
-                        s = True
-        if s:
-            sd[i] = True
-            state[i] = 1
-            hn = _heap_push(hk, hi, hn, k[i], i)
-    # the 8 neighbours, row by row
-    off = np.array([-cols - 1, -cols, -cols + 1, -1, 1, cols - 1, cols, cols + 1])
-    dro = np.array([-1, -1, -1, 0, 0, 1, 1, 1])
-    dco = np.array([-1, 0, 1, -1, 1, -1, 0, 1])
-    m = 0
-    while hn:
-        i = _heap_pop(hk, hi, hn)
-        hn -= 1
-        order[m] = i
-        m += 1
-        state[i] = 2
-        r, c = i // cols, i % cols
-        fi = filled[i]
-        free = not sd[i]
-        best, p = np.inf, -1
-        inner = 0 < r < rows - 1 and 0 < c < cols - 1
-        for q in range(8):
-            if not inner and not (0 <= r + dro[q] < rows and 0 <= c + dco[q] < cols):
-                continue
-            j = i + off[q]
-            if state[j] == 2:
-                if free and (p < 0 or g[j] < best):  # the first flooded, then a lower guide
-                    best, p = g[j], j
-            elif state[j] == 0:
-                state[j] = 1
-                filled[j] = max(k[j], fi)
-                hn = _heap_push(hk, hi, hn, filled[j], j)
-        parent[i] = p
-    return order[:m], parent, filled.reshape(rows, cols)
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                if not s and not ok[(r + dr) * cols + c + dc]:
+                    s = True
+        out[i] = s
+    return out.reshape(rows, cols)
+
+
+_DR = np.array([-1, -1, -1, 0, 0, 1, 1, 1])  # the 8 neighbours, row by row
+_DC = np.array([-1, 0, 1, -1, 1, -1, 0, 1])
 
 
 @numba.njit(cache=True, nogil=True)
-def _carve(order, parent, V1, V, B, valid, depressed):
+def _fill(key, outlet):
+    """The filled surface of ``key``: the lowest level at which each cell drains (8-connected) to an
+    ``outlet`` cell (:func:`_outlets`; NaN cells are skipped), the minimum over the paths of their
+    highest cell.
+
+    A cell with a path to an outlet that never rises drains at its own level: those are found first,
+    climbing from the outlets (a stack, no order needed). A priority flood (Wang and Liu 2006) then
+    fills the rest (the depressions, and the few cells whose every way down runs into one) from the
+    cells found round them. At 1e6 contour vertices (benchmarks/speed.py), in a tile of 4.5 M cells,
+    2.6 % of the cells of the grid and 0.1 % of those of its lower bound ``B`` are left to the flood;
+    each fills in 0.2 s, against 1.7 s with every cell through the heap. The values are the same
+    (each is a copy of one of ``key``)."""
+    rows, cols = key.shape
+    n = rows * cols
+    k = key.ravel()
+    o = outlet.ravel()
+    filled = k.copy()
+    done = np.zeros(n, np.bool_)
+    stack = np.empty(n, np.int64)
+    sn = 0
+    for i in range(n):
+        if np.isnan(k[i]):
+            done[i] = True
+        elif o[i]:
+            done[i] = True
+            stack[sn] = i
+            sn += 1
+    while sn:  # the climb
+        sn -= 1
+        i = stack[sn]
+        r, c = i // cols, i % cols
+        inner = 0 < r < rows - 1 and 0 < c < cols - 1
+        for q in range(8):
+            if inner or (0 <= r + _DR[q] < rows and 0 <= c + _DC[q] < cols):
+                j = (r + _DR[q]) * cols + c + _DC[q]
+                if not done[j] and k[j] >= k[i]:
+                    done[j] = True
+                    stack[sn] = j
+                    sn += 1
+    hk, hi = np.empty(n), np.empty(n, np.int64)  # the flood's heap: the cells round the rest, then the rest
+    queued = np.zeros(n, np.bool_)
+    hn = 0
+    for i in range(n):
+        if done[i]:
+            continue
+        r, c = i // cols, i % cols
+        for q in range(8):
+            if 0 <= r + _DR[q] < rows and 0 <= c + _DC[q] < cols:
+                j = (r + _DR[q]) * cols + c + _DC[q]
+                if done[j] and not queued[j] and not np.isnan(k[j]):
+                    queued[j] = True
+                    hn = _heap_push(hk, hi, hn, k[j], j)
+    while hn:
+        i = _heap_pop(hk, hi, hn)
+        hn -= 1
+        r, c = i // cols, i % cols
+        for q in range(8):
+            if 0 <= r + _DR[q] < rows and 0 <= c + _DC[q] < cols:
+                j = (r + _DR[q]) * cols + c + _DC[q]
+                if not done[j]:
+                    done[j] = True
+                    filled[j] = max(k[j], filled[i])
+                    hn = _heap_push(hk, hi, hn, filled[j], j)
+    return filled.reshape(rows, cols)
+
+
+@numba.njit(cache=True, inline="always")
+def _before(F, rank, j, i):
+    """Whether cell j is flooded before cell i (equal levels: within their flat, see :func:`_rank_flat`)."""
+    return F[j] < F[i] or (F[j] == F[i] and rank[j] < rank[i])
+
+
+@numba.njit(cache=True)
+def _rank_flat(tree, i):
+    """Number the cells of i's flat (8-connected, of one filled level) in the order a priority flood
+    on the filled surface takes them: it reaches the flat at its outlets and its cells next to a lower
+    one, and then takes the least cell index of those reached, first."""
+    F, g, o, parent, rank, buf, hk, hi, rows, cols = tree
+    L = F[i]
+    buf[0] = i
+    rank[i] = -3  # -3: in the flat, -4: reached
+    nb, h = 1, 0
+    while h < nb:
+        x = buf[h]
+        h += 1
+        r, c = x // cols, x % cols
+        for q in range(8):
+            if 0 <= r + _DR[q] < rows and 0 <= c + _DC[q] < cols:
+                j = (r + _DR[q]) * cols + c + _DC[q]
+                if rank[j] == -1 and F[j] == L:
+                    rank[j] = -3
+                    buf[nb] = j
+                    nb += 1
+    hn = 0
+    for t in range(nb):
+        x = buf[t]
+        r, c = x // cols, x % cols
+        entry = o[x]
+        for q in range(8):
+            if not entry and 0 <= r + _DR[q] < rows and 0 <= c + _DC[q] < cols:
+                entry = F[(r + _DR[q]) * cols + c + _DC[q]] < L
+        if entry:
+            rank[x] = -4
+            hn = _heap_push(hk, hi, hn, 0.0, x)
+    m = 0
+    while hn:
+        x = _heap_pop(hk, hi, hn)
+        hn -= 1
+        rank[x] = m
+        m += 1
+        r, c = x // cols, x % cols
+        for q in range(8):
+            if 0 <= r + _DR[q] < rows and 0 <= c + _DC[q] < cols:
+                j = (r + _DR[q]) * cols + c + _DC[q]
+                if rank[j] == -3:
+                    rank[j] = -4
+                    hn = _heap_push(hk, hi, hn, 0.0, j)
+
+
+@numba.njit(cache=True)
+def _parent(tree, i):
+    """Cell i's parent in the tree of a priority flood on the filled surface (-1 for an outlet): among
+    its neighbours flooded before it, the one of the lowest ``guide``, the first of them (row by row)
+    on a tie. Found when first asked, and kept."""
+    F, g, o, parent, rank, buf, hk, hi, rows, cols = tree
+    if parent[i] != -2:
+        return parent[i]
+    if o[i]:
+        parent[i] = -1
+        return -1
+    r, c = i // cols, i % cols
+    for sweep in range(2):  # the neighbours below i, then (if one on i's flat could win) the flat's order
+        best, p, flat = np.inf, -1, False
+        for q in range(8):
+            if 0 <= r + _DR[q] < rows and 0 <= c + _DC[q] < cols:
+                j = (r + _DR[q]) * cols + c + _DC[q]
+                if F[j] < F[i] or (sweep == 1 and F[j] == F[i] and rank[j] < rank[i]):
+                    if p < 0 or g[j] < best:
+                        best, p = g[j], j
+                elif F[j] == F[i] and (p < 0 or g[j] < best):
+                    flat = True  # flooded before i, it would be the parent so far
+        if not flat or sweep == 1:
+            break
+        if rank[i] < 0:
+            _rank_flat(tree, i)
+    parent[i] = p
+    return p
+
+
+def _flood_tree(F, guide, outlet):
+    """The lazily found parents of a priority flood on the filled surface ``F`` (see :func:`_parent`)."""
+    n = F.size
+    rank = np.full(n, -1, np.int64)
+    return (F.ravel(), guide.ravel(), outlet.ravel(), np.full(n, -2, np.int64), rank, np.empty(n, np.int64),
+            np.empty(n), np.empty(n, np.int64), *F.shape)
+
+
+@numba.njit(cache=True)
+def _carve(tree, V1, V, B, valid, depressed):
     """The carved grid: each valid cell lowered to M, the lowest value of a depressed cell upstream of
     it along the flood's tree (passed on from a cell to its parent while the cell is depressed or
     lowered by it: a cell that drains at its own value stops it), but not below B:
-    ``where(valid, maximum(minimum(V1, M), B), V)``."""
+    ``where(valid, maximum(minimum(V1, M), B), V)``. Walked from each depressed cell, until a value
+    as low has passed already."""
     v1, b, val, dep = V1.ravel(), B.ravel(), valid.ravel(), depressed.ravel()
     n = len(v1)
-    M = np.empty(n)
-    for i in range(n):
-        M[i] = v1[i] if dep[i] else np.inf
-    for ii in range(len(order) - 1, -1, -1):
-        i = order[ii]
-        p = parent[i]
-        if p >= 0 and (dep[i] or M[i] < (v1[i] if val[i] else np.inf)) and M[i] < M[p]:
-            M[p] = M[i]
+    M = np.full(n, np.inf)
+    for s in range(n):
+        if not dep[s] or M[s] <= v1[s]:
+            continue
+        m = v1[s]
+        M[s] = m
+        x = s
+        while dep[x] or m < v1[x]:
+            x = _parent(tree, x)
+            if x < 0 or M[x] <= m:
+                break
+            M[x] = m
     W = V.copy().ravel()
     for i in range(n):
         if val[i]:  # V1, B and M are not NaN there
@@ -1117,7 +1238,7 @@ def _misfit_change(cells, vals, n, w, v, vstart, vlist, vr, vc, vfr, vfc, vz, co
 
 
 @numba.njit(cache=True)
-def _option_costs(region_cells, region_start, parent, v, depressed, fv, vstart, vlist, vr, vc, vfr, vfc, vz, cols):
+def _option_costs(region_cells, region_start, tree, v, depressed, fv, vstart, vlist, vr, vc, vfr, vfc, vz, cols):
     """For each depression (cells ``region_cells[region_start[r]:region_start[r + 1]]``) alone: summed
     squared change and contour-vertex misfit change of carving it (columns 0, 1) and of filling it
     (2, 3)."""
@@ -1133,7 +1254,7 @@ def _option_costs(region_cells, region_start, parent, v, depressed, fv, vstart, 
         for q in range(region_start[r], region_start[r + 1]):
             s = region_cells[q]
             m = v[s]
-            x = parent[s]
+            x = _parent(tree, s)
             while x >= 0:
                 if v[x] <= m and not depressed[x]:
                     break  # drains at its own value
@@ -1144,7 +1265,7 @@ def _option_costs(region_cells, region_start, parent, v, depressed, fv, vstart, 
                     nt += 1
                 low[x] = m
                 m = min(m, v[x])
-                x = parent[x]
+                x = _parent(tree, x)
         c = 0.0
         n = 0
         for k in range(nt):
