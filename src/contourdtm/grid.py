@@ -562,10 +562,14 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
 
         min ||A dz - r||^2 + damp^2 ||dz||^2,    r = levels - A values
 
-    (damped least squares, solved exactly through its normal equations
-    ``(A'A + damp^2 I) dz = A'r``, sparse and positive definite, by scipy's
-    SuperLU; 3.5x faster than LSQR to 1e-10, which it matches to 3e-8 m on
-    ``benchmarks/speed.py``'s 1e5 terrain): the smallest changes that replicate
+    (damped least squares, solved exactly through the normal equations of
+    its dual, ``dz = A'y`` with ``(AA' + damp^2 I) y = r``, sparse and
+    positive definite, by scipy's SuperLU; the same solution as
+    ``(A'A + damp^2 I) dz = A'r``, since ``A'(AA' + damp^2 I) =
+    (A'A + damp^2 I)A'``, with one unknown per equation instead of one per
+    cell it uses: on a tile of ``benchmarks/speed.py``'s 1e6 terrain, 0.27 M
+    against 0.94 M unknowns, 0.2 s against 0.9 s, the two 9e-15 m apart;
+    LSQR to 1e-10 was 3.5x slower still): the smallest changes that replicate
     the contours, confined to the cells around them (a cell no vertex uses
     keeps its value). Where contours are closer than a cell the equations
     conflict and are met in the least-squares sense. The result is clipped
@@ -632,7 +636,7 @@ def _fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
     r = lv - (flat[cells] * w).sum(axis=1)
     if not damp > 0:
         raise ValueError(f"damp must be positive, not {damp!r}")
-    dz = spsolve((a.T @ a + damp ** 2 * sp.identity(len(used), format="csr")).tocsc(), a.T @ r)
+    dz = a.T @ spsolve((a @ a.T + damp ** 2 * sp.identity(len(lv), format="csr")).tocsc(), r)
     return used, flat[used] + dz
 
 
