@@ -141,8 +141,10 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     tree = cKDTree(faces.points[contour_pts])
     pface = np.full(len(faces.points), -1, dtype=np.int64)
     pface[axis.pointers.ravel()] = np.repeat(axis.face, 3)
-    sign = one_level_sign(faces, contours, fixed=spot_sign)
-    slope = _one_level_slope(faces, axis, contours, width, sign, map_frame)
+    across = _across_lines(faces, contours)
+    sign = _signs(across, nf, spot_sign)
+    widths = _line_widths(faces, axis, *_main_in_map(axis, width, map_frame), contours.n_lines)
+    slope = _one_level_slope(faces, axis, across, widths, sign)
     in_one = one[axis.face]
     fpts = np.flatnonzero((faces.line == FRAME) & (pface >= 0))
     fpts_one = fpts[one[pface[fpts]]]
@@ -179,8 +181,8 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
         pick = np.flatnonzero(faces.face_frame & one & (far_c >= 0))
         if len(pick):
             slope_fr = slope.copy()
-            slope_fr[pick] = _local_slope(faces, axis, width, map_frame, contours.n_lines,
-                                          contour_pts[far_c[pick]], slope[pick])
+            slope_fr[pick] = _local_slope(faces, axis, widths, contours.n_lines, contour_pts[far_c[pick]],
+                                          slope[pick])
     with np.errstate(invalid="ignore", divide="ignore"):
         slope_out = np.where(slope_fr * dmap > cap_z, cap_z / np.where(dmap > 0, dmap, 1), slope_fr)
 
@@ -407,8 +409,12 @@ def one_level_sign(faces: Faces, contours: ContourSet, fixed=None) -> np.ndarray
         Signs known otherwise (from spot heights), kept as they are and
         carried on to the neighbours.
     """
-    nf = faces.n_faces
-    F, G, side_two, one, _ = _across_lines(faces, contours)
+    return _signs(_across_lines(faces, contours), faces.n_faces, fixed)
+
+
+def _signs(across, nf, fixed=None):
+    """:func:`one_level_sign` from :func:`_across_lines`."""
+    F, G, side_two, one, _ = across
     fixed = np.zeros(nf, dtype=np.int64) if fixed is None else np.asarray(fixed, dtype=np.int64)
     sign = fixed.copy()
     todo = one[F]
@@ -425,7 +431,7 @@ def one_level_sign(faces: Faces, contours: ContourSet, fixed=None) -> np.ndarray
     return sign
 
 
-def _one_level_slope(faces, axis, contours, width, sign, map_frame=None):
+def _one_level_slope(faces, axis, across, widths, sign):
     """The slope of the neighbouring bands, for every face bounded by one
     level: the level difference over the mean band width of the two-level
     faces across its contours, carried on through chains of one-level faces
@@ -435,12 +441,12 @@ def _one_level_slope(faces, axis, contours, width, sign, map_frame=None):
     axis vertex, averaged over the vertices inside the map that point at the
     contour shared with the one-level face: the band along that contour, not
     the whole band, which may run on far off, and beyond the frame, where the
-    contours are continued and the band is not the terrain's."""
+    contours are continued and the band is not the terrain's. ``across``:
+    :func:`_across_lines`; ``widths``: :func:`_line_widths` of those vertices."""
     nf = faces.n_faces
-    F, G, side_two, one, lines = _across_lines(faces, contours)
+    F, G, side_two, one, lines = across
     lo, hi = faces.face_lo, faces.face_hi
-    mv, wv = _main_in_map(axis, width, map_frame)
-    lsum, lcnt = _line_widths(faces, axis, mv, wv, contours.n_lines)
+    mv, wv, lsum, lcnt = widths
     # the whole band's, where no main vertex in the map points at the contour
     wsum = np.bincount(axis.face[mv], weights=wv, minlength=nf)
     wcnt = np.bincount(axis.face[mv], minlength=nf)
@@ -477,7 +483,8 @@ def _main_in_map(axis, width, map_frame):
 
 def _line_widths(faces, axis, mv, wv, n_lines):
     """Per contour line: the sum and the count of the band widths ``wv`` of
-    the main vertices ``mv`` that point at it (a vertex once per line)."""
+    the main vertices ``mv`` that point at it (a vertex once per line); returned
+    after ``mv`` and ``wv``."""
     pl = faces.line[axis.pointers[mv]]
     lines, widths = [], []
     for k in range(3):
@@ -490,20 +497,20 @@ def _line_widths(faces, axis, mv, wv, n_lines):
     # bincount sums in the order given, as np.add.at of k = 0, 1, 2 in turn would
     lsum = np.bincount(lines, weights=np.concatenate(widths), minlength=n_lines).astype(np.float64)
     lcnt = np.bincount(lines, minlength=n_lines).astype(np.float64)
-    return lsum, lcnt
+    return mv, wv, lsum, lcnt
 
 
-def _local_slope(faces, axis, width, map_frame, n_lines, c, fallback):
+def _local_slope(faces, axis, widths, n_lines, c, fallback):
     """The slope of the band across each contour point ``c`` (indices into
     ``faces.points``): the level difference over the band width of the main
     vertices inside the map that point at the line of ``c``, weighted by a
     Gaussian of their distance to ``c`` as wide as the line's mean band width
-    (``fallback`` where there is none)."""
+    (``fallback`` where there is none); ``widths``: :func:`_line_widths` of the
+    main vertices inside the map (:func:`_main_in_map`)."""
     out = np.array(fallback, dtype=np.float64, copy=True)
-    mv, wv = _main_in_map(axis, width, map_frame)
+    mv, wv, lsum, lcnt = widths
     if not len(mv) or not len(c):
         return out
-    lsum, lcnt = _line_widths(faces, axis, mv, wv, n_lines)
     lc = faces.line[c]
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma = lsum[lc] / lcnt[lc]
