@@ -699,26 +699,30 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
     order_k = np.argsort(segk)
     cand = unique(face[_sides_on(simplices, *index, can)])  # the faces with a segment to split
-    # each face's segments (ascending), for all the faces at once: sorted (face, item) pairs
-    tt = np.flatnonzero(np.isin(face, cand, kind="table"))  # face labels are small integers: a lookup table
-    con = constrained[tt]
-    keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), _edge_keys(simplices[tt], n)[con], cand)
-    rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
-    del tt, con, keys
+    nf = int(face.max()) + 1
+    # each face's segments: its constrained sides, less one of the two of each segment inside it (a dangling
+    # line has the face on both sides)
+    tc, kc = np.nonzero(constrained)
+    fc, nb = face[tc], neighbors[tc, kc]
+    inner = (nb >= 0) & (face[np.maximum(nb, 0)] == fc)
+    n_seg = np.bincount(fc, minlength=nf) - np.bincount(fc[inner], minlength=nf) // 2
+    del tc, kc, fc, nb, inner
     # the segments to split, per face, from inside it: the distinct (face, segment) of the encroaching sides
     r = _side_rows(simplices, *enc, *index)
     fe, r = face[enc[0]][r >= 0], r[r >= 0]
     code = unique(fe[can[r]] * np.int64(len(seg)) + r[can[r]])
-    n_can = np.bincount(code // len(seg), minlength=int(face.max()) + 1)[cand]
-    split = np.flatnonzero((n_can > 5e-4 * np.diff(kstart)) & (max_iter > 0))
-    todo = cand[split]
-    # and the vertices of those refined
+    n_can = np.bincount(code // len(seg), minlength=nf)
+    todo = cand[(n_can[cand] > 5e-4 * n_seg[cand]) & (max_iter > 0)]
+    # the vertices and the segments (ascending) of those refined, for all of them at once: sorted (face, item)
+    # pairs (face labels are small integers: a lookup table)
     in_todo = np.isin(face, todo, kind="table")
     tt = np.flatnonzero(in_todo)
     verts, vstart = _pairs(np.repeat(face[tt], 3), simplices[tt].ravel(), todo)
-    del tt
-    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[k]:kstart[k + 1]])
-             for i, (f, k) in enumerate(zip(todo, split))]
+    con = constrained[tt]
+    keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), _edge_keys(simplices[tt], n)[con], todo)
+    rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
+    del tt, con, keys
+    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]]) for i, f in enumerate(todo)]
     if executor is not None:  # each task carries its face's data (a Dask cluster's workers share nothing)
         results = map_ordered(executor, _refine_face, [_face_data(tk, pts, line, seg, segframe, segnear, min_len,
                                                                    max_iter) for tk in tasks])
