@@ -623,10 +623,28 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
 
 def _in_order(simplices, neighbors, constrained, face, order):
     """The triangles in ``order``, their neighbours renumbered."""
-    where = np.empty(len(order), np.int64)
-    where[order] = np.arange(len(order))
-    nb = neighbors[order]
-    return simplices[order], np.where(nb >= 0, where[np.maximum(nb, 0)], -1), constrained[order], face[order]
+    return _in_order_kernel(np.ascontiguousarray(simplices, np.int64), np.ascontiguousarray(neighbors, np.int64),
+                            np.ascontiguousarray(constrained), np.ascontiguousarray(face, np.int64),
+                            np.ascontiguousarray(order, np.int64))
+
+
+@numba.njit(cache=True, parallel=True)
+def _in_order_kernel(simplices, neighbors, constrained, face, order):
+    """:func:`_in_order` in one parallel pass (numpy's gathers of the 2.9 M triangles at 1e6 vertices: 0.63 s)."""
+    m = len(order)
+    where = np.empty(m, np.int64)
+    for i in numba.prange(m):
+        where[order[i]] = i
+    simp, nb, con, fc = np.empty_like(simplices), np.empty_like(neighbors), np.empty_like(constrained), np.empty_like(face)
+    for i in numba.prange(m):
+        t = order[i]
+        fc[i] = face[t]
+        for k in range(3):
+            simp[i, k] = simplices[t, k]
+            con[i, k] = constrained[t, k]
+            u = neighbors[t, k]
+            nb[i, k] = where[u] if u >= 0 else -1
+    return simp, nb, con, fc
 
 
 def _encroached(pts, seg, simplices, segnear, min_len):
@@ -943,8 +961,11 @@ def _fid(contours, line, i):
 
 
 def _check_duplicates(pts, line, contours):
-    """Coinciding points: the same point on lines of different levels is an error."""
-    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    """Coinciding points: the same point on lines of different levels is an error. (The points sorted by
+    (x, y) as complex numbers: the order of ``np.lexsort``, in one sort, 0.39 -> 0.25 s at 1e6 vertices.)"""
+    c = np.empty(len(pts), np.complex128)
+    c.real, c.imag = pts[:, 0], pts[:, 1]
+    order = np.argsort(c, kind="stable")
     sp = pts[order]
     same = (sp[1:] == sp[:-1]).all(axis=1)
     if same.any():
