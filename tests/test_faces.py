@@ -248,8 +248,9 @@ def test_faces_are_refined_independently_of_the_workers(monkeypatch, workers):
     cs, s, fr = several_faces_case()
     two = decompose(cs, s, fr, 2.0, jobs=2)
     assert made, f"no {workers}"
+    n = len(made)
     one = decompose(cs, s, fr, 2.0, jobs=1)
-    assert len(made) == 1  # jobs=1: here
+    assert len(made) == n  # jobs=1: here
     assert one.n_split > 0 and len(np.unique(one.face)) == one.n_faces
     for name in ("points", "simplices", "neighbors", "constrained", "face", "seg"):
         np.testing.assert_array_equal(getattr(one, name), getattr(two, name))

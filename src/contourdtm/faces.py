@@ -31,6 +31,7 @@ once.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import logging
 from dataclasses import dataclass
 
@@ -539,7 +540,8 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         threads when fewer (pythoncdt and the kernels let the GIL go; where
         numba's threading layer is not thread-safe, one after the other).
         Each face is refined on its own, so the result does not depend on
-        ``jobs``.
+        ``jobs``. Unless 1, the check for coinciding points also runs in a
+        thread beside the whole map's triangulation.
     executor : optional
         Where to refine the faces instead (anything with ``submit``: a
         ``dask.distributed.Client``, each face a task carrying its data).
@@ -576,14 +578,27 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     segframe = np.r_[np.zeros(len(samples.seg), bool), np.ones(len(fseg), bool)]
     segnear = np.r_[np.ones(len(samples.seg), bool) if near is None else np.asarray(near, bool),
                     np.zeros(len(fseg), bool)]
-    _check_duplicates(pts, line, contours)
     w, h = xmax - xmin, ymax - ymin
     min_len = max(1e-9 * np.hypot(w, h), min_split)
-    # the whole map once: its faces
-    try:
-        simplices, neighbors = _cdt(pts, seg)
-    except RuntimeError as e:
-        raise _crossing_error(e, pts, line, contours) from None
+    # the whole map once: its faces; coinciding points looked for beside it unless ``jobs`` is 1 (pythoncdt
+    # lets the GIL go, and raises on a duplicate vertex): they are the first thing to report
+    def whole():
+        try:
+            return _cdt(pts, seg)
+        except RuntimeError as e:
+            return e
+
+    if jobs == 1:
+        _check_duplicates(pts, line, contours)
+        res = whole()
+    else:
+        with concurrent.futures.ThreadPoolExecutor(1) as ex:
+            dup = ex.submit(_check_duplicates, pts, line, contours)
+            res = whole()
+            dup.result()
+    if isinstance(res, RuntimeError):
+        raise _crossing_error(res, pts, line, contours) from None
+    simplices, neighbors = res
     constrained, can, enc = _encroached(pts, seg, simplices, segnear, min_len)
     face = _label(neighbors, constrained)
     n_split = 0
@@ -705,7 +720,6 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     the same triangles). The others keep the whole map's triangles: at 1e6
     vertices (benchmarks/speed.py), 476 of the 1171 faces with an encroached
     segment, 2.1 M of their 2.4 M vertices, which split nothing."""
-    import concurrent.futures
     import multiprocessing
     import os
 
