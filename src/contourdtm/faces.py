@@ -650,7 +650,8 @@ def _in_order_kernel(simplices, neighbors, constrained, face, order):
     where = np.empty(m, np.int64)
     for i in numba.prange(m):
         where[order[i]] = i
-    simp, nb, con, fc = np.empty_like(simplices), np.empty_like(neighbors), np.empty_like(constrained), np.empty_like(face)
+    simp, nb = np.empty_like(simplices), np.empty_like(neighbors)
+    con, fc = np.empty_like(constrained), np.empty_like(face)
     for i in numba.prange(m):
         t = order[i]
         fc[i] = face[t]

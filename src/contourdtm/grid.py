@@ -1086,12 +1086,6 @@ def _fill(key, outlet):
     return filled.reshape(rows, cols)
 
 
-@numba.njit(cache=True, inline="always")
-def _before(F, rank, j, i):
-    """Whether cell j is flooded before cell i (equal levels: within their flat, see :func:`_rank_flat`)."""
-    return F[j] < F[i] or (F[j] == F[i] and rank[j] < rank[i])
-
-
 @numba.njit(cache=True)
 def _rank_flat(tree, i):
     """Number the cells of i's flat (8-connected, of one filled level) in the order a priority flood
@@ -1172,9 +1166,8 @@ def _parent(tree, i):
 def _flood_tree(F, guide, outlet):
     """The lazily found parents of a priority flood on the filled surface ``F`` (see :func:`_parent`)."""
     n = F.size
-    rank = np.full(n, -1, np.int64)
-    return (F.ravel(), guide.ravel(), outlet.ravel(), np.full(n, -2, np.int64), rank, np.empty(n, np.int64),
-            np.empty(n), np.empty(n, np.int64), *F.shape)
+    return (F.ravel(), guide.ravel(), outlet.ravel(), np.full(n, -2, np.int64), np.full(n, -1, np.int64),
+            np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64), *F.shape)
 
 
 @numba.njit(cache=True)
