@@ -486,3 +486,48 @@ def test_separate_touches_moves_each_vertex_into_its_own_turn():
     assert separate_touches(straight, [(0.0, 0.0)]).repairs == {
         "vertices where contours of one level touched moved apart": 1}  # only the "v" moves
     assert separate_touches(cs, [(3.0, 3.0)]) is cs
+
+
+def _reference_clean_round(local, cidx, closed, tol):
+    """One round of the cleaning as numpy arrays (the rule :func:`contourdtm.contours._clean_marks`
+    must agree with): vertices within ``tol`` of the one before, and spikes, of two adjacent the first."""
+    n = len(local)
+    start = np.r_[True, cidx[1:] != cidx[:-1]]
+    end = np.r_[cidx[1:] != cidx[:-1], True]
+    first, last = np.flatnonzero(start), np.flatnonzero(end)
+    pstart, pend = np.repeat(first, last - first + 1), np.repeat(last, last - first + 1)
+    ring = closed[cidx]
+    i = np.arange(n)
+    prev = np.where(start, np.where(ring, pend, -1), i - 1)
+    nxt = np.where(end, np.where(ring, pstart, -1), i + 1)
+    has_prev = prev >= 0
+    step = np.full(n, np.inf)
+    step[has_prev] = np.hypot(*(local[has_prev] - local[prev[has_prev]]).T)
+    dup = has_prev & (step <= tol) & (prev != i)
+    inner = has_prev & (nxt >= 0) & (prev != nxt) & ~dup
+    u, w = local[i[inner]] - local[prev[inner]], local[nxt[inner]] - local[i[inner]]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = (u * w).sum(axis=1) / (np.hypot(*u.T) * np.hypot(*w.T))
+    spike = np.zeros(n, bool)
+    spike[i[inner]] = cos < -0.99999
+    return dup, spike & ~np.r_[False, spike[:-1] & ~start[1:]]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2 ** 32 - 1))
+def test_clean_marks_match_the_vectorised_rule(seed):
+    """Parts of 1-11 vertices on a coarse lattice (so repeats, back-turns and runs of spikes are
+    common), open or closed: the one-pass kernel marks the same vertices as the numpy rule."""
+    from contourdtm.contours import _clean_marks
+
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 6))
+    cidx = np.repeat(np.arange(m), rng.integers(1, 12, m))
+    local = rng.integers(0, 4, (len(cidx), 2)) * rng.choice([1.0, 0.5])
+    local = local + rng.normal(0, 1e-3, local.shape) * (rng.random((len(cidx), 1)) < 0.3)
+    closed = rng.random(m) < 0.5
+    tol = float(rng.choice([0.0, 1e-3, 0.6]))
+    dup, spike = _clean_marks(local, cidx.astype(np.int64), closed, tol)
+    ref_dup, ref_spike = _reference_clean_round(local, cidx, closed, tol)
+    np.testing.assert_array_equal(dup, ref_dup)
+    np.testing.assert_array_equal(spike, ref_spike)

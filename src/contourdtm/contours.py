@@ -652,34 +652,12 @@ def _clean(local, cidx, closed, tol, max_rounds=10):
     (part index, local x, local y) of the vertices dropped, for the report.
     """
     dropped = {"dup": [], "spike": []}
+    closed = np.ascontiguousarray(closed, np.bool_)
     for _ in range(max_rounds):
-        n = len(local)
-        if n == 0:
+        if len(local) == 0:
             break
-        start = np.r_[True, cidx[1:] != cidx[:-1]]
-        end = np.r_[cidx[1:] != cidx[:-1], True]
-        first = np.flatnonzero(start)
-        last = np.flatnonzero(end)
-        pstart = np.repeat(first, last - first + 1)
-        pend = np.repeat(last, last - first + 1)
-        ring = closed[cidx]
-        i = np.arange(n)
-        prev = np.where(start, np.where(ring, pend, -1), i - 1)
-        nxt = np.where(end, np.where(ring, pstart, -1), i + 1)
-        has_prev = prev >= 0
-        step = np.full(n, np.inf)
-        step[has_prev] = np.hypot(*(local[has_prev] - local[prev[has_prev]]).T)
-        dup = has_prev & (step <= tol) & (prev != i)
-        inner = has_prev & (nxt >= 0) & (prev != nxt) & ~dup
-        u = local[i[inner]] - local[prev[inner]]
-        w = local[nxt[inner]] - local[i[inner]]
-        nu, nw = np.hypot(*u.T), np.hypot(*w.T)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cos = (u * w).sum(axis=1) / (nu * nw)
-        spike = np.zeros(n, bool)
-        spike[i[inner]] = cos < -0.99999
-        # of two adjacent spike vertices remove one per round
-        spike &= ~np.r_[False, spike[:-1] & ~start[1:]]
+        dup, spike = _clean_marks(np.ascontiguousarray(local, np.float64), np.ascontiguousarray(cidx, np.int64),
+                                  closed, float(tol))
         drop = dup | spike
         if not drop.any():
             break
@@ -688,6 +666,38 @@ def _clean(local, cidx, closed, tol, max_rounds=10):
         local, cidx = local[~drop], cidx[~drop]
     merged, spikes = (np.vstack(dropped[k]) if dropped[k] else np.zeros((0, 3)) for k in ("dup", "spike"))
     return local, cidx, merged, spikes
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _clean_marks(local, cidx, closed, tol):
+    """One round of :func:`_clean`, in one pass (numpy's twenty passes over the 1 M vertices at 1e6 took
+    0.37 s a round): the vertices within ``tol`` of the one before them on their part (the last one's
+    for the first of a ring), and the spikes (the line turns back by more than 179.7 degrees: cos <
+    -0.99999) among the others with a vertex before and after, of two adjacent spikes the first."""
+    n = len(local)
+    dup = np.zeros(n, np.bool_)
+    spike = np.zeros(n, np.bool_)
+    first = 0
+    while first < n:
+        last = first
+        while last + 1 < n and cidx[last + 1] == cidx[first]:
+            last += 1
+        ring = closed[cidx[first]]
+        for i in range(first, last + 1):
+            prev = (last if ring else -1) if i == first else i - 1
+            nxt = (first if ring else -1) if i == last else i + 1
+            if prev < 0:
+                continue
+            ux, uy = local[i, 0] - local[prev, 0], local[i, 1] - local[prev, 1]
+            dup[i] = np.hypot(ux, uy) <= tol and prev != i
+            if nxt >= 0 and prev != nxt and not dup[i]:
+                wx, wy = local[nxt, 0] - local[i, 0], local[nxt, 1] - local[i, 1]
+                spike[i] = (ux * wx + uy * wy) / (np.hypot(ux, uy) * np.hypot(wx, wy)) < -0.99999
+        for i in range(last, first, -1):  # of two adjacent spikes on a part, one per round
+            if spike[i - 1]:
+                spike[i] = False
+        first = last + 1
+    return dup, spike
 
 
 def detect_interval(levels: ArrayLike) -> float:
