@@ -689,10 +689,11 @@ def _clean_marks(local, cidx, closed, tol):
             if prev < 0:
                 continue
             ux, uy = local[i, 0] - local[prev, 0], local[i, 1] - local[prev, 1]
-            dup[i] = np.hypot(ux, uy) <= tol and prev != i
+            nu = np.hypot(ux, uy)
+            dup[i] = nu <= tol and prev != i
             if nxt >= 0 and prev != nxt and not dup[i]:
                 wx, wy = local[nxt, 0] - local[i, 0], local[nxt, 1] - local[i, 1]
-                spike[i] = (ux * wx + uy * wy) / (np.hypot(ux, uy) * np.hypot(wx, wy)) < -0.99999
+                spike[i] = (ux * wx + uy * wy) / (nu * np.hypot(wx, wy)) < -0.99999
         for i in range(last, first, -1):  # of two adjacent spikes on a part, one per round
             if spike[i - 1]:
                 spike[i] = False
