@@ -196,16 +196,81 @@ def _level_range(level, simp):
     return lo, hi
 
 
+@numba.njit(cache=True, inline="always")
+def _axis_side(neighbors, constrained, vid, side_ok, i, g, k):
+    """Side k of face triangle i (``g`` among all): -1 if no axis edge crosses it, else the neighbour
+    j's index, plus n(j) if j's circumcentre is not strictly on its side of the edge ("weak"; n(j):
+    ``len(side_ok)``)."""
+    h = neighbors[g, k]
+    if constrained[g, k] or h < 0 or vid[h] < 0:
+        return -1
+    j = vid[h]
+    kb = 0  # j's side towards i (the first)
+    for c in range(3):
+        if neighbors[h, c] == g:
+            kb = c
+            break
+    return j if side_ok[j, kb] else j + len(side_ok)
+
+
 @numba.njit(cache=True, parallel=True)
-def _back_sides(neighbors, nn, inside, tt):
-    """The side of each triangle ``nn[i]`` whose neighbour is ``inside[tt[i]]`` (the first; 0 where none):
-    ``(neighbors[nn] == inside[tt][:, None]).argmax(axis=1)``."""
-    out = np.zeros(len(nn), np.int64)
-    for i in numba.prange(len(nn)):
+def _axis_graph(neighbors, constrained, inside, vid, side_ok, xy):
+    """The axis graph of the face triangles ``inside`` (``vid``: each triangle's index among them, -1 for
+    the others): which are bad from the start (a circumcentre not finite, or not strictly on its side of
+    a constrained side), the edges across the unconstrained sides (each pair once, ``(i, j)`` with
+    ``i < j``, in order of i's side), and the "weak" ones (i, j) in both directions, in that order,
+    where j's circumcentre is not strictly on its side of the edge (see :func:`medial_axis`). In
+    parallel: one pass counts each triangle's, one fills them in."""
+    n = len(inside)
+    bad = np.zeros(n, np.bool_)
+    ce, cw = np.zeros(n + 1, np.int64), np.zeros(n + 1, np.int64)
+    for i in numba.prange(n):
+        g = inside[i]
+        b = not (np.isfinite(xy[i, 0]) and np.isfinite(xy[i, 1]))
         for k in range(3):
-            if neighbors[nn[i], k] == inside[tt[i]]:
-                out[i] = k
-                break
+            b = b or (constrained[g, k] and not side_ok[i, k])
+            j = _axis_side(neighbors, constrained, vid, side_ok, i, g, k)
+            if j >= 0:
+                ce[i + 1] += (j % n) > i
+                cw[i + 1] += j >= n
+        bad[i] = b
+    ce, cw = np.cumsum(ce), np.cumsum(cw)
+    e, wt, wn = np.empty((ce[n], 2), np.int64), np.empty(cw[n], np.int64), np.empty(cw[n], np.int64)
+    for i in numba.prange(n):
+        g = inside[i]
+        a, w = ce[i], cw[i]
+        for k in range(3):
+            j = _axis_side(neighbors, constrained, vid, side_ok, i, g, k)
+            if j >= 0:
+                if (j % n) > i:
+                    e[a, 0], e[a, 1] = i, j % n
+                    a += 1
+                if j >= n:
+                    wt[w], wn[w] = i, j - n
+                    w += 1
+    return bad, e, wt, wn
+
+
+@numba.njit(cache=True)
+def _widest(face, r, skip):
+    """Per face not ``skip``-ped (in order of face), its triangle of largest radius ``r`` (the first of
+    equal ones; NaN only where all are): ``np.lexsort((-r, face))``'s first of each face."""
+    best = np.full(len(skip), -1, np.int64)
+    for i in range(len(face)):
+        f = face[i]
+        if not skip[f]:
+            b = best[f]
+            if b < 0 or r[i] > r[b] or (np.isnan(r[b]) and not np.isnan(r[i])):
+                best[f] = i
+    return best[best >= 0]
+
+
+@numba.njit(cache=True, parallel=True)
+def _any_on(line, simp, value):
+    """Whether any vertex of each triangle has ``line`` value ``value``."""
+    out = np.zeros(len(simp), np.bool_)
+    for t in numba.prange(len(simp)):
+        out[t] = line[simp[t, 0]] == value or line[simp[t, 1]] == value or line[simp[t, 2]] == value
     return out
 
 
@@ -290,14 +355,11 @@ def medial_axis(faces: Faces) -> MedialAxis:
     # contourdtm.tin.assemble); a neighbour across an ordinary edge whose own
     # circumcentre is not strictly on its side of that edge is clamped too,
     # until none is left, so that no triangle folds over another.
-    con = faces.constrained[inside]
-    bad = ~np.isfinite(xy).all(axis=1) | (con & ~side_ok).any(axis=1)
-    nb = faces.neighbors[inside]
-    tt, kk = np.nonzero(~con & (nb >= 0))  # the axis graph's edges: across the unconstrained edges
-    nn = nb[tt, kk]
-    weak = ~side_ok[nn, _back_sides(faces.neighbors, nn, inside, tt)]
-    wt, wn = tt[weak], nn[weak]  # only the weak edges can spread it
-    for _ in range(1000):
+    # the axis graph: triangles adjacent across an unconstrained edge (its edges e, each pair once)
+    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
+    vid[inside] = np.arange(len(inside))
+    bad, e, wt, wn = _axis_graph(faces.neighbors, faces.constrained, inside, vid, side_ok, xy)
+    for _ in range(1000):  # only the weak edges can spread it
         spread = bad[wt] & ~bad[wn]
         if not spread.any():
             break
@@ -314,19 +376,10 @@ def medial_axis(faces: Faces) -> MedialAxis:
     face = faces.face[inside]
     main = hi > lo
     n = len(inside)
-    # axis graph: triangles adjacent across an unconstrained edge
-    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
-    vid[inside] = np.arange(n)
-    j = vid[nn]
-    ok = (j > tt)
-    e = np.column_stack([tt[ok], j[ok]])
     # roots: main vertices; in faces without a main vertex, the vertex of largest radius
     has_main = np.zeros(faces.n_faces, bool)
     has_main[face[main]] = True
-    rr = np.where(has_main[face], -np.inf, r)
-    order_f = np.lexsort((-rr, face))
-    firsts = order_f[np.r_[True, face[order_f][1:] != face[order_f][:-1]]]
-    centre = firsts[~has_main[face[firsts]]]
+    centre = _widest(face, r, has_main)
     roots = np.r_[np.flatnonzero(main), centre]
     if n == 0:
         empty = np.zeros(0, np.int64)
@@ -344,7 +397,7 @@ def medial_axis(faces: Faces) -> MedialAxis:
     seed[roots] = True
     # a dangling end on the box that closes the continued contours is not an
     # end at a contour: it does not count for the reach of its branch
-    on_box = (faces.line[simp] == FRAME).any(axis=1)
+    on_box = _any_on(faces.line, simp, FRAME)
     reach, keep = _reach_and_keep(order, pred, wpar, np.where(on_box, -np.inf, r), seed, r)
     kind = np.full(n, BRANCH, dtype=np.int8)
     kind[main] = MAIN

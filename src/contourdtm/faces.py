@@ -118,20 +118,27 @@ class Faces:
 
         A line inside one face only (a dangling line) has that face twice.
         """
-        t, k = np.nonzero(self.constrained & (self.face[:, None] >= 0))
-        a = self.simplices[t, (k + 1) % 3]
-        ln = self.line[a]
-        ok = ln >= 0
-        nf = np.int64(self.n_faces + 1)
-        code = unique(ln[ok].astype(np.int64) * nf + self.face[t[ok]])  # the (line, face) pairs, sorted
-        pairs = np.column_stack([code // nf, code % nf])
-        out = np.full((n_lines, 2), -1, dtype=np.int64)
-        first = np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]
-        out[pairs[first, 0], 0] = pairs[first, 1]
-        second = ~first
-        out[pairs[second, 0], 1] = pairs[second, 1]
-        out[:, 1] = np.where(out[:, 1] < 0, out[:, 0], out[:, 1])
-        return out
+        return _line_faces(self.simplices, self.constrained, self.face, self.line, n_lines)
+
+
+@numba.njit(cache=True)
+def _line_faces(simplices, constrained, face, line, n_lines):
+    """:meth:`Faces.line_faces`: per line, the least and the greatest face of the triangles with a
+    constrained side on it (side k: from corner k + 1, whose line it takes)."""
+    out = np.full((n_lines, 2), -1, np.int64)
+    for t in range(len(simplices)):
+        f = face[t]
+        if f < 0:
+            continue
+        for k in range(3):
+            if constrained[t, k]:
+                ln = line[simplices[t, (k + 1) % 3]]
+                if ln >= 0:
+                    if out[ln, 0] < 0 or f < out[ln, 0]:
+                        out[ln, 0] = f
+                    if f > out[ln, 1]:
+                        out[ln, 1] = f
+    return out
 
 
 def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: float):

@@ -45,6 +45,7 @@ joined to, and in a one-level face the extrapolation above.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import logging
 from dataclasses import dataclass
 
@@ -110,6 +111,11 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     """
     if mode not in ("linear", "constant"):
         raise ValueError(f"mode must be 'linear' or 'constant', not {mode!r}")
+    # the contour points' tree, built in a thread (the build lets the GIL go) beside what does not need it
+    contour_pts = np.flatnonzero(faces.line >= 0)
+    ex = concurrent.futures.ThreadPoolExecutor(1)
+    tree = ex.submit(cKDTree, faces.points[contour_pts])
+    ex.shutdown(wait=False)
     nf = faces.n_faces
     lo_f, hi_f = faces.face_lo, faces.face_hi
     one_c = np.isfinite(lo_f) & (lo_f == hi_f)
@@ -137,8 +143,6 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
         z[br] = z_root[br]
 
     # --- faces with one level: tops, depressions, level faces
-    contour_pts = np.flatnonzero(faces.line >= 0)
-    tree = cKDTree(faces.points[contour_pts])
     pface = np.full(len(faces.points), -1, dtype=np.int64)
     pface[axis.pointers.ravel()] = np.repeat(axis.face, 3)
     across = _across_lines(faces, contours)
@@ -148,6 +152,7 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     in_one = one[axis.face]
     fpts = np.flatnonzero((faces.line == FRAME) & (pface >= 0))
     fpts_one = fpts[one[pface[fpts]]]
+    tree = tree.result()
     d_ax = tree.query(axis.xy[in_one], workers=-1)[0] if in_one.any() else np.zeros(0)
     d_fr = tree.query(faces.points[fpts_one], workers=-1)[0] if len(fpts_one) else np.zeros(0)
     dmax = np.zeros(nf)
