@@ -742,11 +742,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     nf = int(face.max()) + 1
     # each face's segments: its constrained sides, less one of the two of each segment inside it (a dangling
     # line has the face on both sides)
-    tc, kc = np.nonzero(constrained)
-    fc, nb = face[tc], neighbors[tc, kc]
-    inner = (nb >= 0) & (face[np.maximum(nb, 0)] == fc)
-    n_seg = np.bincount(fc, minlength=nf) - np.bincount(fc[inner], minlength=nf) // 2
-    del tc, kc, fc, nb, inner
+    n_seg = _segment_counts(constrained, neighbors, face, nf)
     # the segments to split, per face, from inside it: the distinct (face, segment) of the encroaching sides
     r = _side_rows(simplices, *enc, *index)
     fe, r = face[enc[0]][r >= 0], r[r >= 0]
@@ -783,14 +779,15 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
                 results = [_refine_face(tk) for tk in tasks]
         finally:
             _SHARED.clear()
-    # put the refined faces in place of their first triangulation
+    # put the refined faces in place of their first triangulation: the kept triangles first (in order), then
+    # each refined face's, written once into arrays of the final size
     keep = ~in_todo
-    new_simp, new_nb, new_con, new_face = [simplices[keep]], [], [constrained[keep]], [face[keep]]
-    renum = np.full(len(simplices), -1, dtype=np.int64)
-    renum[keep] = np.arange(keep.sum())
-    nb_keep = neighbors[keep]
-    new_nb.append(np.where(nb_keep >= 0, renum[np.maximum(nb_keep, 0)], -1))
-    ntri = int(keep.sum())
+    renum = np.cumsum(keep) - 1
+    ntri = int(renum[-1]) + 1 if len(renum) else 0
+    total = ntri + sum(len(res[2]) for res in results)
+    out_simp, out_nb = np.empty((total, 3), np.int64), np.empty((total, 3), np.int64)
+    out_con, out_face = np.empty((total, 3), np.bool_), np.empty(total, face.dtype)
+    _put_kept(simplices, neighbors, constrained, face, keep, renum, out_simp, out_nb, out_con, out_face)
     # contour segments: those of the faces kept as they were, and the refined faces' own
     tk, kk = np.nonzero(constrained & keep[:, None])
     kept_seg = _mark_segments(simplices, tk, kk, *index, len(seg)) & ~segframe
@@ -801,10 +798,9 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
         base += len(loc_pts)
         add_pts.append(loc_pts)
         add_line.append(loc_line)
-        new_simp.append(gid[loc_simp])
-        new_nb.append(np.where(loc_nb >= 0, loc_nb + ntri, -1))
-        new_con.append(loc_con)
-        new_face.append(np.full(len(loc_simp), f))
+        rows = slice(ntri, ntri + len(loc_simp))
+        out_simp[rows], out_nb[rows] = gid[loc_simp], np.where(loc_nb >= 0, loc_nb + ntri, -1)
+        out_con[rows], out_face[rows] = loc_con, f
         segs.append(gid[loc_seg])
         ntri += len(loc_simp)
         n_split += loc_split
@@ -813,8 +809,36 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     s = np.sort(np.vstack(segs), axis=1)
     code = unique(s[:, 0] * np.int64(len(pts)) + s[:, 1])  # the rows' unique, as np.unique(axis=0) sorts them
     contour_seg = np.column_stack([code // len(pts), code % len(pts)])
-    return (np.vstack(new_simp), np.vstack(new_nb), np.vstack(new_con), np.concatenate(new_face), pts, line,
-            contour_seg, n_split)
+    return out_simp, out_nb, out_con, out_face, pts, line, contour_seg, n_split
+
+
+@numba.njit(cache=True, parallel=True)
+def _put_kept(simplices, neighbors, constrained, face, keep, renum, out_simp, out_nb, out_con, out_face):
+    """The triangles ``keep`` into rows ``renum`` of the outputs, their neighbours renumbered (-1: one not
+    kept, or none)."""
+    for t in numba.prange(len(simplices)):
+        if keep[t]:
+            r = renum[t]
+            for k in range(3):
+                h = neighbors[t, k]
+                out_simp[r, k], out_con[r, k] = simplices[t, k], constrained[t, k]
+                out_nb[r, k] = renum[h] if h >= 0 and keep[h] else -1
+            out_face[r] = face[t]
+
+
+@numba.njit(cache=True)
+def _segment_counts(constrained, neighbors, face, nf):
+    """Per face (of the triangles in one, ``face`` >= 0), its constrained sides, less half of those with
+    a neighbour in the same face."""
+    n_side, n_inner = np.zeros(nf, np.int64), np.zeros(nf, np.int64)
+    for t in range(len(face)):
+        for k in range(3 if face[t] >= 0 else 0):
+            if constrained[t, k]:
+                n_side[face[t]] += 1
+                h = neighbors[t, k]
+                if h >= 0 and face[h] == face[t]:
+                    n_inner[face[t]] += 1
+    return n_side - n_inner // 2
 
 
 def _pairs(labels, item, groups):
