@@ -407,7 +407,9 @@ def _segment_index(seg, n):
 @numba.njit(cache=True, nogil=True)
 def _constrained_kernel(simplices, start, partner):
     """Whether edge k (opposite vertex k) of each triangle is one of the segments (each vertex's segments'
-    other ends: ``partner``, CSR, see :func:`_segment_index`)."""
+    other ends: ``partner``, CSR, see :func:`_segment_index`). Serial, as every kernel that
+    :func:`_refine_face` runs: a process forked from one that has used OpenMP must not use it (GNU
+    OpenMP stops the process)."""
     out = np.zeros(simplices.shape, np.bool_)
     for t in range(len(simplices)):
         for k in range(3):
@@ -419,15 +421,17 @@ def _constrained_kernel(simplices, start, partner):
 
 
 @numba.njit(cache=True, nogil=True)
-def _mark_segments(simplices, tt, kk, start, partner, which, nseg):
-    """The segments that are edge kk[i] (opposite vertex kk[i]) of triangle tt[i], for some i: ``np.isin``
-    of the segments' keys in those edges' keys."""
+def _mark_segments(simplices, sides, start, partner, which, nseg):
+    """The segments that are edge k (opposite vertex k) of a triangle t with ``sides[t, k]``: ``np.isin``
+    of the segments' keys in those edges' keys (serial: see :func:`_constrained_kernel`)."""
     out = np.zeros(nseg, np.bool_)
-    for i in range(len(tt)):
-        a, b = simplices[tt[i], (kk[i] + 1) % 3], simplices[tt[i], (kk[i] + 2) % 3]
-        for j in range(start[a], start[a + 1]):
-            if partner[j] == b:
-                out[which[j]] = True
+    for t in range(len(simplices)):
+        for k in range(3):
+            if sides[t, k]:
+                a, b = simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
+                for j in range(start[a], start[a + 1]):
+                    if partner[j] == b:
+                        out[which[j]] = True
     return out
 
 
@@ -445,12 +449,12 @@ def _side_rows(simplices, tt, kk, start, partner, which):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _sides_on(simplices, start, partner, which, flag):
     """Whether some edge of each triangle is a segment with ``flag``: ``np.isin(edge keys, keys of the
     flagged segments).any(axis=1)``."""
     out = np.zeros(len(simplices), np.bool_)
-    for t in range(len(simplices)):
+    for t in numba.prange(len(simplices)):
         for k in range(3):
             a, b = simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
             for j in range(start[a], start[a + 1]):
@@ -622,17 +626,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     isc = line >= 0
     level[isc] = contours.levels[line[isc]]
     nf = int(face.max()) + 1 if len(face) else 0
-    lvf = np.where(isc, level, np.nan)[simplices].ravel()
-    ft = np.repeat(face, 3)
-    ok = np.isfinite(lvf)
-    lo = np.full(nf, np.inf)
-    hi = np.full(nf, -np.inf)
-    np.minimum.at(lo, ft[ok], lvf[ok])
-    np.maximum.at(hi, ft[ok], lvf[ok])
-    lo[~np.isfinite(lo)] = np.nan
-    hi[~np.isfinite(hi)] = np.nan
-    fr = np.zeros(nf, bool)
-    fr[face[(line[simplices] == FRAME).any(axis=1)]] = True
+    lo, hi, fr = _face_levels(simplices, face, level, line, nf)
     level[line == SPOT] = sz
     # the triangles in Z-order on the map (what is near on the map is near in memory for the stages that
     # follow: at 1e6 vertices, benchmarks/speed.py, axis 2.7-3.9 -> 2.0-2.6 s, heights 4.3-4.7 -> 3.3-4.1 s)
@@ -641,6 +635,25 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     return Faces(points=pts, line=line, level=level, simplices=simplices, neighbors=neighbors,
                  constrained=constrained, face=face, face_lo=lo, face_hi=hi, face_frame=fr,
                  frame=tuple(frame), n_split=n_split, seg=contour_seg)
+
+
+@numba.njit(cache=True)
+def _face_levels(simplices, face, level, line, nf):
+    """Per face: the least and the greatest level of its triangles' contour points (NaN: none), and
+    whether a triangle of it has a frame point."""
+    lo, hi = np.full(nf, np.inf), np.full(nf, -np.inf)
+    fr = np.zeros(nf, np.bool_)
+    for t in range(len(simplices)):
+        f = face[t]
+        for k in range(3 if f >= 0 else 0):
+            v = simplices[t, k]
+            if line[v] >= 0 and np.isfinite(level[v]):
+                lo[f], hi[f] = min(lo[f], level[v]), max(hi[f], level[v])
+            fr[f] |= line[v] == FRAME
+    for f in range(nf):
+        if not np.isfinite(lo[f]):
+            lo[f] = hi[f] = np.nan
+    return lo, hi, fr
 
 
 def _in_order(simplices, neighbors, constrained, face, order):
@@ -679,7 +692,9 @@ def _encroached(pts, seg, simplices, segnear, min_len):
     index = _segment_index(seg, len(pts))
     constrained = _constrained_kernel(simplices, *index[:2])
     t, k = _encroaching(np.ascontiguousarray(pts, dtype=np.float64), simplices, constrained)
-    bad = _mark_segments(simplices, t, k, *index, len(seg))
+    sides = np.zeros(simplices.shape, np.bool_)
+    sides[t, k] = True
+    bad = _mark_segments(simplices, sides, *index, len(seg))
     seglen = np.hypot(*(pts[seg[:, 1]] - pts[seg[:, 0]]).T)
     return constrained, bad & (seglen > min_len) & segnear, (t, k)
 
@@ -789,8 +804,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     out_con, out_face = np.empty((total, 3), np.bool_), np.empty(total, face.dtype)
     _put_kept(simplices, neighbors, constrained, face, keep, renum, out_simp, out_nb, out_con, out_face)
     # contour segments: those of the faces kept as they were, and the refined faces' own
-    tk, kk = np.nonzero(constrained & keep[:, None])
-    kept_seg = _mark_segments(simplices, tk, kk, *index, len(seg)) & ~segframe
+    kept_seg = _mark_segments(simplices, constrained & keep[:, None], *index, len(seg)) & ~segframe
     add_pts, add_line, segs, n_split = [], [], [seg[kept_seg]], 0
     base = n
     for (f, verts, _), (loc_pts, loc_line, loc_simp, loc_nb, loc_con, loc_seg, loc_split) in zip(tasks, results):
