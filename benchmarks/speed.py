@@ -213,6 +213,8 @@ def one_contourdtm(contours, template, out):
     from contourdtm import io
     from contourdtm.grid import NODATA as CNODATA, grid_tin
     from contourdtm.pipeline import build_tin, default_spacing, prepare_contours
+    from contourdtm._memory import keep_freed_memory
+    keep_freed_memory()  # as the CLI does
     t_import = time.perf_counter() - t_start
     st = {}
     t = time.perf_counter()

@@ -56,21 +56,25 @@ from .tin import BREAK_VERTEX, TIN
 __all__ = ["half_height_breaks", "split_four", "break_at_half_heights"]
 
 
-@numba.njit(cache=True, inline="always")
-def _in_frame(inside, tri, t):
-    return inside[tri[t, 0]] and inside[tri[t, 1]] and inside[tri[t, 2]]
+@numba.njit(cache=True, parallel=True)
+def _triangles_in(inside, tri):
+    """Whether each triangle has its three vertices ``inside``."""
+    out = np.empty(len(tri), np.bool_)
+    for t in numba.prange(len(tri)):
+        out[t] = inside[tri[t, 0]] and inside[tri[t, 1]] and inside[tri[t, 2]]
+    return out
 
 
 @numba.njit(cache=True, inline="always")
-def _beyond(xy, tri, start, corner, v, wx, wy, inside):
+def _beyond(xy, tri, start, corner, v, wx, wy, tri_in):
     """The triangle whose corner at vertex v contains the ray from v in direction (wx, wy), or -1; with
-    ``inside`` (per vertex; empty: all count), only a triangle with its three vertices inside counts.
+    ``tri_in`` (per triangle; empty: all count), only a triangle with ``tri_in`` counts.
     Where the ray runs along a side, both triangles on it contain it: the first in ``corner``'s order
     is taken, and the filter, applied in the search, makes that choice independent of the order
     wherever the triangles on either side have the same slope along the ray (they share that side)."""
     for c in corner[start[v]:start[v + 1]]:
         t, k = c // 3, c % 3
-        if len(inside) and not _in_frame(inside, tri, t):
+        if len(tri_in) and not tri_in[t]:
             continue
         a, b = tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]
         d1x, d1y = xy[a, 0] - xy[v, 0], xy[a, 1] - xy[v, 1]
@@ -127,7 +131,7 @@ def _side_breaks(zm, side_edge):
 
 
 @numba.njit(cache=True, parallel=True)
-def _break_kernel(xy, z, tri, ea, eb, start, corner, inside, zm):
+def _break_kernel(xy, z, tri, ea, eb, start, corner, inside, tri_in, zm):
     """The elevation of each edge's break (see :func:`break_at_half_heights`)."""
     for e in numba.prange(len(ea)):
         a, b = ea[e], eb[e]
@@ -148,8 +152,8 @@ def _break_kernel(xy, z, tri, ea, eb, start, corner, inside, zm):
         slope = (z[b] - z[a]) / hh
         # the triangles beyond a (coming towards it along the edge) and beyond b (going on past it); one with
         # a vertex beyond the map frame does not count
-        ta = _beyond(xy, tri, start, corner, a, -ux, -uy, inside)
-        tb = _beyond(xy, tri, start, corner, b, ux, uy, inside)
+        ta = _beyond(xy, tri, start, corner, a, -ux, -uy, tri_in)
+        tb = _beyond(xy, tri, start, corner, b, ux, uy, tri_in)
         ma = _pchip_slope(_slope_along(xy, z, tri, ta, ux, uy) if ta >= 0 else 0.0, slope, ta < 0)
         mb = _pchip_slope(_slope_along(xy, z, tri, tb, ux, uy) if tb >= 0 else 0.0, slope, tb < 0)
         zm[e] = mid + h * (ma - mb) / 8.0
@@ -284,7 +288,7 @@ def half_height_breaks(tin: TIN) -> TIN:
     corner, start = group(tri.ravel(), n)
     zm = np.empty(len(a))
     _break_kernel(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64), tri, a, b,
-                  start, corner, inside, zm)
+                  start, corner, inside, _triangles_in(inside, tri), zm)
     del corner, start  # the TIN is large: what is done with goes before the breaks are made
     st = dict(tin.stats)
     st.update(n_triangles=4 * m, n_vertices=int(n + len(a)), n_breaks=len(a))

@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .. import __version__
+from .._memory import keep_freed_memory
 from .build import build
 from .check import check
 from .contours import contours
@@ -20,6 +21,7 @@ def cli():
     Lines": no triangle crosses a contour, none has its three vertices on one
     contour, and the DTM replicates the source contours.
     """
+    keep_freed_memory()  # large arrays reused, not faulted in afresh (see contourdtm._memory)
 
 
 cli.add_command(build)

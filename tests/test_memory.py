@@ -1,0 +1,42 @@
+"""The command line's allocator setting (contourdtm._memory)."""
+from __future__ import annotations
+
+import ctypes
+import os
+import subprocess
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+import contourdtm.cli.main as cli_main
+from contourdtm._memory import keep_freed_memory
+
+glibc = sys.platform.startswith("linux") and hasattr(ctypes.CDLL(None), "gnu_get_libc_version")
+
+
+@pytest.mark.skipif(not glibc, reason="glibc's mallopt only")
+def test_glibc_is_told():
+    # a fresh interpreter: the setting is the whole process's
+    out = subprocess.run([sys.executable, "-c", "from contourdtm._memory import keep_freed_memory as k; print(k())"],
+                         capture_output=True, text=True, check=True,
+                         env={k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")})
+    assert out.stdout.strip() == "True"
+
+
+@pytest.mark.parametrize("name", ["MALLOC_MMAP_MAX_", "MALLOC_TRIM_THRESHOLD_"])
+def test_the_users_own_setting_stands(monkeypatch, name):
+    monkeypatch.setenv(name, "0")
+    assert keep_freed_memory() is False
+
+
+def test_not_off_linux(monkeypatch):
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert keep_freed_memory() is False
+
+
+def test_the_cli_asks_for_it(monkeypatch):
+    calls = []
+    monkeypatch.setattr(cli_main, "keep_freed_memory", lambda: calls.append(1) or True)
+    res = CliRunner().invoke(cli_main.cli, ["check", "/nonexistent/contours.gpkg"])
+    assert res.exit_code == 2 and calls == [1]
