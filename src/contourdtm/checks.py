@@ -91,7 +91,7 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
             p = shapely.get_coordinates(inter)[0]
             out.append(Problem("touch", int(fids[a]), other, *p, float(levels[a]),
                                f"contours of level {levels[a]:g} touch{parts}"))
-    for k in np.flatnonzero(~shapely.is_simple(geoms)):
+    for k in np.flatnonzero(~_halves(shapely.is_simple, geoms)):
         p = _self_crossing(geoms[k])
         out.append(Problem("self", int(fids[k]), None, *p, float(levels[k]), "the contour crosses itself"))
     # open ends: gaps (to another end of the level) and dangles (inside the map)
@@ -161,10 +161,23 @@ def _intersecting_lines(geoms):
     si, sj = shapely.STRtree(pieces).query(pieces)
     keep = line[si] < line[sj]
     si, sj = si[keep], sj[keep]
-    hit = shapely.intersects(pieces[si], pieces[sj])
+    hit = _halves(shapely.intersects, pieces[si], pieces[sj])
     li, lj = line[si[hit]], line[sj[hit]]
     pairs = np.unique(np.column_stack([li, lj]), axis=0) if len(li) else np.zeros((0, 2), np.int64)
     return pairs[:, 0], pairs[:, 1]
+
+
+def _halves(func, *arrays):
+    """A shapely function of arrays (of one length), on their two halves in two threads (shapely lets
+    the GIL go): at 1e6 vertices (benchmarks/speed.py) the 0.22 M tests of pieces that meet 0.34 ->
+    0.20 s, the same result."""
+    import concurrent.futures
+
+    h = len(arrays[0]) // 2
+    with concurrent.futures.ThreadPoolExecutor(1) as ex:
+        first = ex.submit(func, *(a[:h] for a in arrays))
+        second = func(*(a[h:] for a in arrays))
+        return np.concatenate([first.result(), second])
 
 
 def _self_crossing(line):
