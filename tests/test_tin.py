@@ -371,12 +371,16 @@ def test_grid_defaults_to_the_map_frame():
     assert np.isfinite(g.values).all()
 
 
-def test_lex_order_is_lexsort_with_a_combined_key_and_without():
-    from contourdtm.tin import _lex_order
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1, 5, 10**6, 2**40, 2**62]), st.integers(0, 3000))
+@settings(max_examples=40, deadline=None)
+def test_coinciding_rows_are_those_np_unique_finds(seed, span, n):
+    """Each row's least equal row, against np.unique's first index of its group (duplicates, negative
+    keys, keys of 62 bits)."""
+    from contourdtm.tin import _coinciding
 
-    rng = np.random.default_rng(3)
-    for span in (5, 10**6, 2**40):  # duplicates; a key that fits in 62 bits; one that does not (lexsort)
-        q = rng.integers(-span, span, (2000, 2))
-        q[1000:] = q[:1000]
-        assert np.array_equal(_lex_order(q), np.lexsort((q[:, 1], q[:, 0])))
-    assert len(_lex_order(np.zeros((0, 2), np.int64))) == 0
+    rng = np.random.default_rng(seed)
+    q = rng.integers(-span, span, (n, 2), endpoint=True)
+    dup = rng.random(n) < 0.3
+    q[dup] = q[rng.integers(0, max(n, 1), n)[dup]]  # rows given again (of earlier or later rows)
+    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    assert np.array_equal(_coinciding(q), first[inv.ravel()])

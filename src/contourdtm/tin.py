@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numba
 import numpy as np
 
-from ._sorting import spatial_order
+from ._sorting import group, spatial_order
 from .axis import MedialAxis
 from .faces import SPOT, Faces
 from .heights import Heights
@@ -311,16 +311,42 @@ def _renumbered(tri, order, where):
     return out
 
 
-def _lex_order(q):
-    """``np.lexsort((q[:, 1], q[:, 0]))`` of integer rows: by one stable sort of a combined key where
-    the two fit in 62 bits (twice as fast), else by lexsort."""
+@numba.njit(cache=True)
+def _hash_keys(q, bits):
+    """A ``bits``-bit hash of each integer row (x, y) (Fibonacci hashing of the two, mixed)."""
+    out = np.empty(len(q), np.int64)
+    shift, ma, mb = np.uint64(64 - bits), np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F)
+    for i in range(len(q)):
+        out[i] = np.int64(((np.uint64(q[i, 0]) * ma) ^ (np.uint64(q[i, 1]) * mb)) >> shift)
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _heads(q, order, start):
+    """Per row of ``q``, the least index of a row equal to it, the rows grouped by hash (``order``,
+    ``start``: CSR, indices ascending within a group); equal rows share a group."""
+    head = np.arange(len(q))
+    for g in numba.prange(len(start) - 1):
+        for a in range(start[g], start[g + 1]):
+            i = order[a]
+            for b in range(start[g], a):
+                j = order[b]
+                if q[j, 0] == q[i, 0] and q[j, 1] == q[i, 1]:
+                    head[i] = head[j]
+                    break
+    return head
+
+
+def _coinciding(q):
+    """Of integer rows (n, 2): for each, the least index of a row equal to it (what ``np.unique(q,
+    axis=0, return_index=True, return_inverse=True)`` gives as ``index[inverse]``), by a counting sort
+    on a hash of the rows (expected O(n); a sort of 2.8 M rows took 0.3 s)."""
+    q = np.ascontiguousarray(q, np.int64)
     if not len(q):
         return np.zeros(0, np.int64)
-    lo, hi = q.min(axis=0), q.max(axis=0)
-    span = [int(hi[k]) - int(lo[k]) + 1 for k in (0, 1)]
-    if span[0] * span[1] < 2 ** 62:
-        return np.argsort((q[:, 0] - lo[0]) * np.int64(span[1]) + (q[:, 1] - lo[1]), kind="stable")
-    return np.lexsort((q[:, 1], q[:, 0]))
+    bits = max(1, int(np.ceil(np.log2(len(q)))) - 1)  # two rows a group, on average
+    order, start = group(_hash_keys(q, bits), 1 << bits)
+    return _heads(q, order, start)
 
 
 def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, origin=None, n_input=0,
@@ -331,23 +357,11 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     # axis vertices that coincide (co-circular samples) are merged
     scale = max(faces.frame[2] - faces.frame[0], faces.frame[3] - faces.frame[1])
     q = np.round(axis.xy / (1e-9 * scale)).astype(np.int64)
-    o = _lex_order(q)  # stable: each group's first is its lowest index (as np.unique's)
-    qs = q[o]
-    new = np.r_[True, (qs[1:] != qs[:-1]).any(axis=1)] if len(q) else np.zeros(0, bool)
-    first = o[new]
-    inv = np.empty(len(q), np.int64)
-    inv[o] = np.cumsum(new) - 1
-    # keep merged vertices in first-appearance order (deterministic): the firsts are distinct, so their
-    # sorted order (np.argsort(first)) is read off a mark per vertex
-    mark = np.zeros(len(q), bool)
-    mark[first] = True
+    # merged vertices in first-appearance order (deterministic): each one's first, and its place among them
+    head = _coinciding(q)
+    mark = head == np.arange(len(q))
     rep = np.flatnonzero(mark)
-    gid = np.empty(len(q), np.int64)
-    gid[first] = np.arange(len(first))
-    order = gid[rep]
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    ax_id = npts + rank[inv]
+    ax_id = npts + (np.cumsum(mark) - 1)[head]
 
     vid = np.full(len(faces.simplices), -1, dtype=np.int64)
     vid[axis.tri] = np.arange(n_ax)
