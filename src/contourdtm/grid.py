@@ -650,17 +650,22 @@ def cell_range(tin, spec: GridSpec):
     -------
     (ndarray, ndarray, ndarray of bool), each of ``spec.shape``
     """
+    import concurrent.futures
+
     rows, cols = spec.shape
     t = spec.transform
     X0, Y0 = t.c - tin.origin[0], t.f - tin.origin[1]
-    fmin, fmax = _footprint_range(np.ascontiguousarray(tin.xy, dtype=np.float64),
-                                  np.ascontiguousarray(tin.z, dtype=np.float64),
-                                  np.ascontiguousarray(tin.triangles, dtype=np.int64), X0, t.a, Y0, t.e, rows, cols,
-                                  breaks=tin.breaks)
-    blo, bhi, dep = _cell_bounds(tin, spec, X0, Y0)
+    with concurrent.futures.ThreadPoolExecutor(1) as ex:
+        # the faces' bounds and the centres on contours (serial kernels that let the GIL go) beside the
+        # footprints (a parallel one)
+        faces = ex.submit(lambda: (_cell_bounds(tin, spec, X0, Y0), _centres_on_contours(tin, spec)))
+        fmin, fmax = _footprint_range(np.ascontiguousarray(tin.xy, dtype=np.float64),
+                                      np.ascontiguousarray(tin.z, dtype=np.float64),
+                                      np.ascontiguousarray(tin.triangles, dtype=np.int64), X0, t.a, Y0, t.e, rows,
+                                      cols, breaks=tin.breaks)
+        (blo, bhi, dep), (r, c, level) = faces.result()
     lo, hi = np.fmax(fmin.reshape(rows, cols), blo), np.fmin(fmax.reshape(rows, cols), bhi)
     # a cell centred on a contour lies in both faces: it keeps the contour's level
-    r, c, level = _centres_on_contours(tin, spec)
     lo[r, c] = hi[r, c] = level
     return lo, hi, dep
 
