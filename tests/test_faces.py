@@ -254,3 +254,70 @@ def test_faces_are_refined_independently_of_the_workers(monkeypatch, workers):
     assert one.n_split > 0 and len(np.unique(one.face)) == one.n_faces
     for name in ("points", "simplices", "neighbors", "constrained", "face", "seg"):
         np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+
+
+def _cdt_by_pythoncdt(pts, seg):
+    """A face's triangulation as pythoncdt's own erase_outer_triangles_and_holes leaves it."""
+    import pythoncdt
+
+    from contourdtm.faces import _cdt_arrays
+
+    t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
+                                pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
+    t.insert_vertices(np.asarray(pts, np.float64))
+    t.insert_edges(np.asarray(seg, np.uint32))
+    t.erase_outer_triangles_and_holes()
+    tr = t.triangles_array()
+    return _cdt_arrays(tr["vertices"], tr["neighbors"], pythoncdt.NO_NEIGHBOR, np.ones(len(tr), bool), 0)
+
+
+def _rings_face(rng, n_rings, through):
+    """Nested rings of random sizes and vertex counts about one centre (a face with holes, and islands
+    in them), a dangling line, scattered points; with ``through``, a point on a segment (pythoncdt then
+    splits that segment)."""
+    pts, seg = [], []
+    radii = np.sort(rng.uniform(1.0, 10.0, n_rings))[::-1] * (1 + 0.1 * np.arange(n_rings))[::-1]
+    for r in radii:
+        k = int(rng.integers(3, 40))
+        a = np.sort(rng.uniform(0, 2 * np.pi, k))
+        a = np.unique(np.round(a, 6))
+        p = np.column_stack([r * np.cos(a), r * np.sin(a)]) * (1 + 0.02 * rng.uniform(-1, 1, (len(a), 1)))
+        i0 = sum(len(q) for q in pts)
+        seg += [(i0 + j, i0 + (j + 1) % len(p)) for j in range(len(p))]
+        pts.append(p)
+    i0 = sum(len(q) for q in pts)
+    r_in = radii[-1] * 0.3
+    pts.append(np.array([[-r_in, 0.0], [0.0, r_in * 0.5], [r_in, 0.1]]))  # a dangling line in the innermost
+    seg += [(i0, i0 + 1), (i0 + 1, i0 + 2)]
+    pts.append(rng.uniform(-12, 12, (int(rng.integers(0, 30)), 2)))
+    if through:  # an outer square, and a point on its lower side
+        i0 = sum(len(q) for q in pts)
+        pts.append(np.array([[-20.0, -20.0], [20.0, -20.0], [20.0, 20.0], [-20.0, 20.0], [0.0, -20.0]]))
+        seg += [(i0 + j, i0 + (j + 1) % 4) for j in range(4)]
+    return np.vstack(pts), np.array(seg, np.int64)
+
+
+@pytest.mark.parametrize("through", [False, True])
+def test_face_triangulation_is_pythoncdts_own(through, monkeypatch):
+    """The triangles of odd depth, found here, are those pythoncdt's erase_outer_triangles_and_holes
+    keeps, in the same order with the same neighbours; where a point splits a segment the rule is
+    pythoncdt's own."""
+    from contourdtm import faces as faces_module
+
+    _cdt, odd = faces_module._cdt, faces_module._odd_depth
+    paths = []
+    monkeypatch.setattr(faces_module, "_odd_depth", lambda *a: paths.append(odd(*a) is not None) or odd(*a))
+    rng = np.random.default_rng(7)
+    for _ in range(80):
+        pts, seg = _rings_face(rng, int(rng.integers(1, 5)), through)
+        d = cKDTree(pts).query(pts, k=2)[0][:, 1]
+        if d.min() < 1e-6:
+            continue  # coinciding points: not a face
+        try:
+            ref = _cdt_by_pythoncdt(pts, seg)
+        except RuntimeError:  # rings of close radii that cross: not a face either
+            continue
+        simp, nb = _cdt(pts, seg, holes=True)
+        assert np.array_equal(simp, ref[0]) and np.array_equal(nb, ref[1])
+    # the depths found here without the point on a segment, pythoncdt's own with it
+    assert len(paths) > 30 and all(paths) == (not through) and any(paths) == (not through)

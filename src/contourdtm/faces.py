@@ -937,29 +937,103 @@ def _cdt(pts, seg, holes=False):
     # copies: pythoncdt refuses the arrays a Dask worker receives ("expected a double array"), not their copies
     t.insert_vertices(np.array(pts, dtype=np.float64, order="C"))
     t.insert_edges(np.array(seg, dtype=np.uint32, order="C"))
-    if holes:
-        t.erase_outer_triangles_and_holes()
     tr = t.triangles_array()
-    # without holes, what erase_super_triangle does, here (twice as fast, the same arrays)
-    return _cdt_arrays(tr["vertices"], tr["neighbors"], pythoncdt.NO_NEIGHBOR, not holes)
+    vert, nbr = tr["vertices"], tr["neighbors"]
+    # what erase_super_triangle, or erase_outer_triangles_and_holes, does, here: the triangles that touch the
+    # super triangle's vertices go, or those of even depth (0 outside, 1 inside, 2 in a hole, ...); the others
+    # keep their order, renumbered, the vertices shifted down by 3 (twice, and 1.5 times, as fast)
+    if not holes:
+        keep = _off_super(vert)
+    else:
+        keep = _odd_depth(vert, nbr, pythoncdt.NO_NEIGHBOR, *_segment_index(seg, len(pts)), len(seg))
+        if keep is None:  # a segment that is not one edge (pythoncdt split it at a point on it): its own rule
+            t.erase_outer_triangles_and_holes()
+            tr = t.triangles_array()
+            return _cdt_arrays(tr["vertices"], tr["neighbors"], pythoncdt.NO_NEIGHBOR,
+                               np.ones(len(tr), np.bool_), 0)
+    return _cdt_arrays(vert, nbr, pythoncdt.NO_NEIGHBOR, keep, 3)
 
 
 @numba.njit(cache=True, nogil=True)
-def _cdt_arrays(vert, nbr, none, erase_super):
-    """pythoncdt's triangles as (simplices, neighbors), int64, -1 for no neighbour, neighbour k across
-    the edge opposite vertex k (pythoncdt's neighbour i is across (v_i, v_i+1), i.e. opposite v_i+2).
-    With ``erase_super``, the triangles that touch the super triangle's vertices 0, 1, 2 go, the
-    others keep their order, renumbered (and the vertices shifted down by 3)."""
+def _off_super(vert):
+    """pythoncdt's triangles that do not touch its super triangle (vertices 0, 1, 2)."""
+    out = np.empty(len(vert), np.bool_)
+    for t in range(len(vert)):
+        out[t] = vert[t, 0] >= 3 and vert[t, 1] >= 3 and vert[t, 2] >= 3
+    return out
+
+
+def _odd_depth(vert, nbr, none, start, partner, which, nseg):
+    """pythoncdt's triangles of odd depth (:func:`_depths`), or None where a segment is not one edge of
+    the triangulation."""
+    depth, found = _depths(vert, nbr, none, start, partner, which, nseg)
+    return None if found < nseg else (depth % 2 == 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _depths(vert, nbr, none, start, partner, which, nseg):
+    """Each triangle's depth, as pythoncdt's ``calculate_triangle_depths`` gives it where no segment is
+    given twice: the fewest segments (the edges between the points of ``vert`` less 3 that are segments:
+    CSR ``start``, ``partner``, ``which`` of :func:`_segment_index`) crossed from the super triangle,
+    found layer by layer (a triangle no layer reaches keeps pythoncdt's 65535); and how many of the
+    ``nseg`` segments are edges."""
+    m = len(vert)
+    side = np.full((m, 3), -1, np.int64)  # the segment that side i (vertices i, i + 1) is, or -1
+    seen = np.zeros(nseg, np.bool_)
+    for t in range(m):
+        for i in range(3):
+            a, b = np.int64(vert[t, i]) - 3, np.int64(vert[t, (i + 1) % 3]) - 3
+            if a >= 0 and b >= 0:
+                for j in range(start[a], start[a + 1]):
+                    if partner[j] == b:
+                        side[t, i] = which[j]
+                        seen[which[j]] = True
+    depth = np.full(m, 65535, np.int64)
+    stack, nxt = np.empty(3 * m + 1, np.int64), np.empty(3 * m + 1, np.int64)  # a triangle goes in thrice at most
+    n = 0
+    for t in range(m):
+        if vert[t, 0] < 3 or vert[t, 1] < 3 or vert[t, 2] < 3:
+            stack[n] = t
+            n += 1
+    d = 0
+    while n:
+        nn = 0
+        while n:  # layer d: what its seeds reach without crossing a segment; beyond one, the next layer's seeds
+            n -= 1
+            t = stack[n]
+            if depth[t] <= d:
+                continue
+            depth[t] = d
+            for i in range(3):
+                u = nbr[t, i]
+                if u == none or depth[u] <= d:
+                    continue
+                if side[t, i] >= 0:
+                    nxt[nn] = u
+                    nn += 1
+                else:
+                    stack[n] = u
+                    n += 1
+        stack[:nn] = nxt[:nn]
+        n = nn
+        d += 1
+    return depth, seen.sum()
+
+
+@numba.njit(cache=True, nogil=True)
+def _cdt_arrays(vert, nbr, none, keep, shift):
+    """pythoncdt's triangles ``keep`` as (simplices, neighbors), int64, -1 for no neighbour (or one not
+    kept), neighbour k across the edge opposite vertex k (pythoncdt's neighbour i is across (v_i, v_i+1),
+    i.e. opposite v_i+2); in their order, renumbered, the vertices shifted down by ``shift``."""
     m = len(vert)
     renum = np.empty(m, np.int64)
     k = 0
     for t in range(m):
-        if erase_super and (vert[t, 0] < 3 or vert[t, 1] < 3 or vert[t, 2] < 3):
-            renum[t] = -1
-        else:
+        if keep[t]:
             renum[t] = k
             k += 1
-    shift = 3 if erase_super else 0
+        else:
+            renum[t] = -1
     simplices = np.empty((k, 3), np.int64)
     nb = np.empty((k, 3), np.int64)
     for t in range(m):
