@@ -271,10 +271,11 @@ def _cdt_by_pythoncdt(pts, seg):
     return _cdt_arrays(tr["vertices"], tr["neighbors"], pythoncdt.NO_NEIGHBOR, np.ones(len(tr), bool), 0)
 
 
-def _rings_face(rng, n_rings, through):
+def _rings_face(rng, n_rings, variant):
     """Nested rings of random sizes and vertex counts about one centre (a face with holes, and islands
-    in them), a dangling line, scattered points; with ``through``, a point on a segment (pythoncdt then
-    splits that segment)."""
+    in them), a dangling line, scattered points; with ``variant`` "through", a point on a segment
+    (pythoncdt then splits that segment), with "twice", the innermost ring's segments given twice
+    (pythoncdt then counts a crossing of them twice)."""
     pts, seg = [], []
     radii = np.sort(rng.uniform(1.0, 10.0, n_rings))[::-1] * (1 + 0.1 * np.arange(n_rings))[::-1]
     for r in radii:
@@ -289,19 +290,21 @@ def _rings_face(rng, n_rings, through):
     r_in = radii[-1] * 0.3
     pts.append(np.array([[-r_in, 0.0], [0.0, r_in * 0.5], [r_in, 0.1]]))  # a dangling line in the innermost
     seg += [(i0, i0 + 1), (i0 + 1, i0 + 2)]
+    if variant == "twice":
+        seg += seg[-len(pts[-2]) - 2:-2]
     pts.append(rng.uniform(-12, 12, (int(rng.integers(0, 30)), 2)))
-    if through:  # an outer square, and a point on its lower side
+    if variant == "through":  # an outer square, and a point on its lower side
         i0 = sum(len(q) for q in pts)
         pts.append(np.array([[-20.0, -20.0], [20.0, -20.0], [20.0, 20.0], [-20.0, 20.0], [0.0, -20.0]]))
         seg += [(i0 + j, i0 + (j + 1) % 4) for j in range(4)]
     return np.vstack(pts), np.array(seg, np.int64)
 
 
-@pytest.mark.parametrize("through", [False, True])
-def test_face_triangulation_is_pythoncdts_own(through, monkeypatch):
+@pytest.mark.parametrize("variant", ["plain", "through", "twice"])
+def test_face_triangulation_is_pythoncdts_own(variant, monkeypatch):
     """The triangles of odd depth, found here, are those pythoncdt's erase_outer_triangles_and_holes
-    keeps, in the same order with the same neighbours; where a point splits a segment the rule is
-    pythoncdt's own."""
+    keeps, in the same order with the same neighbours; where a point splits a segment, or a segment is
+    given twice, the rule is pythoncdt's own."""
     from contourdtm import faces as faces_module
 
     _cdt, odd = faces_module._cdt, faces_module._odd_depth
@@ -309,7 +312,7 @@ def test_face_triangulation_is_pythoncdts_own(through, monkeypatch):
     monkeypatch.setattr(faces_module, "_odd_depth", lambda *a: paths.append(odd(*a) is not None) or odd(*a))
     rng = np.random.default_rng(7)
     for _ in range(80):
-        pts, seg = _rings_face(rng, int(rng.integers(1, 5)), through)
+        pts, seg = _rings_face(rng, int(rng.integers(1, 5)), variant)
         d = cKDTree(pts).query(pts, k=2)[0][:, 1]
         if d.min() < 1e-6:
             continue  # coinciding points: not a face
@@ -319,5 +322,6 @@ def test_face_triangulation_is_pythoncdts_own(through, monkeypatch):
             continue
         simp, nb = _cdt(pts, seg, holes=True)
         assert np.array_equal(simp, ref[0]) and np.array_equal(nb, ref[1])
-    # the depths found here without the point on a segment, pythoncdt's own with it
-    assert len(paths) > 30 and all(paths) == (not through) and any(paths) == (not through)
+    # the depths found here for a plain face, pythoncdt's own for the others
+    plain = variant == "plain"
+    assert len(paths) > 30 and all(paths) == plain and any(paths) == plain

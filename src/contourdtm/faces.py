@@ -946,7 +946,7 @@ def _cdt(pts, seg, holes=False):
         keep = _off_super(vert)
     else:
         keep = _odd_depth(vert, nbr, pythoncdt.NO_NEIGHBOR, *_segment_index(seg, len(pts)), len(seg))
-        if keep is None:  # a segment that is not one edge (pythoncdt split it at a point on it): its own rule
+        if keep is None:  # a segment pythoncdt split at a point on it, or one given twice: its own rule
             t.erase_outer_triangles_and_holes()
             tr = t.triangles_array()
             return _cdt_arrays(tr["vertices"], tr["neighbors"], pythoncdt.NO_NEIGHBOR,
@@ -964,29 +964,32 @@ def _off_super(vert):
 
 
 def _odd_depth(vert, nbr, none, start, partner, which, nseg):
-    """pythoncdt's triangles of odd depth (:func:`_depths`), or None where a segment is not one edge of
-    the triangulation."""
+    """pythoncdt's triangles of odd depth (:func:`_depths`), or None where that is not pythoncdt's rule:
+    a segment that is not one edge of the triangulation, or one given twice (pythoncdt counts a crossing
+    of it twice)."""
     depth, found = _depths(vert, nbr, none, start, partner, which, nseg)
-    return None if found < nseg else (depth % 2 == 1)
+    return None if found != nseg else (depth % 2 == 1)
 
 
 @numba.njit(cache=True, nogil=True)
 def _depths(vert, nbr, none, start, partner, which, nseg):
-    """Each triangle's depth, as pythoncdt's ``calculate_triangle_depths`` gives it where no segment is
-    given twice: the fewest segments (the edges between the points of ``vert`` less 3 that are segments:
-    CSR ``start``, ``partner``, ``which`` of :func:`_segment_index`) crossed from the super triangle,
-    found layer by layer (a triangle no layer reaches keeps pythoncdt's 65535); and how many of the
-    ``nseg`` segments are edges."""
+    """Each triangle's depth, as pythoncdt's ``calculate_triangle_depths`` gives it where every segment
+    is one edge, given once: the fewest segments (the edges between the points of ``vert`` less 3 that
+    are segments: CSR ``start``, ``partner``, ``which`` of :func:`_segment_index`) crossed from the super
+    triangle, found layer by layer (a triangle no layer reaches keeps pythoncdt's 65535); and how many
+    of the ``nseg`` segments are edges (-1 if an edge is two segments)."""
     m = len(vert)
-    side = np.full((m, 3), -1, np.int64)  # the segment that side i (vertices i, i + 1) is, or -1
+    side = np.zeros((m, 3), np.bool_)  # whether side i (vertices i, i + 1) is a segment
     seen = np.zeros(nseg, np.bool_)
+    twice = False
     for t in range(m):
         for i in range(3):
             a, b = np.int64(vert[t, i]) - 3, np.int64(vert[t, (i + 1) % 3]) - 3
             if a >= 0 and b >= 0:
                 for j in range(start[a], start[a + 1]):
                     if partner[j] == b:
-                        side[t, i] = which[j]
+                        twice |= side[t, i]
+                        side[t, i] = True
                         seen[which[j]] = True
     depth = np.full(m, 65535, np.int64)
     stack, nxt = np.empty(3 * m + 1, np.int64), np.empty(3 * m + 1, np.int64)  # a triangle goes in thrice at most
@@ -1008,7 +1011,7 @@ def _depths(vert, nbr, none, start, partner, which, nseg):
                 u = nbr[t, i]
                 if u == none or depth[u] <= d:
                     continue
-                if side[t, i] >= 0:
+                if side[t, i]:
                     nxt[nn] = u
                     nn += 1
                 else:
@@ -1017,7 +1020,7 @@ def _depths(vert, nbr, none, start, partner, which, nseg):
         stack[:nn] = nxt[:nn]
         n = nn
         d += 1
-    return depth, seen.sum()
+    return depth, -1 if twice else seen.sum()
 
 
 @numba.njit(cache=True, nogil=True)
