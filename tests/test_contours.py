@@ -458,6 +458,24 @@ def test_refine_samples_measures_again_only_what_changed(seed, min_piece):
     np.testing.assert_array_equal(gflags, flags)
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.floats(0.1, 3.0))
+def test_bounded_feature_size_is_exact_below_its_bound(seed, scale):
+    """_feature_size with a bound per segment: every distance below the bound is the unbounded one, and the
+    radius it reports covers the k nearest samples or the bound."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(0, 100, (rng.integers(3, 400), 2))
+    line = rng.integers(0, 5, len(xy))
+    seg = rng.integers(0, len(xy), (rng.integers(1, 300), 2))
+    bound = scale * rng.uniform(0, 20, len(seg))
+    fs, kth = _feature_size(xy, line, seg)
+    bfs, radius = _feature_size(xy, line, seg, bound=bound)
+    below = fs < bound
+    np.testing.assert_array_equal(bfs[below], fs[below])
+    assert np.all((bfs == fs) | (bfs >= bound))
+    assert np.all((radius == kth) | (radius >= bound))
+
+
 # ---------------------------------------------------------------- separate_touches
 
 def test_separate_touches_moves_each_vertex_into_its_own_turn():

@@ -739,12 +739,20 @@ class Samples:
     n_vertices: int
 
 
-def _feature_size(xy, line, seg, k=8):
+def _feature_size(xy, line, seg, k=8, bound=None):
     """For each segment, the distance from its midpoint to the nearest sample
     that is not one of its own ends or their next neighbours on the same line
     (i.e. nearer the midpoint than 1.5 segment lengths), among its ``k``
     nearest samples (inf if all are); and the distance to the k-th of them
-    (inf if there are fewer samples)."""
+    (inf if there are fewer samples).
+
+    With ``bound`` (one distance per segment), only what lies nearer than the
+    segment's bound is sought: a distance at or beyond it may come back inf,
+    and the second array is then the radius searched (the k-th distance, or a
+    bound at least the segment's where fewer than k samples lie within it).
+    The segments are searched in :data:`BOUND_CLASSES` classes of bound, each
+    as far as its greatest, in their own order (the queries stay near each
+    other in memory)."""
     from scipy.spatial import cKDTree
 
     p, q = xy[seg[:, 0]], xy[seg[:, 1]]
@@ -752,10 +760,32 @@ def _feature_size(xy, line, seg, k=8):
     length = np.hypot(*(q - p).T)
     kk = min(k, len(xy))
     # a tree built for one query (sliding midpoint, not balanced: a third of the build and a faster query)
-    d, j = cKDTree(xy, balanced_tree=False, compact_nodes=False).query(mid, k=kk, workers=-1)
-    d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
-    kth = d[:, -1] if kk == k else np.full(len(mid), np.inf)
+    tree = cKDTree(xy, balanced_tree=False, compact_nodes=False)
+    if bound is None:
+        d, j = tree.query(mid, k=kk, workers=-1)
+        d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
+        kth = d[:, -1] if kk == k else np.full(len(mid), np.inf)
+    else:
+        d, j = np.empty((len(mid), kk)), np.empty((len(mid), kk), np.int64)
+        kth = np.empty(len(mid))
+        cls = np.zeros(len(mid), np.int64)
+        if len(mid) > BOUND_CLASSES:  # classes of (about) equal count
+            cuts = np.quantile(bound, np.linspace(0, 1, BOUND_CLASSES + 1)[1:-1])
+            cls = np.searchsorted(cuts, bound, side="left")
+        for c in range(int(cls.max(initial=0)) + 1):
+            rows = np.flatnonzero(cls == c)
+            if len(rows) == 0:
+                continue
+            reach = np.nextafter(bound[rows].max(), np.inf)
+            dc, jc = tree.query(mid[rows], k=kk, workers=-1, distance_upper_bound=reach)
+            d[rows], j[rows] = dc.reshape(len(rows), -1), jc.reshape(len(rows), -1)
+            kth[rows] = np.where(np.isfinite(d[rows, -1]) & (kk == k), d[rows, -1], reach)
     return _nearest_other(d, j, np.ascontiguousarray(line), np.ascontiguousarray(line[seg[:, 0]]), length), kth
+
+
+#: :func:`_feature_size`'s classes of search bound (4 measured fastest on ``benchmarks/speed.py``'s 1e6
+#: case, 0.48 s against 0.85 s unbounded for the first pass's 1 M segments; 8: 0.58 s).
+BOUND_CLASSES = 4
 
 
 @numba.njit(cache=True, parallel=True)
@@ -766,7 +796,7 @@ def _nearest_other(d, j, line, seg_line, length):
     for i in numba.prange(len(d)):
         m = np.inf
         for c in range(d.shape[1]):
-            if not (line[j[i, c]] == seg_line[i] and d[i, c] <= 1.5 * length[i]) and d[i, c] < m:
+            if d[i, c] < m and not (line[j[i, c]] == seg_line[i] and d[i, c] <= 1.5 * length[i]):
                 m = d[i, c]
         out[i] = m
     return out
@@ -845,10 +875,12 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     shorter than ``min_piece``; only the segments flagged ``near`` (default:
     all). Returns the new sample and the ``near`` flags of its segments.
 
-    After the first pass, a segment that was not cut keeps its distance
-    unless a new sample comes within its k-th nearest sample (the distance
-    is taken among those k): only the new pieces and those segments are
-    measured again, with the same result as measuring all."""
+    A distance is sought only as far as length / 0.9 (beyond it, the
+    segment is not cut). After the first pass, a segment that was not cut
+    keeps its distance unless a new sample comes within the radius its
+    search covered (its k-th nearest sample, or its bound): only the new
+    pieces and those segments are measured again, with the same result as
+    measuring all."""
     from scipy.spatial import cKDTree
 
     xy, line, seg = samples.xy, samples.line, samples.seg
@@ -857,7 +889,11 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     todo = flags.copy()
     for _ in range(passes):
         if todo.any():
-            fs[todo], kth[todo] = _feature_size(xy, line, seg[todo])
+            # a segment is cut where 0.9 x its distance is below its length: only a distance below
+            # length / 0.9 need be found (the margin is far above the rounding of that test)
+            s = seg[todo]
+            bound = np.hypot(*(xy[s[:, 1]] - xy[s[:, 0]]).T) / 0.9 * (1 + 1e-6)
+            fs[todo], kth[todo] = _feature_size(xy, line, s, bound=bound)
         piece = np.where(flags, 0.9 * np.maximum(fs, min_piece / 0.9), np.inf)
         n0 = len(xy)
         xy, line, seg, parent = _subdivide(xy, line, seg, piece, with_parent=True)
