@@ -6,6 +6,9 @@ same run, on the same contours and grid template, it times:
 
 * ``contourdtm`` stage by stage (read, the TIN's own stages from ``tin.stats["timings"]``,
   grid, write), in a fresh subprocess (``--one contourdtm``) so that the peak RSS is per run;
+  after it, the yardstick of the issue's grid target, one memory-bound pass over the output
+  array (``memory_pass``: the grid's float64 values copied to another array in memory), and the
+  grid stage's time over it;
 * ``contourdtm-cli``: the whole ``contourdtm build CONTOURS --field ELEV --like TEMPLATE -o OUT``
   call (the shared harness's command);
 * ``scipy_linear_tin``: ``scipy.interpolate.griddata(method="linear")`` on the deduplicated
@@ -238,10 +241,25 @@ def one_contourdtm(contours, template, out):
     t = time.perf_counter()
     io.write_geotiff(out, grid, nodata=CNODATA, overwrite=True)
     st["write"] = time.perf_counter() - t
-    return dict(stages=st, import_seconds=t_import, seconds=sum(st.values()),
+    return dict(stages=st, import_seconds=t_import, seconds=sum(st.values()), memory_pass=memory_pass(grid.values),
                 n_input_vertices=int(tin.stats["n_input_vertices"]), n_tin_vertices=int(tin.stats["n_vertices"]),
                 n_triangles=int(tin.stats["n_triangles"]), n_faces=int(tin.stats["n_faces"]),
                 nan_cells=int(np.isnan(grid.values).sum()))
+
+
+def memory_pass(values, repeat=5):
+    """Seconds of one memory-bound pass over the output array (issue 5's yardstick for the grid stage):
+    every cell of the grid's values (float64, as the grid stage makes them) read once and written once
+    to another array, both already in memory (``np.copyto``; the least of ``repeat``)."""
+    import numpy as np
+    dst = np.empty_like(values)
+    np.copyto(dst, values)  # fault its pages in first
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        np.copyto(dst, values)
+        best = min(best, time.perf_counter() - t)
+    return best
 
 
 def one_scipy(contours, template, out):
@@ -370,7 +388,8 @@ def tables(cases, records, markdown):
                          f"{r['peak_rss_mib']:.0f}", ratio])
     lines += _render(head, rows, markdown)
     lines.append("")
-    shead = ["vertices", "cells"] + list(STAGES) + ["in-process", "import", "TIN vertices", "triangles"]
+    shead = (["vertices", "cells"] + list(STAGES) + ["in-process", "import", "TIN vertices", "triangles",
+                                                    "memory pass", "grid / pass"])
     srows = []
     for c in cases:
         r = next((r for r in records if r["target"] == c["target"] and r["method"] == "contourdtm"
@@ -379,7 +398,8 @@ def tables(cases, records, markdown):
             continue
         srows.append([f"{c['n_vertices']:,}", f"{c['cells']:,}"] + [fmt_s(r["stages"].get(s)) for s in STAGES]
                      + [fmt_s(r["seconds"]), fmt_s(r["import_seconds"]), f"{r['n_tin_vertices']:,}",
-                        f"{r['n_triangles']:,}"])
+                        f"{r['n_triangles']:,}", f"{r['memory_pass']:.3f}" if "memory_pass" in r else "—",
+                        f"{r['stages']['grid'] / r['memory_pass']:.0f}" if r.get("memory_pass") else "—"])
     if srows:
         lines.append("contourdtm per stage, seconds:" if not markdown else "contourdtm per stage, seconds:\n")
         lines += _render(shead, srows, markdown)
