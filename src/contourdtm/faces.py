@@ -201,11 +201,16 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
             if not outward.any():
                 continue  # a dangling end inside the map
             nrm = outward / np.hypot(*outward)
-            dist = np.r_[0, np.cumsum(np.hypot(*np.diff(back, axis=0).T))]
             # the direction over the last stretch of the line, long enough not to
             # follow digitising noise: 8 spacings, at least 4 input segments. Only
             # the line near its end counts (not its length: where its other end
-            # is, e.g. on another side of the frame, changes nothing here)
+            # is, e.g. on another side of the frame, changes nothing here). The
+            # distances along it are summed over its first vertices, all of them
+            # only if those fall short
+            for k in (64, len(back)):
+                dist = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(back[:k], axis=0).T))))
+                if dist[-1] >= 8 * spacing:
+                    break
             j = min(max(int(np.searchsorted(dist, 8 * spacing)), 4), len(back) - 1)
             d = back[0] - back[j] if j > 0 else nrm
             ln = np.hypot(*d)
@@ -328,14 +333,14 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
         # no point within the box's snapping tolerance of the next (decompose snaps a point that near the
         # box onto it: two points at one place, refused as contours that touch)
         if len(t) > 1:
-            t = t[np.r_[np.diff(t) > snap, True]]
+            t = t[np.append(np.diff(t) > snap, True)]
         meet = joined[r]
         if meet >= 0 and meet in tip:
             t = t[:-1]  # the meeting point is the partner's last point
         p = np.where((t <= s[r])[:, None], ends[r] + dirs[r] * np.minimum(t, s[r])[:, None],
                      knee[r] + norms[r] * (t - s[r])[:, None])
         idx = base + np.arange(len(p))
-        prev = np.r_[vidx[r], idx[:-1]][:len(idx)]
+        prev = np.concatenate(([vidx[r]], idx[:-1]))[:len(idx)]
         segs = np.column_stack([prev, idx]).reshape(-1, 2)
         if meet >= 0 and meet in tip:
             if (idx[-1] if len(idx) else vidx[r]) != tip[meet]:
