@@ -216,8 +216,9 @@ def one_contourdtm(contours, template, out):
     from contourdtm import io
     from contourdtm.grid import NODATA as CNODATA, grid_tin
     from contourdtm.pipeline import build_tin, default_spacing, prepare_contours
-    from contourdtm._memory import keep_freed_memory
+    from contourdtm._memory import fewer_gc_passes, keep_freed_memory
     keep_freed_memory()  # as the CLI does
+    fewer_gc_passes()
     t_import = time.perf_counter() - t_start
     st = {}
     t = time.perf_counter()

@@ -1,4 +1,4 @@
-"""The command line's allocator setting (contourdtm._memory)."""
+"""The command line's allocator and garbage-collector settings (contourdtm._memory)."""
 from __future__ import annotations
 
 import ctypes
@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 import contourdtm.cli.main as cli_main
-from contourdtm._memory import keep_freed_memory
+from contourdtm._memory import GC_THRESHOLDS, keep_freed_memory
 
 glibc = sys.platform.startswith("linux") and hasattr(ctypes.CDLL(None), "gnu_get_libc_version")
 
@@ -37,6 +37,18 @@ def test_not_off_linux(monkeypatch):
 
 def test_the_cli_asks_for_it(monkeypatch):
     calls = []
-    monkeypatch.setattr(cli_main, "keep_freed_memory", lambda: calls.append(1) or True)
+    monkeypatch.setattr(cli_main, "keep_freed_memory", lambda: calls.append("malloc") or True)
+    monkeypatch.setattr(cli_main, "fewer_gc_passes", lambda: calls.append("gc"))
     res = CliRunner().invoke(cli_main.cli, ["check", "/nonexistent/contours.gpkg"])
-    assert res.exit_code == 2 and calls == [1]
+    assert res.exit_code == 2 and calls == ["malloc", "gc"]
+
+
+def test_the_cli_raises_the_collectors_thresholds():
+    # a fresh interpreter: the thresholds are the whole process's, and the library leaves them alone
+    code = ("import gc, contourdtm; d = gc.get_threshold(); from contourdtm.cli.main import cli; "
+            "from click.testing import CliRunner; CliRunner().invoke(cli, ['check', '/nonexistent/c.gpkg']); "
+            "print(d, gc.get_threshold())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    bare = subprocess.run([sys.executable, "-c", "import gc; print(gc.get_threshold())"], capture_output=True,
+                          text=True, check=True)
+    assert out.stdout.strip() == f"{bare.stdout.strip()} {GC_THRESHOLDS}"

@@ -1,7 +1,8 @@
-"""How the command line asks the C allocator to keep freed memory."""
+"""How the command line asks the C allocator to keep freed memory, and Python's collector to run less."""
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import sys
 
@@ -40,3 +41,24 @@ def keep_freed_memory() -> bool:
         return False
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, 2 ** 31 - 1))
+
+
+#: The command line's thresholds of Python's cyclic garbage collector (the default is (700, 10, 10)).
+GC_THRESHOLDS = (10_000, 10, 10)
+
+
+def fewer_gc_passes() -> None:
+    """Run Python's cyclic garbage collector less often, for the rest of the process.
+
+    A build makes few reference cycles but many short-lived containers
+    (tuples, lists, dicts of small arrays), and the collector, at its default
+    thresholds, walked the interpreter's whole heap (some 180 000 objects once
+    numba, scipy and GDAL are imported) again and again: measured with
+    ``gc.callbacks`` on ``benchmarks/speed.py``'s cases, 413 passes and
+    0.28 s of a 3.5 s build at 1e4 vertices, 737 passes and 0.69 s at 1e6;
+    with :data:`GC_THRESHOLDS` set where the command line sets them (after
+    the imports, whose 191 passes stay), 0.16-0.21 s at 1e4 and 0.13 s at
+    1e6. Cycles are still collected, only later; the peak RSS at 1e6 was
+    2.99 against 3.07 GB, the grid the same. Only the command line calls
+    this (the collector is the whole process's)."""
+    gc.set_threshold(*GC_THRESHOLDS)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import click
 
 from .. import __version__
-from .._memory import keep_freed_memory
+from .._memory import fewer_gc_passes, keep_freed_memory
 from .build import build
 from .check import check
 from .contours import contours
@@ -22,6 +22,7 @@ def cli():
     contour, and the DTM replicates the source contours.
     """
     keep_freed_memory()  # large arrays reused, not faulted in afresh (see contourdtm._memory)
+    fewer_gc_passes()  # the collector's thresholds raised (ditto)
 
 
 cli.add_command(build)
