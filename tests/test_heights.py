@@ -4,6 +4,8 @@ import logging
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import shapely
 from conftest import ring
 from scipy.spatial import cKDTree
@@ -237,3 +239,26 @@ def test_every_frame_point_gets_a_height():
     used[tin.triangles.ravel()] = True
     bad = used & ~np.isfinite(tin.z)
     assert not bad.any(), f"{bad.sum()} TIN vertices without elevation, e.g. {tin.xy[bad][:3].tolist()}"
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1))
+def test_segment_neighbours_are_the_first_and_last_segment_ends(seed):
+    """Each point's neighbours: the other ends of its first and last segments, as a stable sort of the ends
+    (each point's ends as a first end, in order, then as a second end) orders them."""
+    from contourdtm.heights import _segment_neighbours
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 40))
+    seg = rng.integers(0, n, (int(rng.integers(0, 80)), 2))
+    ends, other = np.r_[seg[:, 0], seg[:, 1]], np.r_[seg[:, 1], seg[:, 0]]
+    o = np.argsort(ends, kind="stable")
+    ends, other = ends[o], other[o]
+    first = np.r_[True, ends[1:] != ends[:-1]] if len(ends) else np.zeros(0, bool)
+    nb1, nb2 = np.full(n, -1), np.full(n, -1)
+    nb1[ends[first]] = other[first]
+    last = np.r_[ends[1:] != ends[:-1], True] if len(ends) else np.zeros(0, bool)
+    nb2[ends[last & ~first]] = other[last & ~first]
+    got1, got2 = _segment_neighbours(seg, n)
+    np.testing.assert_array_equal(got1, nb1)
+    np.testing.assert_array_equal(got2, nb2)

@@ -53,7 +53,7 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._sorting import group, isin
+from ._sorting import isin
 from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
 from .contours import ContourSet
 from .faces import FRAME, SPOT, Faces, frame_ring
@@ -331,24 +331,42 @@ def _segment_distance(vx, vy, px, py, qx, qy):
 
 
 @numba.njit(cache=True, parallel=True)
-def _level_distances(v, ptr, lv, lo, hi, pts, nb1, nb2):
-    """Per axis vertex, the distance to the contour of level ``lo`` and to that of ``hi`` among its
-    pointers: each pointer's point and the contour segments from it (to ``nb1``, ``nb2``; -1: none)."""
-    dlo = np.full(len(v), np.inf)
-    dhi = np.full(len(v), np.inf)
-    for i in numba.prange(len(v)):
-        vx, vy = v[i, 0], v[i, 1]
+def _level_distances(rows, v, ptr, level, lo, hi, pts, nb1, nb2):
+    """Per axis vertex of ``rows``, the distance to the contour of level ``lo`` and to that of ``hi``
+    among its pointers: each pointer's point and the contour segments from it (to ``nb1``, ``nb2``; -1:
+    none). Read in place (no gathered copies of the rows)."""
+    dlo = np.full(len(rows), np.inf)
+    dhi = np.full(len(rows), np.inf)
+    for i in numba.prange(len(rows)):
+        r = rows[i]
+        vx, vy = v[r, 0], v[r, 1]
         for k in range(3):
-            p = ptr[i, k]
+            p = ptr[r, k]
             d = np.hypot(vx - pts[p, 0], vy - pts[p, 1])
             for q in (nb1[p], nb2[p]):
                 if q >= 0:
                     d = min(d, _segment_distance(vx, vy, pts[p, 0], pts[p, 1], pts[q, 0], pts[q, 1]))
-            if lv[i, k] == lo[i]:
+            if level[p] == lo[r]:
                 dlo[i] = min(dlo[i], d)
-            if lv[i, k] == hi[i]:
+            if level[p] == hi[r]:
                 dhi[i] = min(dhi[i], d)
     return dlo, dhi
+
+
+@numba.njit(cache=True)
+def _segment_neighbours(seg, n):
+    """Each point's neighbours along the segments (-1: none): the other end of its first segment (as an
+    end, in the order of ``seg[:, 0]``, then of ``seg[:, 1]``) and of its last one."""
+    nb1 = np.full(n, -1, np.int64)
+    nb2 = np.full(n, -1, np.int64)
+    for c in range(2):
+        for s in range(len(seg)):
+            p, q = seg[s, c], seg[s, 1 - c]
+            if nb1[p] < 0:
+                nb1[p] = q
+            else:
+                nb2[p] = q
+    return nb1, nb2
 
 
 def _main_heights(faces, axis, main):
@@ -358,23 +376,15 @@ def _main_heights(faces, axis, main):
     weighted by the distances ``d_lo``, ``d_hi`` to the two contours
     (``(lo * d_hi + hi * d_lo) / (d_lo + d_hi)``), which is the mean on the
     exact axis and keeps a tilted plane exact."""
-    npt = len(faces.points)
-    seg = faces.seg
-    ends = np.r_[seg[:, 0], seg[:, 1]]
-    other = np.r_[seg[:, 1], seg[:, 0]]
-    o, _ = group(ends, npt)  # np.argsort(ends, kind="stable"), by a counting sort
-    ends, other = ends[o], other[o]
-    first = np.r_[True, ends[1:] != ends[:-1]]
-    nb1 = np.full(npt, -1, dtype=np.int64)
-    nb2 = np.full(npt, -1, dtype=np.int64)
-    nb1[ends[first]] = other[first]
-    sec = ~first
-    nb2[ends[sec]] = other[sec]
-    lo, hi = axis.lo[main], axis.hi[main]
-    ptr = np.ascontiguousarray(axis.pointers[main], dtype=np.int64)
-    dlo, dhi = _level_distances(np.ascontiguousarray(axis.xy[main], dtype=np.float64), ptr,
-                                np.ascontiguousarray(faces.level[ptr], dtype=np.float64), lo, hi,
+    nb1, nb2 = _segment_neighbours(np.ascontiguousarray(faces.seg, dtype=np.int64), len(faces.points))
+    rows = np.flatnonzero(main)
+    dlo, dhi = _level_distances(rows, np.ascontiguousarray(axis.xy, dtype=np.float64),
+                                np.ascontiguousarray(axis.pointers, dtype=np.int64),
+                                np.ascontiguousarray(faces.level, dtype=np.float64),
+                                np.ascontiguousarray(axis.lo, dtype=np.float64),
+                                np.ascontiguousarray(axis.hi, dtype=np.float64),
                                 np.ascontiguousarray(faces.points, dtype=np.float64), nb1, nb2)
+    lo, hi = axis.lo[rows], axis.hi[rows]
     den = dlo + dhi
     return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi)), den
 
