@@ -390,7 +390,7 @@ def tables(cases, records, markdown):
     lines += _render(head, rows, markdown)
     lines.append("")
     shead = (["vertices", "cells"] + list(STAGES) + ["in-process", "import", "TIN vertices", "triangles",
-                                                    "memory pass", "grid / pass"])
+                                                    "memory pass ms", "grid / pass"])
     srows = []
     for c in cases:
         r = next((r for r in records if r["target"] == c["target"] and r["method"] == "contourdtm"
@@ -399,7 +399,7 @@ def tables(cases, records, markdown):
             continue
         srows.append([f"{c['n_vertices']:,}", f"{c['cells']:,}"] + [fmt_s(r["stages"].get(s)) for s in STAGES]
                      + [fmt_s(r["seconds"]), fmt_s(r["import_seconds"]), f"{r['n_tin_vertices']:,}",
-                        f"{r['n_triangles']:,}", f"{r['memory_pass']:.3f}" if "memory_pass" in r else "—",
+                        f"{r['n_triangles']:,}", f"{1e3 * r['memory_pass']:.2f}" if "memory_pass" in r else "—",
                         f"{r['stages']['grid'] / r['memory_pass']:.0f}" if r.get("memory_pass") else "—"])
     if srows:
         lines.append("contourdtm per stage, seconds:" if not markdown else "contourdtm per stage, seconds:\n")
