@@ -783,8 +783,9 @@ def _feature_size(xy, line, seg, k=8, bound=None):
     return _nearest_other(d, j, np.ascontiguousarray(line), np.ascontiguousarray(line[seg[:, 0]]), length), kth
 
 
-#: :func:`_feature_size`'s classes of search bound (4 measured fastest on ``benchmarks/speed.py``'s 1e6
-#: case, 0.48 s against 0.85 s unbounded for the first pass's 1 M segments; 8: 0.58 s).
+#: :func:`_feature_size`'s classes of search bound (on ``benchmarks/speed.py``'s 1e6 case, the first
+#: pass's queries of 1 M segments: 0.48-0.89 s in four classes against 0.78-1.03 s unbounded; in 2, 3,
+#: 6 and 8 classes 0.54-0.92, 0.81, 1.03 and 0.58 s: 3 or 4 is best, within this VM's noise).
 BOUND_CLASSES = 4
 
 
