@@ -262,3 +262,40 @@ def test_segment_neighbours_are_the_first_and_last_segment_ends(seed):
     got1, got2 = _segment_neighbours(seg, n)
     np.testing.assert_array_equal(got1, nb1)
     np.testing.assert_array_equal(got2, nb2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1))
+def test_axis_means_and_line_widths_are_the_bincount_sums(seed):
+    """_mean_of_axis and _line_widths: the sums np.bincount makes (in the same order: the same bits)."""
+    from types import SimpleNamespace
+
+    from contourdtm.heights import _line_widths, _mean_of_axis
+
+    rng = np.random.default_rng(seed)
+    n_pts, n_ax, n_lines = int(rng.integers(3, 60)), int(rng.integers(1, 200)), int(rng.integers(1, 6))
+    ptr = rng.integers(0, n_pts, (n_ax, 3))
+    z = np.where(rng.random(n_ax) < 0.2, np.nan, rng.normal(100, 30, n_ax))
+    faces = SimpleNamespace(points=np.zeros((n_pts, 2)), line=rng.integers(-2, n_lines, n_pts))
+    axis = SimpleNamespace(pointers=ptr)
+    pts = np.unique(rng.integers(0, n_pts, int(rng.integers(1, n_pts + 1))))
+    rows = np.flatnonzero(np.isin(ptr, pts).any(axis=1) & np.isfinite(z))
+    idx = ptr[rows].ravel()
+    s = np.bincount(idx, weights=np.repeat(z[rows], 3), minlength=n_pts)
+    c = np.bincount(idx, minlength=n_pts).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        np.testing.assert_array_equal(_mean_of_axis(faces, axis, z, pts), s[pts] / c[pts])
+    mv = np.flatnonzero(rng.random(n_ax) < 0.7)
+    wv = rng.uniform(1, 50, len(mv))
+    pl = faces.line[ptr[mv]]
+    lines, widths = [], []
+    for k in range(3):
+        first = pl[:, k] >= 0
+        for j in range(k):
+            first &= pl[:, j] != pl[:, k]
+        lines.append(pl[first, k])
+        widths.append(wv[first])
+    lines = np.concatenate(lines)
+    _, _, lsum, lcnt = _line_widths(faces, axis, mv, wv, n_lines)
+    np.testing.assert_array_equal(lsum, np.bincount(lines, weights=np.concatenate(widths), minlength=n_lines))
+    np.testing.assert_array_equal(lcnt, np.bincount(lines, minlength=n_lines).astype(np.float64))

@@ -500,19 +500,29 @@ def _line_widths(faces, axis, mv, wv, n_lines):
     """Per contour line: the sum and the count of the band widths ``wv`` of
     the main vertices ``mv`` that point at it (a vertex once per line); returned
     after ``mv`` and ``wv``."""
-    pl = faces.line[axis.pointers[mv]]
-    lines, widths = [], []
-    for k in range(3):
-        first = pl[:, k] >= 0
-        for j in range(k):
-            first &= pl[:, j] != pl[:, k]
-        lines.append(pl[first, k])
-        widths.append(wv[first])
-    lines = np.concatenate(lines)
-    # bincount sums in the order given, as np.add.at of k = 0, 1, 2 in turn would
-    lsum = np.bincount(lines, weights=np.concatenate(widths), minlength=n_lines).astype(np.float64)
-    lcnt = np.bincount(lines, minlength=n_lines).astype(np.float64)
+    lsum, lcnt = _line_sums(np.ascontiguousarray(axis.pointers, dtype=np.int64), np.asarray(mv, dtype=np.int64),
+                            np.ascontiguousarray(faces.line), np.ascontiguousarray(wv, dtype=np.float64), n_lines)
     return mv, wv, lsum, lcnt
+
+
+@numba.njit(cache=True)
+def _line_sums(ptr, mv, line, wv, n_lines):
+    """:func:`_line_widths`' sums, in the order ``np.bincount`` of the lines of pointer 0, then 1, then 2
+    of each vertex makes them (a pointer to a line an earlier one of the vertex points at is left out)."""
+    lsum = np.zeros(n_lines)
+    lcnt = np.zeros(n_lines)
+    for k in range(3):
+        for i in range(len(mv)):
+            lk = line[ptr[mv[i], k]]
+            if lk < 0:
+                continue
+            seen = False
+            for j in range(k):
+                seen |= line[ptr[mv[i], j]] == lk
+            if not seen:
+                lsum[lk] += wv[i]
+                lcnt[lk] += 1.0
+    return lsum, lcnt
 
 
 def _local_slope(faces, axis, widths, n_lines, c, fallback):
@@ -640,16 +650,27 @@ def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
 
 def _mean_of_axis(faces, axis, z_axis, pts):
     """For the points ``pts``, the mean height of the axis vertices (with a height) they are a pointer
-    of (NaN: none). Only the axis vertices that point at one of them are summed; their pointers in
-    the same order, so the sums are those over all."""
-    need = np.zeros(len(faces.points), bool)
+    of (NaN: none). Only the axis vertices that point at one of them are summed, in one pass in their
+    order (the sums ``np.bincount`` makes of their pointers)."""
+    need = np.zeros(len(faces.points), np.bool_)
     need[pts] = True
-    rows = np.flatnonzero(need[axis.pointers].any(axis=1) & np.isfinite(z_axis))
-    idx = axis.pointers[rows].ravel()
-    s = np.bincount(idx, weights=np.repeat(z_axis[rows], 3), minlength=len(faces.points))  # in order, as add.at
-    c = np.bincount(idx, minlength=len(faces.points)).astype(np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return s[pts] / c[pts]
+    return _axis_means(np.ascontiguousarray(axis.pointers, dtype=np.int64),
+                       np.ascontiguousarray(z_axis, dtype=np.float64), need, np.asarray(pts, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def _axis_means(ptr, z, need, pts):
+    s = np.zeros(len(need))
+    c = np.zeros(len(need))
+    for r in range(len(ptr)):
+        if np.isfinite(z[r]) and (need[ptr[r, 0]] or need[ptr[r, 1]] or need[ptr[r, 2]]):
+            for k in range(3):
+                s[ptr[r, k]] += z[r]
+                c[ptr[r, k]] += 1.0
+    out = np.empty(len(pts))
+    for i in range(len(pts)):
+        out[i] = s[pts[i]] / c[pts[i]] if c[pts[i]] > 0 else np.nan
+    return out
 
 
 def _frame_profile(faces, fpts, zp, z_axis, axis):
