@@ -184,10 +184,10 @@ def _neck(pxy, pline, axy, a, b, i, j, delta):
 
 
 @numba.njit(cache=True, parallel=True)
-def _fans(simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
+def _fans(at, simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
     """The triangles of the axis triangles' sides (see the module's notes): for each side k (edge
     opposite corner k, from corner k + 1 to k + 2) of each axis triangle i (axis vertex ``ax_id[i]``,
-    its neighbour across that side ``nb[i, k]``, whose axis triangle is ``vid[nb]``):
+    its neighbour across that side ``nb[at[i], k]``, whose axis triangle is ``vid[nb]``):
 
     * a contour or frame segment, a side without a neighbour, or a side of or next to a clamped
       triangle: (a, b, v), base on the contour (or the edge), apex on the axis;
@@ -206,8 +206,10 @@ def _fans(simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
 
     In parallel over blocks of axis triangles: a first pass classifies the sides and counts each
     block's rows of each kind, a second writes them where those counts put them (the same rows, in
-    the same order, as one pass in turn would)."""
-    n = len(simp)
+    the same order, as one pass in turn would). ``simp``, ``con`` and ``nb`` are the faces' triangles'
+    vertices, constrained sides and neighbours, read in place: axis triangle i is face triangle
+    ``at[i]``."""
+    n = len(at)
     kind = np.zeros((n, 3), np.int8)
     nblk = max(1, min(n, 512))
     bs = (n + nblk - 1) // nblk
@@ -215,12 +217,13 @@ def _fans(simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
     for blk in numba.prange(nblk):
         for k in range(3):
             for i in range(blk * bs, min(n, (blk + 1) * bs)):
-                has = nb[i, k] >= 0
-                j = vid[max(nb[i, k], 0)]
-                if con[i, k] or not has or clamped[i] or clamped[j]:
+                t = at[i]
+                has = nb[t, k] >= 0
+                j = vid[max(nb[t, k], 0)]
+                if con[t, k] or not has or clamped[i] or clamped[j]:
                     kind[i, k] = 1
                 elif j > i:
-                    if _neck(pxy, pline, axy, simp[i, (k + 1) % 3], simp[i, (k + 2) % 3], i, j, delta):
+                    if _neck(pxy, pline, axy, simp[t, (k + 1) % 3], simp[t, (k + 2) % 3], i, j, delta):
                         kind[i, k] = 3
                     else:
                         kind[i, k] = 2
@@ -252,18 +255,19 @@ def _fans(simp, con, nb, vid, clamped, ax_id, pxy, pline, axy, delta, neck_id):
             p2 = p1 + cnt[k, :, 1].sum()
             p4 = pos + 4 * q
             for i in range(blk * bs, min(n, (blk + 1) * bs)):
-                a, b, v = simp[i, (k + 1) % 3], simp[i, (k + 2) % 3], ax_id[i]
+                t = at[i]
+                a, b, v = simp[t, (k + 1) % 3], simp[t, (k + 2) % 3], ax_id[i]
                 if kind[i, k] == 1:
                     out[o, 0], out[o, 1], out[o, 2] = a, b, v
                     o += 1
                 elif kind[i, k] == 2:
-                    vv = ax_id[vid[nb[i, k]]]
+                    vv = ax_id[vid[nb[t, k]]]
                     out[p1, 0], out[p1, 1], out[p1, 2] = a, v, vv
                     out[p2, 0], out[p2, 1], out[p2, 2] = b, v, vv
                     p1 += 1
                     p2 += 1
                 elif kind[i, k] == 3:
-                    vv, m = ax_id[vid[nb[i, k]]], neck_id + q
+                    vv, m = ax_id[vid[nb[t, k]]], neck_id + q
                     necks[q, 0], necks[q, 1] = a, b
                     out[p4, 0], out[p4, 1], out[p4, 2] = a, v, m
                     out[p4 + 1, 0], out[p4 + 1, 1], out[p4 + 1, 2] = a, m, vv
@@ -365,11 +369,9 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
 
     vid = np.full(len(faces.simplices), -1, dtype=np.int64)
     vid[axis.tri] = np.arange(n_ax)
-    simp = faces.simplices[axis.tri]
-    con = faces.constrained[axis.tri]
-    nb = faces.neighbors[axis.tri]
-    tri, necks = _fans(np.ascontiguousarray(simp, dtype=np.int64), np.ascontiguousarray(con),
-                       np.ascontiguousarray(nb, dtype=np.int64), vid, np.ascontiguousarray(axis.clamped), ax_id,
+    tri, necks = _fans(np.ascontiguousarray(axis.tri, dtype=np.int64),
+                       np.ascontiguousarray(faces.simplices, dtype=np.int64), np.ascontiguousarray(faces.constrained),
+                       np.ascontiguousarray(faces.neighbors, dtype=np.int64), vid, np.ascontiguousarray(axis.clamped), ax_id,
                        np.ascontiguousarray(faces.points, dtype=np.float64), np.ascontiguousarray(faces.line),
                        np.ascontiguousarray(axis.xy, dtype=np.float64), NECK, npts + len(rep))
     # a neck's vertex: the midpoint of its side, at the mean of its two contour points (the paper's
