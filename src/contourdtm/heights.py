@@ -660,6 +660,7 @@ def _mean_of_axis(faces, axis, z_axis, pts):
 
 @numba.njit(cache=True)
 def _axis_means(ptr, z, need, pts):
+    """:func:`_mean_of_axis`' means: the axis vertices with a height and a pointer ``need``-ed, summed in order."""
     s = np.zeros(len(need))
     c = np.zeros(len(need))
     for r in range(len(ptr)):
