@@ -371,7 +371,8 @@ def assemble(faces: Faces, axis: MedialAxis, heights: Heights, *, crs=None, orig
     vid[axis.tri] = np.arange(n_ax)
     tri, necks = _fans(np.ascontiguousarray(axis.tri, dtype=np.int64),
                        np.ascontiguousarray(faces.simplices, dtype=np.int64), np.ascontiguousarray(faces.constrained),
-                       np.ascontiguousarray(faces.neighbors, dtype=np.int64), vid, np.ascontiguousarray(axis.clamped), ax_id,
+                       np.ascontiguousarray(faces.neighbors, dtype=np.int64), vid,
+                       np.ascontiguousarray(axis.clamped), ax_id,
                        np.ascontiguousarray(faces.points, dtype=np.float64), np.ascontiguousarray(faces.line),
                        np.ascontiguousarray(axis.xy, dtype=np.float64), NECK, npts + len(rep))
     # a neck's vertex: the midpoint of its side, at the mean of its two contour points (the paper's
