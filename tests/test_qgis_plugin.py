@@ -117,7 +117,22 @@ def test_run_raises_the_command_error_line(tmp_path):
                       ok_status=(0, 1)) == 1
 
 
-def test_run_cancel_interrupts_and_leaves_no_file(tmp_path):
+@pytest.mark.parametrize("sigint", ["default", "ignored"])
+def test_run_cancel_interrupts_and_leaves_no_file(tmp_path, sigint):
+    """A cancel stops the command within the grace and leaves no file; also where the command inherits
+    SIGINT ignored (QGIS started from a background shell or nohup: the children of such a process ignore
+    it too)."""
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if sigint == "ignored" else None
+    try:
+        _cancel_run(tmp_path)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _cancel_run(tmp_path):
     out, seen = tmp_path / "dtm.tif", []
     t = {}
 

@@ -28,7 +28,7 @@ QGIS_ONLY_VARS = ("PYTHONHOME", "PYTHONPATH", "GDAL_DATA", "GDAL_DRIVER_PATH", "
 
 PROGRESS = re.compile(r"^progress: (\w+) (\d+)/(\d+)(?: (.*))?$")
 
-#: Seconds between the interrupt (as Ctrl-C: the command removes its temporary files) and a kill, on cancel.
+#: Seconds between the interrupt (SIGTERM: the command removes its temporary files) and a kill, on cancel.
 GRACE = 10.0
 
 
@@ -71,8 +71,12 @@ def run(argv, *, on_line, is_canceled, ok_status=(0,), environ=os.environ):
     """Run ``argv``, calling ``on_line(line)`` for every line of its stdout
     and stderr (merged, in order) in this thread, and checking
     ``is_canceled()`` at least every 0.2 s: then the command is interrupted
-    as by Ctrl-C (its whole process group, so its worker processes too), and
-    killed if still running after :data:`GRACE` seconds.
+    (its whole process group, so its worker processes too), and killed if
+    still running after :data:`GRACE` seconds. The interrupt is SIGTERM on
+    POSIX, which the command handles as Ctrl-C (it leaves through its
+    cleanup, removing its temporary files): not SIGINT, which a process
+    started from a background shell or ``nohup`` inherits ignored (the
+    command, and Python, then keep ignoring it); CTRL_BREAK_EVENT on Windows.
 
     Returns the exit status (one of ``ok_status``), or None when canceled.
     Raises :class:`CommandError` for any other status, with the command's
@@ -95,7 +99,7 @@ def run(argv, *, on_line, is_canceled, ok_status=(0,), environ=os.environ):
         while True:
             if canceled_at is None and is_canceled():
                 canceled_at = time.monotonic()
-                _signal(proc, signal.SIGINT if posix else signal.CTRL_BREAK_EVENT)
+                _signal(proc, signal.SIGTERM if posix else signal.CTRL_BREAK_EVENT)
             elif canceled_at is not None and not killed and time.monotonic() - canceled_at > GRACE:
                 killed = True  # the group: a worker left behind would keep the pipe open
                 _signal(proc, signal.SIGKILL if posix else signal.SIGTERM)
