@@ -56,7 +56,7 @@ from scipy.spatial import cKDTree
 from ._sorting import isin
 from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
 from .contours import ContourSet
-from .faces import FRAME, SPOT, Faces, frame_ring
+from .faces import FRAME, SPOT, Faces, _segment_index, frame_ring
 
 __all__ = ["Heights", "axis_heights", "one_level_sign", "TOP_CAP"]
 
@@ -331,10 +331,11 @@ def _segment_distance(vx, vy, px, py, qx, qy):
 
 
 @numba.njit(cache=True, parallel=True)
-def _level_distances(rows, v, ptr, level, lo, hi, pts, nb1, nb2):
+def _level_distances(rows, v, ptr, level, lo, hi, pts, start, partner):
     """Per axis vertex of ``rows``, the distance to the contour of level ``lo`` and to that of ``hi``
-    among its pointers: each pointer's point and the contour segments from it (to ``nb1``, ``nb2``; -1:
-    none). Read in place (no gathered copies of the rows)."""
+    among its pointers: each pointer's point and the contour segments from it to its first and its last
+    neighbour (CSR ``start``, ``partner`` of :func:`contourdtm.faces._segment_index`). Read in place (no
+    gathered copies of the rows)."""
     dlo = np.full(len(rows), np.inf)
     dhi = np.full(len(rows), np.inf)
     for i in numba.prange(len(rows)):
@@ -343,30 +344,14 @@ def _level_distances(rows, v, ptr, level, lo, hi, pts, nb1, nb2):
         for k in range(3):
             p = ptr[r, k]
             d = np.hypot(vx - pts[p, 0], vy - pts[p, 1])
-            for q in (nb1[p], nb2[p]):
-                if q >= 0:
+            if start[p] < start[p + 1]:
+                for q in (partner[start[p]], partner[start[p + 1] - 1]):
                     d = min(d, _segment_distance(vx, vy, pts[p, 0], pts[p, 1], pts[q, 0], pts[q, 1]))
             if level[p] == lo[r]:
                 dlo[i] = min(dlo[i], d)
             if level[p] == hi[r]:
                 dhi[i] = min(dhi[i], d)
     return dlo, dhi
-
-
-@numba.njit(cache=True)
-def _segment_neighbours(seg, n):
-    """Each point's neighbours along the segments (-1: none): the other end of its first segment (as an
-    end, in the order of ``seg[:, 0]``, then of ``seg[:, 1]``) and of its last one."""
-    nb1 = np.full(n, -1, np.int64)
-    nb2 = np.full(n, -1, np.int64)
-    for c in range(2):
-        for s in range(len(seg)):
-            p, q = seg[s, c], seg[s, 1 - c]
-            if nb1[p] < 0:
-                nb1[p] = q
-            else:
-                nb2[p] = q
-    return nb1, nb2
 
 
 def _main_heights(faces, axis, main):
@@ -376,14 +361,14 @@ def _main_heights(faces, axis, main):
     weighted by the distances ``d_lo``, ``d_hi`` to the two contours
     (``(lo * d_hi + hi * d_lo) / (d_lo + d_hi)``), which is the mean on the
     exact axis and keeps a tilted plane exact."""
-    nb1, nb2 = _segment_neighbours(np.ascontiguousarray(faces.seg, dtype=np.int64), len(faces.points))
+    start, partner, _ = _segment_index(faces.seg, len(faces.points))
     rows = np.flatnonzero(main)
     dlo, dhi = _level_distances(rows, np.ascontiguousarray(axis.xy, dtype=np.float64),
                                 np.ascontiguousarray(axis.pointers, dtype=np.int64),
                                 np.ascontiguousarray(faces.level, dtype=np.float64),
                                 np.ascontiguousarray(axis.lo, dtype=np.float64),
                                 np.ascontiguousarray(axis.hi, dtype=np.float64),
-                                np.ascontiguousarray(faces.points, dtype=np.float64), nb1, nb2)
+                                np.ascontiguousarray(faces.points, dtype=np.float64), start, partner)
     lo, hi = axis.lo[rows], axis.hi[rows]
     den = dlo + dhi
     return np.where(den > 0, (lo * dhi + hi * dlo) / np.where(den > 0, den, 1), 0.5 * (lo + hi)), den
