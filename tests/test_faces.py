@@ -256,6 +256,29 @@ def test_faces_are_refined_independently_of_the_workers(monkeypatch, workers):
         np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
 
 
+@pytest.mark.parametrize("case", [refinement_case, several_faces_case])
+def test_first_splits_are_the_faces_own(monkeypatch, case):
+    """A face's first round splits the segments the whole map's triangles find encroached from inside
+    it: those its own triangulation finds (the same triangles), in the same order."""
+    import contourdtm.faces as faces_module
+
+    real, seen = faces_module._refine_face, []
+
+    def check(task):
+        g = task if isinstance(task, dict) else faces_module._face_data(task, **faces_module._SHARED)
+        simp, _ = faces_module._cdt(g["pts"], g["seg"], holes=True)
+        _, can, _ = faces_module._encroached(g["pts"], g["seg"], simp, g["segnear"], g["min_len"])
+        assert len(g["first"]) > 5e-4 * len(g["seg"])  # it would not have stopped there
+        np.testing.assert_array_equal(g["first"], np.flatnonzero(can))
+        seen.append(len(g["first"]))
+        return real(task)
+
+    monkeypatch.setattr(faces_module, "_refine_face", check)
+    cs, s, fr = case()
+    f = decompose(cs, s, fr, 3.0 if case is refinement_case else 2.0, jobs=1)
+    assert len(seen) >= (1 if case is refinement_case else 10) and f.n_split >= sum(seen) > 0
+
+
 def _cdt_by_pythoncdt(pts, seg):
     """A face's triangulation as pythoncdt's own erase_outer_triangles_and_holes leaves it."""
     import pythoncdt

@@ -778,7 +778,11 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), _edge_keys(simplices[tt], n)[con], todo)
     rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
     del tt, con, keys
-    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]]) for i, f in enumerate(todo)]
+    # the first round's splits, as each face's own triangulation would find them (the same triangles): the
+    # segments encroached from inside it, as positions in its segment rows
+    first = _first_splits(rows, kstart, todo, code, len(seg))
+    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]], first[i])
+             for i, f in enumerate(todo)]
     if executor is not None:  # each task carries its face's data (a Dask cluster's workers share nothing)
         results = map_ordered(executor, _refine_face, [_face_data(tk, pts, line, seg, segframe, segnear, min_len,
                                                                    max_iter) for tk in tasks])
@@ -812,7 +816,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     kept_seg = _mark_segments(simplices, constrained & keep[:, None], *index, len(seg)) & ~segframe
     add_pts, add_line, segs, n_split = [], [], [seg[kept_seg]], 0
     base = n
-    for (f, verts, _), (loc_pts, loc_line, loc_simp, loc_nb, loc_con, loc_seg, loc_split) in zip(tasks, results):
+    for (f, verts, _, _), (loc_pts, loc_line, loc_simp, loc_nb, loc_con, loc_seg, loc_split) in zip(tasks, results):
         gid = np.r_[verts, base + np.arange(len(loc_pts))]
         base += len(loc_pts)
         add_pts.append(loc_pts)
@@ -886,18 +890,35 @@ def _pairs_kernel(item, o, start, groups):
     return out[:m], gstart
 
 
+def _first_splits(rows, kstart, todo, code, nseg):
+    """Per face of ``todo`` (its segment rows ``rows[kstart[i]:kstart[i + 1]]``), the positions in them of
+    the segments to split first: those of ``code`` (face * nseg + row, ascending) of the face."""
+    face_of = np.repeat(np.asarray(todo, np.int64), np.diff(kstart))
+    key = face_of * np.int64(nseg) + rows
+    o = np.argsort(key, kind="stable")
+    want = code[np.isin(code // nseg, todo, kind="table")] if len(code) else code
+    at = np.sort(o[np.searchsorted(key, want, sorter=o)])  # ascending, so one face's after the other's
+    starts = np.searchsorted(at, kstart)
+    return [at[starts[i]:starts[i + 1]] - kstart[i] for i in range(len(todo))]
+
+
 def _face_data(task, pts, line, seg, segframe, segnear, min_len, max_iter):
     """A face's task with its own data (see :func:`_refine_face`)."""
-    f, verts, rows = task
+    f, verts, rows, first = task
     # the segments' ends among the face's vertices (ascending; every end is one of them)
     return dict(pts=pts[verts], line=line[verts], seg=np.searchsorted(verts, seg[rows]), segframe=segframe[rows],
-                segnear=segnear[rows], min_len=min_len, max_iter=max_iter)
+                segnear=segnear[rows], min_len=min_len, max_iter=max_iter, first=first)
 
 
 def _refine_face(task):
     """One face, on its own: see :func:`_refine_faces`. ``task``: its data
-    (:func:`_face_data`), or (face, vertices, segment rows) of the data in
-    ``_SHARED``. Returns its new points (coordinates and lines), triangles,
+    (:func:`_face_data`), or (face, vertices, segment rows, the positions in
+    those of the segments to split first) of the data in ``_SHARED``. Its
+    first round splits those without triangulating the face: they are what
+    its own triangulation, the whole map's triangles in it, finds encroached
+    (at 1e6 vertices, benchmarks/speed.py: 816 of the 1049 faces refined
+    need no other round but the last, and the faces' triangulations took
+    2.4 s of the threads' time with that first one). Returns its new points (coordinates and lines), triangles,
     neighbours and constrained flags in local numbering (its old points
     first, then the new ones), its contour segments, and how many it split."""
     g = task if isinstance(task, dict) else _face_data(task, **_SHARED)
@@ -906,11 +927,14 @@ def _refine_face(task):
     n_initial = n0
     n_split = 0
     for it in range(g["max_iter"] + 1):
-        simp, nb = _cdt(pts, seg, holes=True)
-        con, can, _ = _encroached(pts, seg, simp, segnear, g["min_len"])
-        if can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
-            break
-        idx = np.flatnonzero(can)
+        if it == 0:  # the whole map's triangles in the face are its own: their encroached segments
+            idx = g["first"]
+        else:
+            simp, nb = _cdt(pts, seg, holes=True)
+            con, can, _ = _encroached(pts, seg, simp, segnear, g["min_len"])
+            if can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
+                break
+            idx = np.flatnonzero(can)
         mid = _split_points(pts, seg[idx], n_initial)
         new = len(pts) + np.arange(len(idx))
         pts = np.vstack([pts, mid])
