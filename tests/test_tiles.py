@@ -54,6 +54,23 @@ def test_window_tin_keeps_every_top_and_depression_face(case):
     assert set(np.unique(sub.axis.face[(sub.axis_kind == DEPRESSION) | (sub.axis_kind == TOP)])) == \
         set(np.unique(tin.axis.face[kinds]))
     assert sub.n_input <= 30 and len(sub.triangles) == 10 and sub.triangles.max() < len(sub.xy)
+    # of the axis, only what the gridding reads: the depression vertices, and one per top face
+    assert np.isin(sub.axis_kind, [DEPRESSION, TOP]).all() and (sub.axis_kind == TOP).sum() == \
+        len(np.unique(tin.axis.face[tin.axis_kind == TOP]))
+
+
+@given(st.integers(0, 2 ** 32 - 1))
+@settings(max_examples=30, deadline=None)
+def test_subset_is_the_used_vertices_and_their_numbering(seed):
+    from contourdtm.tiles import _subset
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 50))
+    tri, seg = rng.integers(0, n, (int(rng.integers(0, 40)), 3)), rng.integers(0, n, (int(rng.integers(0, 40)), 2))
+    st_, ss = (np.flatnonzero(rng.random(len(a)) < 0.5) for a in (tri, seg))
+    used, (t2, s2) = _subset(n, (tri, st_), (seg, ss))
+    assert np.array_equal(used, np.unique(np.r_[tri[st_].ravel(), seg[ss].ravel()]).astype(np.int64))
+    assert np.array_equal(t2, np.searchsorted(used, tri[st_])) and np.array_equal(s2, np.searchsorted(used, seg[ss]))
 
 
 @pytest.mark.parametrize("tile", [37, 64])

@@ -123,31 +123,33 @@ def window_tin(tin, tri, ftri, seg):
     """The part of a TIN that one window's gridding needs: the triangles
     ``tri``, the face triangles ``ftri`` and the contour segments ``seg``
     (indices, ascending) that reach the window, their vertices (the input
-    contour vertices first, as in the TIN), the axis vertices of the window
-    and one of each top or depression face (which tells the face's kind).
-    For :func:`contourdtm.grid.grid_tin` only: the axis' tree and the
-    triangles' neighbours are left out."""
+    contour vertices first, as in the TIN), and of the axis vertices only
+    those the gridding reads (:func:`contourdtm.grid.cell_range`): the
+    depression vertices of the window, and one of each top or depression
+    face (which tells the face's kind). For
+    :func:`contourdtm.grid.grid_tin` only: the axis' tree, its other
+    vertices and the triangles' neighbours are left out."""
     from .axis import DEPRESSION, TOP
 
     # vertices: those the triangles use, in the TIN's order (the input contour vertices first)
-    used, triangles = _subset(tin.triangles, tri, len(tin.xy))
+    used, (triangles,) = _subset(len(tin.xy), (tin.triangles, tri))
     xy = tin.xy[used]
     f = tin.faces
-    fused, fel = _subset(np.vstack([f.simplices, np.repeat(f.seg, [1, 2], axis=1)]),
-                         np.r_[ftri, len(f.simplices) + seg], len(f.points))
+    fused, (fsimp, fseg) = _subset(len(f.points), (f.simplices, ftri), (f.seg, seg))
     faces = dataclasses.replace(f, points=f.points[fused], line=f.line[fused], level=f.level[fused],
-                                simplices=fel[:len(ftri)], neighbors=np.full((len(ftri), 3), -1, np.int64),
-                                constrained=f.constrained[ftri], face=f.face[ftri], seg=fel[len(ftri):, :2])
-    # axis vertices: those in the window's triangles' bounding box, and one per top or depression face
+                                simplices=fsimp, neighbors=np.full((len(ftri), 3), -1, np.int64),
+                                constrained=f.constrained[ftri], face=f.face[ftri], seg=fseg)
+    # axis vertices: the depression ones in the window's triangles' bounding box, one per top or depression face
     ax = tin.axis
-    keep = np.zeros(len(ax.xy), bool)
+    kinds = np.flatnonzero((tin.axis_kind == DEPRESSION) | (tin.axis_kind == TOP))
+    keep = np.zeros(len(kinds), bool)
     if len(used):
         (x0, x1), (y0, y1) = (xy[:, 0].min(), xy[:, 0].max()), (xy[:, 1].min(), xy[:, 1].max())
-        keep = (ax.xy[:, 0] >= x0) & (ax.xy[:, 0] <= x1) & (ax.xy[:, 1] >= y0) & (ax.xy[:, 1] <= y1)
-    kinds = (tin.axis_kind == DEPRESSION) | (tin.axis_kind == TOP)
+        kx, ky = ax.xy[kinds, 0], ax.xy[kinds, 1]
+        keep = (tin.axis_kind[kinds] == DEPRESSION) & (kx >= x0) & (kx <= x1) & (ky >= y0) & (ky <= y1)
     _, first = np.unique(ax.face[kinds], return_index=True)
-    keep[np.flatnonzero(kinds)[first]] = True
-    keep = np.flatnonzero(keep)
+    keep[first] = True
+    keep = kinds[keep]
     empty = np.zeros((0, 2), np.int64)
     axis = dataclasses.replace(ax, **{k: getattr(ax, k)[keep] for k in (
         "tri", "xy", "radius", "pointers", "face", "kind", "lo", "hi", "root", "t", "parent", "reach", "clamped")},
@@ -160,23 +162,41 @@ def window_tin(tin, tri, ftri, seg):
                                stats=dict(interval=tin.stats.get("interval", np.nan)))
 
 
-@numba.njit(cache=True, parallel=True)
-def _subset(el, sel, n):
-    """Of the elements ``el[sel]`` (rows of vertex indices in [0, n)): the vertices they use (ascending,
-    once each) and the elements renumbered to them (``np.searchsorted(used, el[sel])``)."""
+def _subset(n, *parts):
+    """Of the elements ``el[sel]`` of each part (el, sel) (rows of vertex indices in [0, n)): the
+    vertices they use, together (ascending, once each), and each part's elements renumbered to them
+    (``np.searchsorted(used, el[sel])``)."""
     mark = np.zeros(n, np.bool_)
+    for el, sel in parts:
+        _mark_used(np.ascontiguousarray(el), np.ascontiguousarray(sel, np.int64), mark)
+    used = np.flatnonzero(mark)
+    renum = _renumber(used, n)
+    return used, tuple(_renumbered(np.ascontiguousarray(el), np.ascontiguousarray(sel, np.int64), renum)
+                       for el, sel in parts)
+
+
+@numba.njit(cache=True, parallel=True)
+def _mark_used(el, sel, mark):
     for i in numba.prange(len(sel)):
         for k in range(el.shape[1]):
             mark[el[sel[i], k]] = True
-    used = np.flatnonzero(mark)
+
+
+@numba.njit(cache=True, parallel=True)
+def _renumber(used, n):
     renum = np.empty(n, np.int64)
     for i in numba.prange(len(used)):
         renum[used[i]] = i
+    return renum
+
+
+@numba.njit(cache=True, parallel=True)
+def _renumbered(el, sel, renum):
     out = np.empty((len(sel), el.shape[1]), np.int64)
     for i in numba.prange(len(sel)):
         for k in range(el.shape[1]):
             out[i, k] = renum[el[sel[i], k]]
-    return used, out
+    return out
 
 
 def _grid_window(task):
