@@ -739,7 +739,7 @@ class Samples:
     n_vertices: int
 
 
-def _feature_size(xy, line, seg, k=8, bound=None):
+def _feature_size(xy, line, seg, k=8, bound=None, tree=None):
     """For each segment, the distance from its midpoint to the nearest sample
     that is not one of its own ends or their next neighbours on the same line
     (i.e. nearer the midpoint than 1.5 segment lengths), among its ``k``
@@ -752,15 +752,12 @@ def _feature_size(xy, line, seg, k=8, bound=None):
     bound at least the segment's where fewer than k samples lie within it).
     The segments are searched in :data:`BOUND_CLASSES` classes of bound, each
     as far as its greatest, in their own order (the queries stay near each
-    other in memory)."""
-    from scipy.spatial import cKDTree
-
+    other in memory). ``tree``: :func:`_query_tree` of ``xy``, if already built."""
     p, q = xy[seg[:, 0]], xy[seg[:, 1]]
     mid = 0.5 * (p + q)
     length = np.hypot(*(q - p).T)
     kk = min(k, len(xy))
-    # a tree built for one query (sliding midpoint, not balanced: a third of the build and a faster query)
-    tree = cKDTree(xy, balanced_tree=False, compact_nodes=False)
+    tree = _query_tree(xy) if tree is None else tree
     if bound is None:
         d, j = tree.query(mid, k=kk, workers=-1)
         d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
@@ -781,6 +778,14 @@ def _feature_size(xy, line, seg, k=8, bound=None):
             d[rows], j[rows] = dc.reshape(len(rows), -1), jc.reshape(len(rows), -1)
             kth[rows] = np.where(np.isfinite(d[rows, -1]) & (kk == k), d[rows, -1], reach)
     return _nearest_other(d, j, np.ascontiguousarray(line), np.ascontiguousarray(line[seg[:, 0]]), length), kth
+
+
+def _query_tree(xy):
+    """A KD tree built for one query (sliding midpoint, not balanced: a third of the build and a
+    faster query)."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(xy, balanced_tree=False, compact_nodes=False)
 
 
 #: :func:`_feature_size`'s classes of search bound (on ``benchmarks/speed.py``'s 1e6 case, the first
@@ -881,35 +886,39 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     keeps its distance unless a new sample comes within the radius its
     search covered (its k-th nearest sample, or its bound): only the new
     pieces and those segments are measured again, with the same result as
-    measuring all."""
-    from scipy.spatial import cKDTree
+    measuring all. The next pass's tree is built beside that check (the build
+    lets the GIL go)."""
+    import concurrent.futures
 
     xy, line, seg = samples.xy, samples.line, samples.seg
     flags = np.ones(len(seg), bool) if near is None else np.asarray(near, bool)
     fs, kth = np.full(len(seg), np.inf), np.full(len(seg), np.inf)
     todo = flags.copy()
-    for _ in range(passes):
-        if todo.any():
-            # a segment is cut where 0.9 x its distance is below its length: only a distance below
-            # length / 0.9 need be found (the margin is far above the rounding of that test)
-            s = seg[todo]
-            bound = np.hypot(*(xy[s[:, 1]] - xy[s[:, 0]]).T) / 0.9 * (1 + 1e-6)
-            fs[todo], kth[todo] = _feature_size(xy, line, s, bound=bound)
-        piece = np.where(flags, 0.9 * np.maximum(fs, min_piece / 0.9), np.inf)
-        n0 = len(xy)
-        xy, line, seg, parent = _subdivide(xy, line, seg, piece, with_parent=True)
-        if len(xy) == n0:
-            break
-        cut = (np.bincount(parent, minlength=len(piece)) > 1)[parent]
-        flags, fs, kth = flags[parent], fs[parent], kth[parent]
-        todo = flags & cut
-        keep = np.flatnonzero(flags & ~cut)
-        mid = 0.5 * (xy[seg[keep, 0]] + xy[seg[keep, 1]])
-        # (only a new sample within the largest of those k-th distances can count: the query stops there)
-        bound = np.nextafter(kth[keep].max(initial=0.0), np.inf)
-        dnew, _ = cKDTree(xy[n0:], balanced_tree=False, compact_nodes=False).query(
-            mid, k=1, workers=-1, distance_upper_bound=bound)
-        todo[keep[dnew <= kth[keep]]] = True
+    tree = None
+    with concurrent.futures.ThreadPoolExecutor(1) as ex:
+        for i in range(passes):
+            if todo.any():
+                # a segment is cut where 0.9 x its distance is below its length: only a distance below
+                # length / 0.9 need be found (the margin is far above the rounding of that test)
+                s = seg[todo]
+                bound = np.hypot(*(xy[s[:, 1]] - xy[s[:, 0]]).T) / 0.9 * (1 + 1e-6)
+                fs[todo], kth[todo] = _feature_size(xy, line, s, bound=bound,
+                                                    tree=None if tree is None else tree.result())
+            piece = np.where(flags, 0.9 * np.maximum(fs, min_piece / 0.9), np.inf)
+            n0 = len(xy)
+            xy, line, seg, parent = _subdivide(xy, line, seg, piece, with_parent=True)
+            if len(xy) == n0:
+                break
+            tree = ex.submit(_query_tree, xy) if i + 1 < passes else None
+            cut = (np.bincount(parent, minlength=len(piece)) > 1)[parent]
+            flags, fs, kth = flags[parent], fs[parent], kth[parent]
+            todo = flags & cut
+            keep = np.flatnonzero(flags & ~cut)
+            mid = 0.5 * (xy[seg[keep, 0]] + xy[seg[keep, 1]])
+            # (only a new sample within the largest of those k-th distances can count: the query stops there)
+            bound = np.nextafter(kth[keep].max(initial=0.0), np.inf)
+            dnew, _ = _query_tree(xy[n0:]).query(mid, k=1, workers=-1, distance_upper_bound=bound)
+            todo[keep[dnew <= kth[keep]]] = True
     return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices), flags
 
 
