@@ -918,9 +918,10 @@ def _refine_face(task):
     its own triangulation, the whole map's triangles in it, finds encroached
     (at 1e6 vertices, benchmarks/speed.py: 816 of the 1049 faces refined
     need no other round but the last, and the faces' triangulations took
-    2.4 s of the threads' time with that first one). Returns its new points (coordinates and lines), triangles,
-    neighbours and constrained flags in local numbering (its old points
-    first, then the new ones), its contour segments, and how many it split."""
+    2.4 s of the threads' time with that first one). Returns its new points
+    (coordinates and lines), triangles, neighbours and constrained flags in
+    local numbering (its old points first, then the new ones), its contour
+    segments, and how many it split."""
     g = task if isinstance(task, dict) else _face_data(task, **_SHARED)
     pts, line, seg, segframe, segnear = g["pts"], g["line"], g["seg"], g["segframe"], g["segnear"]
     n0 = len(pts)
