@@ -166,13 +166,14 @@ def _subset(n, *parts):
     """Of the elements ``el[sel]`` of each part (el, sel) (rows of vertex indices in [0, n)): the
     vertices they use, together (ascending, once each), and each part's elements renumbered to them
     (``np.searchsorted(used, el[sel])``)."""
+    parts = [(np.ascontiguousarray(el), np.ascontiguousarray(sel, np.int64)) for el, sel in parts]
     mark = np.zeros(n, np.bool_)
     for el, sel in parts:
-        _mark_used(np.ascontiguousarray(el), np.ascontiguousarray(sel, np.int64), mark)
+        _mark_used(el, sel, mark)
     used = np.flatnonzero(mark)
-    renum = _renumber(used, n)
-    return used, tuple(_renumbered(np.ascontiguousarray(el), np.ascontiguousarray(sel, np.int64), renum)
-                       for el, sel in parts)
+    renum = np.empty(n, np.int64)
+    renum[used] = np.arange(len(used))
+    return used, tuple(_renumbered(el, sel, renum) for el, sel in parts)
 
 
 @numba.njit(cache=True, parallel=True)
@@ -180,14 +181,6 @@ def _mark_used(el, sel, mark):
     for i in numba.prange(len(sel)):
         for k in range(el.shape[1]):
             mark[el[sel[i], k]] = True
-
-
-@numba.njit(cache=True, parallel=True)
-def _renumber(used, n):
-    renum = np.empty(n, np.int64)
-    for i in numba.prange(len(used)):
-        renum[used[i]] = i
-    return renum
 
 
 @numba.njit(cache=True, parallel=True)
