@@ -1,5 +1,7 @@
 """faces.py: the conforming Delaunay triangulation of contours and frame, and
 its split into faces (the regions between successive contours)."""
+import dataclasses
+
 import numpy as np
 import pytest
 import shapely
@@ -348,3 +350,149 @@ def test_face_triangulation_is_pythoncdts_own(variant, monkeypatch):
     # the depths found here for a plain face, pythoncdt's own for the others
     plain = variant == "plain"
     assert len(paths) > 30 and all(paths) == plain and any(paths) == plain
+
+
+def _tied(pts, tri):
+    """Whether each triangle has a fourth of the points exactly on its circumcircle (exact arithmetic)."""
+    from fractions import Fraction
+
+    tree = cKDTree(pts)
+    out = []
+    for t in tri:
+        a, b, c = (pts[i] for i in t)
+        ax, ay, bx, by, cx, cy = (Fraction(float(v)) for v in (*a, *b, *c))
+        d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+        ux = ((ax * ax + ay * ay) * (by - cy) + (bx * bx + by * by) * (cy - ay) + (cx * cx + cy * cy) * (ay - by)) / d
+        uy = ((ax * ax + ay * ay) * (cx - bx) + (bx * bx + by * by) * (ax - cx) + (cx * cx + cy * cy) * (bx - ax)) / d
+        r2 = (ax - ux) ** 2 + (ay - uy) ** 2
+        near = tree.query_ball_point([float(ux), float(uy)], np.sqrt(float(r2)) * (1 + 1e-9) + 1e-12)
+        out.append(any((Fraction(float(pts[j, 0])) - ux) ** 2 + (Fraction(float(pts[j, 1])) - uy) ** 2 == r2
+                       for j in near if j not in t))
+    return np.array(out, bool)
+
+
+def _halves_case(seed, spots=False):
+    """Contours of a random tilted surface of hills, continued beyond the frame (many lines from box to
+    box), with spot heights if asked. Returns (contours, samples, box, spacing, spots)."""
+    from conftest import contour_surface
+
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(5, 45, (4, 2))
+    h = rng.uniform(-20, 20, 4)
+    tilt = rng.uniform(-1, 1, 2)
+
+    def f(x, y):
+        z = tilt[0] * x + tilt[1] * y
+        for (cx, cy), hh in zip(c, h):
+            z = z + hh * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / 60.0)
+        return z
+
+    geoms, levels, frame = contour_surface(f, 60, 50.0, 2.0)
+    cs = from_lines(geoms, levels)
+    s = sample_contours(cs, 1.0)
+    s, box, spacing, _ = close_beyond_frame(cs, s, local_frame(cs, frame), 1.0)
+    sp = None
+    if spots:
+        xy = rng.uniform(1, 49, (20, 2)) - cs.origin
+        sp = (xy, f(*(xy + cs.origin).T))
+    return cs, s, box, spacing, sp
+
+
+@pytest.mark.parametrize("seed,spots", [(0, False), (1, True), (2, False), (3, True)])
+def test_whole_map_in_two_halves_is_the_whole_maps_triangulation(monkeypatch, seed, spots):
+    """Divided along a contour from box to box, the halves' triangulations joined are the whole map's:
+    the same triangles (where they differ, four points or more lie on one circle, and either choice is
+    Delaunay), the same constrained edges and the same faces; neighbours across the divide joined."""
+    import contourdtm.faces as faces_module
+
+    cs, s, box, spacing, sp = _halves_case(seed, spots)
+    joined = []
+    real = faces_module._joined
+    monkeypatch.setattr(faces_module, "_joined", lambda *a: joined.append(real(*a)) or joined[-1])
+    monkeypatch.setattr(faces_module, "SPLIT_POINTS", 0)
+    two = decompose(cs, s, box, spacing, spots=sp)
+    assert len(joined) == 1 and joined[0] is not None  # divided
+    monkeypatch.setattr(faces_module, "SPLIT_POINTS", np.inf)
+    one = decompose(cs, s, box, spacing, spots=sp)
+    assert len(joined) == 1
+    # the same points (the faces refined in another order append their splits in another order; a
+    # segment between two faces is split by each, in each), numbered by place
+    o1, o2 = np.lexsort(one.points.T), np.lexsort(two.points.T)
+    np.testing.assert_array_equal(one.points[o1], two.points[o2])
+    np.testing.assert_array_equal(one.line[o1], two.line[o2])
+    assert len(one.simplices) == len(two.simplices)
+    pts, place = np.unique(one.points, axis=0, return_inverse=True)
+    one = dataclasses.replace(one, simplices=place.ravel()[one.simplices])
+    two = dataclasses.replace(two, simplices=np.unique(two.points, axis=0, return_inverse=True)[1].ravel()[
+        two.simplices])
+    key = lambda f: set(map(tuple, np.sort(f.simplices, axis=1).tolist()))  # noqa: E731
+    only_one, only_two = key(one) - key(two), key(two) - key(one)
+    assert len(only_one) == len(only_two) < 0.01 * len(one.simplices)
+    for tri in (only_one, only_two):
+        assert _tied(pts, np.array(sorted(tri), np.int64).reshape(-1, 3)).all()
+
+    def constrained(f):
+        t, k = np.nonzero(f.constrained)
+        return set(map(tuple, np.sort(np.c_[f.simplices[t, (k + 1) % 3], f.simplices[t, (k + 2) % 3]], 1).tolist()))
+
+    def faces(f):
+        return {frozenset(np.unique(f.simplices[f.face == i]).tolist()) for i in range(f.n_faces)}
+
+    assert constrained(one) == constrained(two)
+    assert faces(one) == faces(two) and one.n_faces == two.n_faces
+    for f in (one, two):  # each neighbour holds the side it is across
+        t, k = np.nonzero(f.neighbors >= 0)
+        a, b = f.simplices[t, (k + 1) % 3], f.simplices[t, (k + 2) % 3]
+        u = f.simplices[f.neighbors[t, k]]
+        assert ((u == a[:, None]).any(1) & (u == b[:, None]).any(1)).all()
+    np.testing.assert_array_equal(np.sort(one.face_lo), np.sort(two.face_lo))
+
+
+def test_no_contour_from_box_to_box_triangulates_the_whole_map(monkeypatch, nested):
+    """Rings only: nothing divides the map, which is triangulated whole."""
+    import contourdtm.faces as faces_module
+
+    geoms, ref = nested
+    monkeypatch.setattr(faces_module, "SPLIT_POINTS", 0)
+    cs = from_lines(geoms, [1.0, 2.0])
+    s = sample_contours(cs, 0.5)
+    assert faces_module._divide(*_divide_args(cs, s, local_frame(cs, (0, 0, 10, 10)), 0.5)) is None
+    f = decompose(cs, s, local_frame(cs, (0, 0, 10, 10)), 0.5)
+    for name in ("points", "simplices", "neighbors", "face"):
+        np.testing.assert_array_equal(getattr(f, name), getattr(ref[2], name))
+
+
+def _divide_args(cs, s, frame, spacing):
+    """What decompose gives _divide (without spot heights)."""
+    from contourdtm.faces import _frame_points
+
+    xy = s.xy.copy()
+    fxy, fseg = _frame_points(xy, frame, spacing)
+    line = np.r_[s.line, np.full(len(fxy), FRAME)]
+    return (np.vstack([xy, fxy]), np.vstack([s.seg, fseg]),
+            np.r_[np.zeros(len(s.seg), bool), np.ones(len(fseg), bool)], line, cs)
+
+
+@pytest.mark.parametrize("where", ["in one half", "across the divide"])
+@pytest.mark.parametrize("split", [False, True])
+def test_crossing_contours_are_refused_whether_divided_or_not(monkeypatch, split, where):
+    """Contours that cross are reported as where they cross, with the map divided or not."""
+    import contourdtm.faces as faces_module
+
+    monkeypatch.setattr(faces_module, "SPLIT_POINTS", 0 if split else np.inf)
+    called = []
+    real = faces_module._triangulated
+    monkeypatch.setattr(faces_module, "_triangulated",
+                        lambda *a, half=None: called.append(half is not None) or real(*a, half=half))
+    divide = shapely.LineString([(3.5, 0), (4, 6), (3.7, 10)])
+    if where == "in one half":
+        a, b = shapely.LineString([(0.5, 1), (2.6, 4.3)]), shapely.LineString([(0.5, 4), (2.5, 1)])
+    else:
+        a, b = shapely.LineString([(1, 8), (3, 8)]), shapely.LineString([(3, 5), (5.5, 5.5)])
+    at = shapely.get_coordinates(shapely.intersection(b, divide if where != "in one half" else a))[0]
+    cs = from_lines([divide, a, b], [2.0, 1.0, 3.0])
+    s = sample_contours(cs, 0.5)
+    with pytest.raises(InputError, match="contours cross") as e:
+        decompose(cs, s, local_frame(cs, (0, 0, 10, 10)), 0.5)
+    assert any(called) == split
+    assert np.hypot(*(np.asarray(e.value.xy) - at)) < 0.2

@@ -32,6 +32,7 @@ once.
 from __future__ import annotations
 
 import concurrent.futures
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -596,27 +597,27 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
                     np.zeros(len(fseg), bool)]
     w, h = xmax - xmin, ymax - ymin
     min_len = max(1e-9 * np.hypot(w, h), min_split)
-    # the whole map once: its faces; coinciding points looked for beside it unless ``jobs`` is 1 (pythoncdt
-    # lets the GIL go, and raises on a duplicate vertex): they are the first thing to report
-    def whole():
-        try:
-            return _cdt(pts, seg)
-        except RuntimeError as e:
-            return e
-
+    # the whole map once: its faces, with what refining them needs. Above SPLIT_POINTS, in two halves along a
+    # contour, one beside the other (see _divide). Coinciding points are looked for beside them unless
+    # ``jobs`` is 1 (pythoncdt lets the GIL go, and raises on a duplicate vertex): they are the first thing
+    # to report
+    whole = functools.partial(_triangulated, pts, seg, segnear, min_len)
+    halves = _divide(pts, seg, segframe, line, contours) if len(pts) >= SPLIT_POINTS else None
+    work = [whole] if halves is None else [functools.partial(whole, half=h) for h in halves[:2]]
     if jobs == 1:
         _check_duplicates(pts, line, contours)
-        res = whole()
+        parts = [w() for w in work]
     else:
-        with concurrent.futures.ThreadPoolExecutor(1) as ex:
-            dup = ex.submit(_check_duplicates, pts, line, contours)
-            res = whole()
-            dup.result()
+        with concurrent.futures.ThreadPoolExecutor(len(work)) as ex:
+            futures = [ex.submit(w) for w in work]
+            _check_duplicates(pts, line, contours)
+            parts = [f.result() for f in futures]
+    res = parts[0] if halves is None else _joined(parts, seg, halves[2], len(pts))
+    if res is None:  # a half that pythoncdt could not make (a crossing: the whole map reports it), or join
+        res = whole()
     if isinstance(res, RuntimeError):
         raise _crossing_error(res, pts, line, contours) from None
-    simplices, neighbors = res
-    constrained, can, enc = _encroached(pts, seg, simplices, segnear, min_len)
-    face = _label(neighbors, constrained)
+    simplices, neighbors, constrained, can, enc, face = res
     n_split = 0
     contour_seg = seg[~segframe]
     if can.sum() > 5e-4 * len(seg):
@@ -640,6 +641,181 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     return Faces(points=pts, line=line, level=level, simplices=simplices, neighbors=neighbors,
                  constrained=constrained, face=face, face_lo=lo, face_hi=hi, face_frame=fr,
                  frame=tuple(frame), n_split=n_split, seg=contour_seg)
+
+
+#: Points from which the whole map is triangulated in two halves, one beside the other (:func:`_divide`).
+SPLIT_POINTS = 100_000
+#: The contours from box to box that :func:`_divide` weighs (those that look most even).
+SPLIT_CANDIDATES = 4
+
+
+def _divide(pts, seg, segframe, line, contours):
+    """Two halves of the map, divided by a contour that runs from box to box.
+
+    Such a contour and the box on either side of it close a region, and the
+    constrained Delaunay triangulation of the map restricted to one is that
+    region's own (no point beyond the contour is visible from a triangle on
+    this side of it), up to the choice among cocircular points. So the two
+    halves are triangulated apart, one beside the other (pythoncdt lets the
+    GIL go), and joined (:func:`_joined`); on ``benchmarks/speed.py``'s 1e6
+    case, 1.39 M points, the whole map in one took 2.5 s.
+
+    Of the :data:`SPLIT_CANDIDATES` longest contours from box to box, the one
+    that leaves the most points on its smaller side is taken, the contours
+    (by a vertex off the box) and the spot heights on each side found by a
+    point-in-polygon test. A contour that makes a ring beyond the map (its
+    two continuations meet) does not reach the box.
+
+    Returns
+    -------
+    ((points, segment rows, rows of its boundary), the same for the other half, the dividing contour's
+    segment rows), or None where no contour runs from box to box, or where the smaller half would hold
+    fewer than a quarter of the points.
+    """
+    import shapely
+
+    n = len(pts)
+    frows = np.flatnonzero(segframe)
+    ring = seg[frows, 0]  # the box's points in order; frame segment frows[k] runs from ring[k] to ring[k + 1]
+    on_box = line[ring]
+    nl = contours.n_lines
+    size = np.bincount(line[line >= 0], minlength=nl)
+    p = np.flatnonzero(on_box >= 0)
+    lines, first_at, ends = np.unique(on_box[p], return_index=True, return_counts=True)
+    last_at = len(p) - 1 - np.unique(on_box[p][::-1], return_index=True)[1]
+    i_of, j_of = p[first_at], p[last_at]  # each line's first and last place on the box
+    cand = np.flatnonzero(ends == 2)
+    if len(cand) == 0:
+        return None
+    # the points on either side, counting only the lines that reach the box and the box's points: a line
+    # is on the side of its first place on the box
+    w = (line[ring] == FRAME).astype(np.int64)
+    w[i_of] += size[lines]
+    cum = np.r_[0, np.cumsum(w)]
+    inner = cum[j_of[cand]] - cum[i_of[cand] + 1]
+    known = cum[-1] - size[lines[cand]]
+    cand = cand[np.argsort(-np.minimum(inner, known - inner), kind="stable")[:SPLIT_CANDIDATES]]
+    pos = np.full(n, -1, np.int64)
+    pos[ring] = np.arange(len(ring))
+    crow = np.flatnonzero(~segframe)
+    cline = line[seg[crow, 0]]
+    # a point of each line off the box (its first vertex, unless the box is the map frame and that is on it)
+    first = np.array(contours.offsets[:-1], np.int64)
+    on = np.flatnonzero(pos[first] >= 0)
+    if len(on):
+        off = np.flatnonzero(np.isin(line, on) & (pos < 0))
+        have, at = np.unique(line[off], return_index=True)
+        if len(have) < len(on):
+            return None  # a line along the box
+        first[have] = off[at]
+    reps = pts[first]
+    spots = np.flatnonzero(line == SPOT)
+    frame_pts = np.flatnonzero(line == FRAME)
+    best = None
+    for c, i, j in zip(lines[cand], i_of[cand], j_of[cand]):
+        rows = crow[cline == c]
+        merged = shapely.line_merge(shapely.multilinestrings(shapely.linestrings(pts[seg[rows]])))
+        if shapely.get_type_id(merged) != 1:  # not one LineString
+            continue
+        path = shapely.get_coordinates(merged)
+        if not (path[0] == pts[ring[j]]).all():
+            path = path[::-1]
+        if not ((path[0] == pts[ring[j]]).all() and (path[-1] == pts[ring[i]]).all()):
+            continue
+        poly = shapely.Polygon(np.vstack([pts[ring[i:j + 1]], path[1:]]))
+        if not poly.is_valid:
+            continue
+        shapely.prepare(poly)
+        side = shapely.contains_xy(poly, reps[:, 0], reps[:, 1])
+        side[c] = False
+        fin = (pos[frame_pts] > i) & (pos[frame_pts] < j)
+        sin = shapely.contains_xy(poly, pts[spots, 0], pts[spots, 1])
+        count = int(size[side].sum() + fin.sum() + sin.sum())
+        small = min(count, n - size[c] - count)
+        if best is None or small > best[0]:
+            best = (small, c, rows, i, j, side, fin, sin)
+    if best is None or best[0] < n / 4:
+        return None
+    small, c, rows, i, j, side, fin, sin = best
+    inside = np.zeros(n, bool)  # half 0: the side the box's points i..j are on
+    isc = line >= 0
+    inside[isc] = side[line[isc]]
+    inside[frame_pts[fin]] = True
+    inside[spots[sin]] = True
+    divide = line == c
+    k = np.arange(len(frows))
+    box0 = (k >= i) & (k < j)
+    seg0 = np.zeros(len(seg), bool)
+    seg0[crow] = side[cline]
+    seg0[frows] = box0
+    halves = []
+    for mine, srows, box in ((inside, seg0, box0), (~inside, ~seg0, ~box0)):
+        srows = srows.copy()
+        srows[rows] = True
+        halves.append((np.flatnonzero(mine | divide), np.flatnonzero(srows), np.r_[rows, frows[box]]))
+    return halves[0], halves[1], rows
+
+
+def _triangulated(pts, seg, segnear, min_len, half=None):
+    """The whole map's triangulation, or a half's (``half``: points, segment rows and boundary rows, from
+    :func:`_divide`), with what :func:`decompose` needs of it: (simplices, neighbors, constrained, the
+    segments to split (of ``seg``), the encroaching sides (triangles, sides), the face labels), the
+    points in the map's numbering (a half's triangles and neighbours its own). pythoncdt's RuntimeError
+    (a crossing) is returned; so is None where a half's boundary is not all edges."""
+    if half is None:
+        rows = np.arange(len(seg))
+        try:
+            simplices, neighbors = _cdt(pts, seg)
+        except RuntimeError as e:
+            return e
+    else:
+        idx, rows, bounds = half
+        local = np.full(len(pts), -1, np.int64)
+        local[idx] = np.arange(len(idx))
+        try:
+            res = _cdt(pts[idx], local[seg[rows]], within=local[seg[bounds]])
+        except RuntimeError as e:
+            return e
+        if res is None:
+            return None
+        simplices, neighbors = idx[res[0]], res[1]
+    constrained, bad, enc = _encroached(pts, seg[rows], simplices, segnear[rows], min_len)
+    can = np.zeros(len(seg), bool)
+    can[rows] = bad
+    return simplices, neighbors, constrained, can, enc, _label(neighbors, constrained)
+
+
+def _joined(parts, seg, divide, n):
+    """The two halves' :func:`_triangulated` as one (the second's triangles after the first's), neighbours
+    across the dividing segments (rows ``divide`` of ``seg``) joined, the faces numbered on (no face
+    crosses the divide); None if a half is missing or a dividing segment is not one side of a triangle
+    on either side."""
+    if any(p is None or isinstance(p, RuntimeError) for p in parts):
+        return None
+    (s0, n0, c0, can0, e0, f0), (s1, n1, c1, can1, e1, f1) = parts
+    m = len(s0)
+    simplices = np.vstack([s0, s1])
+    n1[n1 >= 0] += m
+    neighbors = np.vstack([n0, n1])
+    d = seg[divide]
+    keys = np.sort(np.minimum(d[:, 0], d[:, 1]) * n + np.maximum(d[:, 0], d[:, 1]))
+    t, k = np.nonzero(neighbors < 0)  # the sides on the box, and those on the divide
+    a, b = simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
+    e = np.minimum(a, b) * n + np.maximum(a, b)
+    on = np.isin(e, keys)
+    t, k, e = t[on], k[on], e[on]
+    o = np.argsort(e, kind="stable")
+    t, k, e = t[o], k[o], e[o]
+    if len(e) != 2 * len(keys) or not (e[0::2] == keys).all() or not (e[1::2] == keys).all():
+        return None
+    t0, k0, t1, k1 = t[0::2], k[0::2], t[1::2], k[1::2]
+    if ((t0 < m) == (t1 < m)).any():
+        return None
+    neighbors[t0, k0] = t1
+    neighbors[t1, k1] = t0
+    face = np.r_[f0, f1 + (int(f0.max()) + 1 if len(f0) else 0)]
+    enc = (np.r_[e0[0], e1[0] + m], np.r_[e0[1], e1[1]])
+    return simplices, neighbors, np.vstack([c0, c1]), can0 | can1, enc, face
 
 
 @numba.njit(cache=True)
@@ -950,12 +1126,14 @@ def _refine_face(task):
     return pts[n0:], line[n0:], simp, nb, con, seg[~segframe], n_split
 
 
-def _cdt(pts, seg, holes=False):
+def _cdt(pts, seg, holes=False, within=None):
     """Constrained Delaunay triangulation (pythoncdt, exact predicates) of the
     points with the segments as fixed edges. Without ``holes`` everything
     inside the convex hull is kept (the box is convex: that is the map and
     its continuation); with ``holes`` only what is inside the segments' outer
-    boundary and not in a hole (one face on its own).
+    boundary and not in a hole (one face on its own); with ``within`` (some
+    of the segments, closing a region), only what is inside those (None if
+    one of them is not an edge).
 
     Returns (simplices, neighbors) with neighbour k across the edge opposite
     vertex k (-1: none). Segments that cross raise pythoncdt's RuntimeError.
@@ -972,7 +1150,11 @@ def _cdt(pts, seg, holes=False):
     # what erase_super_triangle, or erase_outer_triangles_and_holes, does, here: the triangles that touch the
     # super triangle's vertices go, or those of even depth (0 outside, 1 inside, 2 in a hole, ...); the others
     # keep their order, renumbered, the vertices shifted down by 3 (twice, and 1.5 times, as fast)
-    if not holes:
+    if within is not None:
+        keep = _odd_depth(vert, nbr, pythoncdt.NO_NEIGHBOR, *_segment_index(within, len(pts)), len(within))
+        if keep is None:
+            return None
+    elif not holes:
         keep = _off_super(vert)
     else:
         keep = _odd_depth(vert, nbr, pythoncdt.NO_NEIGHBOR, *_segment_index(seg, len(pts)), len(seg))
