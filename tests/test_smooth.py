@@ -198,9 +198,10 @@ def test_build_tin_surface_option():
 
 def test_breaks_grid_as_the_four_triangles_made(hill):
     """The gridding evaluates each triangle with breaks as its four, in place: the same values as the
-    four triangles made (split_four), but for which triangle a centre on a shared side takes (the
-    two agree there but for rounding); the same range over each cell, but for rounding (the middle
-    triangle's sides are visited once, as the corner triangles' sides, in the other direction)."""
+    four triangles made (split_four), but for rounding (a point's coordinates in the one of the four
+    that holds it are found from those in the triangle); the same range over each cell, but for
+    rounding (the middle triangle's sides are visited once, as the corner triangles' sides, in the
+    other direction, and the cells' corners as the values at centres)."""
     geoms, levels, tin, sm = hill
     lazy = half_height_breaks(tin)
     assert lazy.breaks.shape == (len(tin.triangles), 3) and len(sm.triangles) == 4 * len(tin.triangles)
@@ -217,7 +218,7 @@ def test_breaks_grid_as_the_four_triangles_made(hill):
     rb = _footprint_range(sm.xy, sm.z, sm.triangles, t.c, t.a, t.f, t.e, *spec.shape)
     for k in (0, 1):
         np.testing.assert_array_equal(np.isfinite(ra[k]), np.isfinite(rb[k]))
-        np.testing.assert_allclose(ra[k], rb[k], rtol=1e-14, atol=0)
+        np.testing.assert_allclose(ra[k], rb[k], rtol=0, atol=1e-9)
     np.testing.assert_allclose(grid_tin(lazy, like=spec).values, grid_tin(sm, like=spec).values, rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="one row of three per triangle"):
         contourdtm.rasterize(lazy.xy, lazy.z, lazy.triangles, spec, breaks=lazy.breaks[:-1])

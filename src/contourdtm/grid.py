@@ -178,9 +178,30 @@ def _corner(n, s, k):
 
 
 @numba.njit(cache=True, inline="always")
-def _raster_one(P, i0, i1, X0, ax, Y0, ey, cols, out):
-    """One triangle (nodes 0, 1, 2 of P) at the cell centres of rows i0..i1 it holds."""
-    x1, y1, z1, x2, y2, z2, x3, y3, z3 = P[0, 0], P[0, 1], P[0, 2], P[1, 0], P[1, 1], P[1, 2], P[2, 0], P[2, 1], P[2, 2]
+def _piece_value(P, n, l1, l2, l3):
+    """The TIN at the point of barycentric coordinates l1, l2, l3 in a triangle of nodes P (``_nodes``):
+    its plane (n = 1), or with breaks (n = 4) that of the one of its four that holds the point. The
+    point's coordinates in each of the four are affine in those in the triangle: in the one at corner 0
+    (nodes 0, 3, 5) they are 2 l1 - 1, 2 l2, 2 l3, and the point is in it where l1 >= 1/2 (likewise at
+    corners 1 and 2); in the middle one (nodes 3, 4, 5) they are 1 - 2 l3, 1 - 2 l1, 1 - 2 l2. The
+    four agree on the sides they share."""
+    if n == 1:
+        return l1 * P[0, 2] + l2 * P[1, 2] + l3 * P[2, 2]
+    if l1 >= 0.5:
+        return (2.0 * l1 - 1.0) * P[0, 2] + 2.0 * l2 * P[3, 2] + 2.0 * l3 * P[5, 2]
+    if l2 >= 0.5:
+        return 2.0 * l1 * P[3, 2] + (2.0 * l2 - 1.0) * P[1, 2] + 2.0 * l3 * P[4, 2]
+    if l3 >= 0.5:
+        return 2.0 * l1 * P[5, 2] + 2.0 * l2 * P[4, 2] + (2.0 * l3 - 1.0) * P[2, 2]
+    return (1.0 - 2.0 * l3) * P[3, 2] + (1.0 - 2.0 * l1) * P[4, 2] + (1.0 - 2.0 * l2) * P[5, 2]
+
+
+@numba.njit(cache=True, inline="always")
+def _raster_element(xy, z, tri, breaks, t, i0, i1, X0, ax, Y0, ey, cols, out, P):
+    """Triangle t (its four with breaks, :func:`_piece_value`) at the cell centres of rows i0..i1 it
+    holds."""
+    n = _nodes(xy, z, tri, breaks, t, P)
+    x1, y1, x2, y2, x3, y3 = P[0, 0], P[0, 1], P[1, 0], P[1, 1], P[2, 0], P[2, 1]
     d = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3)
     if d == 0.0:
         return
@@ -198,18 +219,7 @@ def _raster_one(P, i0, i1, X0, ax, Y0, ey, cols, out):
             l2 = ((y3 - y1) * (px - x3) + (x1 - x3) * (py - y3)) / d
             l3 = 1.0 - l1 - l2
             if l1 >= -eps and l2 >= -eps and l3 >= -eps:
-                out[i, j] = l1 * z1 + l2 * z2 + l3 * z3
-
-
-@numba.njit(cache=True, inline="always")
-def _raster_element(xy, z, tri, breaks, t, i0, i1, X0, ax, Y0, ey, cols, out, P, Q):
-    """Triangle t, or its four with breaks, at the cell centres of rows i0..i1."""
-    n = _nodes(xy, z, tri, breaks, t, P)
-    for s in range(n):
-        for k in range(3):
-            q = _corner(n, s, k)
-            Q[k, 0], Q[k, 1], Q[k, 2] = P[q, 0], P[q, 1], P[q, 2]
-        _raster_one(Q, i0, i1, X0, ax, Y0, ey, cols, out)
+                out[i, j] = _piece_value(P, n, l1, l2, l3)
 
 
 @numba.njit(cache=True, parallel=True)
@@ -221,15 +231,15 @@ def _raster_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r0o, r1o, X0
     for s in numba.prange(nstrip):
         R0 = s * _STRIP
         R1 = min(rows, R0 + _STRIP)
-        P, Q = np.empty((6, 3)), np.empty((3, 3))
+        P = np.empty((6, 3))
         for ii in range(start[max(0, R0 - _LONG)], start[R1]):
             if r1o[ii] >= R0:  # the rows in strip order: read in sequence, the triangle only when needed
                 _raster_element(xy, z, tri, breaks, order[ii], max(r0o[ii], R0), min(r1o[ii], R1 - 1), X0, ax, Y0,
-                                ey, cols, out, P, Q)
+                                ey, cols, out, P)
         for t in longs:
             if r1[t] >= R0 and r0[t] < R1:
                 _raster_element(xy, z, tri, breaks, t, max(r0[t], R0), min(r1[t], R1 - 1), X0, ax, Y0, ey, cols, out,
-                                P, Q)
+                                P)
 
 
 def _breaks_arg(breaks, m):
@@ -858,34 +868,38 @@ def _widen(lo, hi, R0, R1, cols, i, j, v):
 
 @numba.njit(cache=True, inline="always")
 def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, Z):
-    """Triangle t's extremes, or its four's with breaks, over the cells of rows R0..R1-1."""
+    """Triangle t's extremes, or its four's with breaks, over the cells of rows R0..R1-1: the corners and
+    sides of each (the middle one's are those of the three others), then the cells' corners inside the
+    triangle (each at the value of the one of the four that holds it)."""
     n = _nodes(xy, z, tri, breaks, t, P)
-    for s in range(n):
+    for s in range(1 if n == 1 else 3):
         for k in range(3):
             q = _corner(n, s, k)
             U[k] = (P[q, 0] - X0) / ax  # column coordinate of the cell edges
             V[k] = (P[q, 1] - Y0) / ey
             Z[k] = P[q, 2]
-        # the middle one's corners and sides are those of the three others (its sides reversed): its inside only
-        _footprint_one(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], Z[0], Z[1], Z[2], s < 3)
+        _footprint_sides(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], Z[0], Z[1], Z[2])
+    for k in range(3):
+        U[k] = (P[k, 0] - X0) / ax
+        V[k] = (P[k, 1] - Y0) / ey
+    _footprint_corners(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], P, n)
 
 
 @numba.njit(cache=True, inline="always")
-def _footprint_one(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z2, sides):
-    """One triangle's extremes over the cells of rows R0..R1-1 (see :func:`_footprint_range`): its
-    corners' column and row coordinates u, v (of the cell edges) and elevations z; its corners and sides
-    only with ``sides`` (else the cell corners inside it only). Inlined (in the kernel's one call site):
-    25 % faster, for 4 s more of a first compile."""
+def _footprint_sides(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z2):
+    """One triangle's corners and its sides' crossings of the cell edges, over the cells of rows R0..R1-1
+    (see :func:`_footprint_range`): its corners' column and row coordinates u, v (of the cell edges)
+    and elevations z. Inlined (in the kernel's one call site): 25 % faster, for 4 s more of a first
+    compile."""
     U, V, Z = (u0, u1, u2), (v0, v1, v2), (z0, z1, z2)
     if not (np.isfinite(Z[0]) and np.isfinite(Z[1]) and np.isfinite(Z[2])):
         return
-    umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
-    vmin, vmax = min(V[0], V[1], V[2]), max(V[0], V[1], V[2])
-    if umax < 0 or vmax < 0 or umin > cols or vmin > rows:
+    if max(U[0], U[1], U[2]) < 0 or max(V[0], V[1], V[2]) < 0 or min(U[0], U[1], U[2]) > cols or \
+            min(V[0], V[1], V[2]) > rows:
         return
-    for k in range(3 if sides else 0):
+    for k in range(3):
         _widen(lo, hi, R0, R1, cols, int(np.floor(V[k])), int(np.floor(U[k])), Z[k])
-    for k in range(3 if sides else 0):
+    for k in range(3):
         ua, va, za = U[k], V[k], Z[k]
         ub, vb, zb = U[(k + 1) % 3], V[(k + 1) % 3], Z[(k + 1) % 3]
         if ua != ub:
@@ -904,6 +918,18 @@ def _footprint_one(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z
                 zz = za + f * (zb - za)
                 _widen(lo, hi, R0, R1, cols, g - 1, j, zz)
                 _widen(lo, hi, R0, R1, cols, g, j, zz)
+
+
+@numba.njit(cache=True, inline="always")
+def _footprint_corners(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, P, n):
+    """The cells' corners inside a triangle of nodes P (``_nodes``; corner coordinates u, v of the cell
+    edges), at its values (:func:`_piece_value`), over the cells of rows R0..R1-1 (a NaN value widens
+    nothing)."""
+    U, V = (u0, u1, u2), (v0, v1, v2)
+    umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
+    vmin, vmax = min(V[0], V[1], V[2]), max(V[0], V[1], V[2])
+    if umax < 0 or vmax < 0 or umin > cols or vmin > rows:
+        return
     d = (V[1] - V[2]) * (U[0] - U[2]) + (U[2] - U[1]) * (V[0] - V[2])
     if d == 0.0:
         return
@@ -913,7 +939,7 @@ def _footprint_one(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z
             l2 = ((V[2] - V[0]) * (gu - U[2]) + (U[0] - U[2]) * (gv - V[2])) / d
             l3 = 1.0 - l1 - l2
             if l1 >= -1e-12 and l2 >= -1e-12 and l3 >= -1e-12:
-                zz = l1 * Z[0] + l2 * Z[1] + l3 * Z[2]
+                zz = _piece_value(P, n, l1, l2, l3)
                 _widen(lo, hi, R0, R1, cols, gv - 1, gu - 1, zz)
                 _widen(lo, hi, R0, R1, cols, gv - 1, gu, zz)
                 _widen(lo, hi, R0, R1, cols, gv, gu - 1, zz)
