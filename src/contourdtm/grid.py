@@ -150,16 +150,12 @@ def _strip_order(r0, r1, rows, long_rows):
     return short[o], start, np.flatnonzero(long)
 
 
-#: The four triangles of a triangle with breaks, as rows of its six nodes: corners 0, 1, 2, then the
-#: midpoints of sides 0-1, 1-2, 2-0 (:func:`contourdtm.smooth.split_four` makes them in this order).
-_FOUR = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]], np.int64)
-
-
 @numba.njit(cache=True, inline="always")
 def _nodes(xy, z, tri, breaks, t, P):
     """Triangle t's nodes into P (rows x, y, z): its corners, then, with breaks, the midpoints of its
-    sides at their breaks (coordinates as :func:`contourdtm.smooth.split_four` makes them). Returns
-    the rows of ``_FOUR`` to use: 1 (the triangle, nodes 0, 1, 2), or 4."""
+    sides 0-1, 1-2, 2-0 at their breaks (coordinates as :func:`contourdtm.smooth.split_four` makes
+    them; its four triangles are nodes 0, 3, 5; 3, 1, 4; 5, 4, 2 and 3, 4, 5). Returns 1 (the
+    triangle, nodes 0, 1, 2), or 4."""
     for k in range(3):
         p = tri[t, k]
         P[k, 0], P[k, 1], P[k, 2] = xy[p, 0], xy[p, 1], z[p]
@@ -169,12 +165,6 @@ def _nodes(xy, z, tri, breaks, t, P):
         p, q = tri[t, k], tri[t, (k + 1) % 3]
         P[3 + k, 0], P[3 + k, 1], P[3 + k, 2] = 0.5 * (xy[p, 0] + xy[q, 0]), 0.5 * (xy[p, 1] + xy[q, 1]), breaks[t, k]
     return 4
-
-
-@numba.njit(cache=True, inline="always")
-def _corner(n, s, k):
-    """The node (row of ``_nodes``' P) of corner k of sub-triangle s, of the ``n`` (1 or 4) a triangle is."""
-    return _FOUR[s, k] if n == 4 else k
 
 
 @numba.njit(cache=True, inline="always")
@@ -867,57 +857,62 @@ def _widen(lo, hi, R0, R1, cols, i, j, v):
 
 
 @numba.njit(cache=True, inline="always")
-def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, Z):
-    """Triangle t's extremes, or its four's with breaks, over the cells of rows R0..R1-1: the corners and
-    sides of each (the middle one's are those of the three others), then the cells' corners inside the
-    triangle (each at the value of the one of the four that holds it)."""
+def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V):
+    """Triangle t's extremes, or its four's with breaks, over the cells of rows R0..R1-1: its nodes, its
+    sides' crossings of the cell edges (each side of the triangle once, in two halves with breaks, then
+    the middle one's sides), and the cells' corners inside it (each at the value of the one of the four
+    that holds it). A NaN value widens nothing."""
     n = _nodes(xy, z, tri, breaks, t, P)
-    for s in range(1 if n == 1 else 3):
-        for k in range(3):
-            q = _corner(n, s, k)
-            U[k] = (P[q, 0] - X0) / ax  # column coordinate of the cell edges
-            V[k] = (P[q, 1] - Y0) / ey
-            Z[k] = P[q, 2]
-        _footprint_sides(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], Z[0], Z[1], Z[2])
-    for k in range(3):
-        U[k] = (P[k, 0] - X0) / ax
+    for k in range(3 * (n > 1) + 3):
+        U[k] = (P[k, 0] - X0) / ax  # column and row coordinates of the cell edges
         V[k] = (P[k, 1] - Y0) / ey
+    if max(U[0], U[1], U[2]) < 0 or max(V[0], V[1], V[2]) < 0 or min(U[0], U[1], U[2]) > cols or \
+            min(V[0], V[1], V[2]) > rows:
+        return
+    for k in range(3 * (n > 1) + 3):
+        _widen(lo, hi, R0, R1, cols, int(np.floor(V[k])), int(np.floor(U[k])), P[k, 2])
+    for k in range(3):
+        a, b = k, (k + 1) % 3
+        zm = P[3 + k, 2] if n > 1 else np.nan
+        _footprint_side(R0, R1, cols, lo, hi, U[a], V[a], P[a, 2], U[b], V[b], P[b, 2], zm, n > 1)
+    if n > 1:
+        for k in range(3):
+            a, b = 3 + k, 3 + (k + 1) % 3
+            _footprint_side(R0, R1, cols, lo, hi, U[a], V[a], P[a, 2], U[b], V[b], P[b, 2], 0.0, False)
     _footprint_corners(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], P, n)
 
 
 @numba.njit(cache=True, inline="always")
-def _footprint_sides(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, z0, z1, z2):
-    """One triangle's corners and its sides' crossings of the cell edges, over the cells of rows R0..R1-1
-    (see :func:`_footprint_range`): its corners' column and row coordinates u, v (of the cell edges)
-    and elevations z. Inlined (in the kernel's one call site): 25 % faster, for 4 s more of a first
-    compile."""
-    U, V, Z = (u0, u1, u2), (v0, v1, v2), (z0, z1, z2)
-    if not (np.isfinite(Z[0]) and np.isfinite(Z[1]) and np.isfinite(Z[2])):
-        return
-    if max(U[0], U[1], U[2]) < 0 or max(V[0], V[1], V[2]) < 0 or min(U[0], U[1], U[2]) > cols or \
-            min(V[0], V[1], V[2]) > rows:
-        return
-    for k in range(3):
-        _widen(lo, hi, R0, R1, cols, int(np.floor(V[k])), int(np.floor(U[k])), Z[k])
-    for k in range(3):
-        ua, va, za = U[k], V[k], Z[k]
-        ub, vb, zb = U[(k + 1) % 3], V[(k + 1) % 3], Z[(k + 1) % 3]
-        if ua != ub:
-            for g in range(max(int(np.ceil(min(ua, ub))), 0), min(int(np.floor(max(ua, ub))), cols) + 1):
-                f = (g - ua) / (ub - ua)
-                i = int(np.floor(va + f * (vb - va)))
-                if i < R0 - 1 or i > R1:
-                    continue
-                zz = za + f * (zb - za)
-                _widen(lo, hi, R0, R1, cols, i, g - 1, zz)
-                _widen(lo, hi, R0, R1, cols, i, g, zz)
-        if va != vb:
-            for g in range(max(int(np.ceil(min(va, vb))), R0), min(int(np.floor(max(va, vb))), R1) + 1):
-                f = (g - va) / (vb - va)
-                j = int(np.floor(ua + f * (ub - ua)))
-                zz = za + f * (zb - za)
-                _widen(lo, hi, R0, R1, cols, g - 1, j, zz)
-                _widen(lo, hi, R0, R1, cols, g, j, zz)
+def _footprint_side(R0, R1, cols, lo, hi, ua, va, za, ub, vb, zb, zm, bent):
+    """A side's crossings of the cell edges, over the cells of rows R0..R1-1 (see :func:`_footprint_range`):
+    its ends' column and row coordinates u, v (of the cell edges) and elevations z; ``bent``: linear
+    in each half, through ``zm`` at the middle (a side broken at its half height)."""
+    if ua != ub:
+        for g in range(max(int(np.ceil(min(ua, ub))), 0), min(int(np.floor(max(ua, ub))), cols) + 1):
+            f = (g - ua) / (ub - ua)
+            i = int(np.floor(va + f * (vb - va)))
+            if i < R0 - 1 or i > R1:
+                continue
+            zz = _along(za, zb, zm, bent, f)
+            _widen(lo, hi, R0, R1, cols, i, g - 1, zz)
+            _widen(lo, hi, R0, R1, cols, i, g, zz)
+    if va != vb:
+        for g in range(max(int(np.ceil(min(va, vb))), R0), min(int(np.floor(max(va, vb))), R1) + 1):
+            f = (g - va) / (vb - va)
+            j = int(np.floor(ua + f * (ub - ua)))
+            zz = _along(za, zb, zm, bent, f)
+            _widen(lo, hi, R0, R1, cols, g - 1, j, zz)
+            _widen(lo, hi, R0, R1, cols, g, j, zz)
+
+
+@numba.njit(cache=True, inline="always")
+def _along(za, zb, zm, bent, f):
+    """The value at fraction f of a side from za to zb, bent at ``zm`` in the middle if ``bent``."""
+    if not bent:
+        return za + f * (zb - za)
+    if f <= 0.5:
+        return za + 2.0 * f * (zm - za)
+    return zm + (2.0 * f - 1.0) * (zb - zm)
 
 
 @numba.njit(cache=True, inline="always")
@@ -952,7 +947,7 @@ def _footprint_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r1o, X0, 
     for s in numba.prange(nstrip):
         R0 = s * _STRIP
         R1 = min(rows, R0 + _STRIP)
-        P, U, V, Z = np.empty((6, 3)), np.empty(3), np.empty(3), np.empty(3)
+        P, U, V = np.empty((6, 3)), np.empty(6), np.empty(6)
         a0, a1 = start[max(0, R0 - _LONG)], start[R1]
         for ii in range(a0, a1 + len(longs)):  # the short triangles, then the long ones: one call site
             if ii < a1:
@@ -963,7 +958,7 @@ def _footprint_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r1o, X0, 
                 t = longs[ii - a1]
                 if r1[t] < R0 or r0[t] >= R1:
                     continue
-            _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, Z)
+            _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V)
 
 
 def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols, breaks=None):
