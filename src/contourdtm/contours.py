@@ -909,7 +909,10 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
             xy, line, seg, parent = _subdivide(xy, line, seg, piece, with_parent=True)
             if len(xy) == n0:
                 break
-            tree = ex.submit(_query_tree, xy) if i + 1 < passes else None
+            if i + 1 == passes:  # no pass is left to measure anything again
+                flags = flags[parent]
+                break
+            tree = ex.submit(_query_tree, xy)
             cut = (np.bincount(parent, minlength=len(piece)) > 1)[parent]
             flags, fs, kth = flags[parent], fs[parent], kth[parent]
             todo = flags & cut
