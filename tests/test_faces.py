@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 import shapely
 from conftest import ring
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 import contourdtm
@@ -379,7 +381,7 @@ def _halves_case(seed, spots=False):
     rng = np.random.default_rng(seed)
     c = rng.uniform(5, 45, (4, 2))
     h = rng.uniform(-20, 20, 4)
-    tilt = rng.uniform(-1, 1, 2)
+    tilt = rng.uniform(0.3, 1, 2) * rng.choice([-1, 1], 2)  # contours across the map, from box to box
 
     def f(x, y):
         z = tilt[0] * x + tilt[1] * y
@@ -398,7 +400,8 @@ def _halves_case(seed, spots=False):
     return cs, s, box, spacing, sp
 
 
-@pytest.mark.parametrize("seed,spots", [(0, False), (1, True), (2, False), (3, True)])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1), spots=st.booleans())
 def test_whole_map_in_two_halves_is_the_whole_maps_triangulation(monkeypatch, seed, spots):
     """Divided along a contour from box to box, the halves' triangulations joined are the whole map's:
     the same triangles (where they differ, four points or more lie on one circle, and either choice is
@@ -407,14 +410,18 @@ def test_whole_map_in_two_halves_is_the_whole_maps_triangulation(monkeypatch, se
 
     cs, s, box, spacing, sp = _halves_case(seed, spots)
     joined = []
-    real = faces_module._joined
-    monkeypatch.setattr(faces_module, "_joined", lambda *a: joined.append(real(*a)) or joined[-1])
-    monkeypatch.setattr(faces_module, "SPLIT_POINTS", 0)
-    two = decompose(cs, s, box, spacing, spots=sp)
-    assert len(joined) == 1 and joined[0] is not None  # divided
-    monkeypatch.setattr(faces_module, "SPLIT_POINTS", np.inf)
-    one = decompose(cs, s, box, spacing, spots=sp)
-    assert len(joined) == 1
+    with monkeypatch.context() as m:  # (one context per example)
+        real = faces_module._joined
+        m.setattr(faces_module, "_joined", lambda *a: joined.append(real(*a)) or joined[-1])
+        m.setattr(faces_module, "SPLIT_POINTS", 0)
+        two = decompose(cs, s, box, spacing, spots=sp)
+        assert len(joined) == 1 and joined[0] is not None  # divided
+        serial = decompose(cs, s, box, spacing, spots=sp, jobs=1)  # the halves one after the other: the same
+        for name in ("points", "simplices", "neighbors", "constrained", "face"):
+            np.testing.assert_array_equal(getattr(serial, name), getattr(two, name))
+        m.setattr(faces_module, "SPLIT_POINTS", np.inf)
+        one = decompose(cs, s, box, spacing, spots=sp)
+        assert len(joined) == 2
     # the same points (the faces refined in another order append their splits in another order; a
     # segment between two faces is split by each, in each), numbered by place
     o1, o2 = np.lexsort(one.points.T), np.lexsort(two.points.T)
