@@ -959,6 +959,12 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     first = _first_splits(rows, kstart, todo, code, len(seg))
     tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]], first[i])
              for i, f in enumerate(todo)]
+    # the contour segments of the faces kept as they are (a serial kernel that lets the GIL go: beside the
+    # faces' threads, if they run in threads)
+    def kept_segments():
+        return _mark_segments(simplices, constrained & ~in_todo[:, None], *index, len(seg)) & ~segframe
+
+    kept_seg = None
     if executor is not None:  # each task carries its face's data (a Dask cluster's workers share nothing)
         results = map_ordered(executor, _refine_face, [_face_data(tk, pts, line, seg, segframe, segnear, min_len,
                                                                    max_iter) for tk in tasks])
@@ -974,7 +980,9 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
             elif jobs > 1 and len(tasks) > 1 and kernels_thread_safe():
                 # pythoncdt and the kernels let the GIL go: the faces in threads, the results in order
                 with concurrent.futures.ThreadPoolExecutor(jobs) as ex:
-                    results = list(ex.map(_refine_face, tasks))
+                    running = ex.map(_refine_face, tasks)
+                    kept_seg = kept_segments()
+                    results = list(running)
             else:
                 results = [_refine_face(tk) for tk in tasks]
         finally:
@@ -989,7 +997,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     out_con, out_face = np.empty((total, 3), np.bool_), np.empty(total, face.dtype)
     _put_kept(simplices, neighbors, constrained, face, keep, renum, out_simp, out_nb, out_con, out_face)
     # contour segments: those of the faces kept as they were, and the refined faces' own
-    kept_seg = _mark_segments(simplices, constrained & keep[:, None], *index, len(seg)) & ~segframe
+    kept_seg = kept_segments() if kept_seg is None else kept_seg
     add_pts, add_line, segs, n_split = [], [], [seg[kept_seg]], 0
     base = n
     for (f, verts, _, _), (loc_pts, loc_line, loc_simp, loc_nb, loc_con, loc_seg, loc_split) in zip(tasks, results):
