@@ -557,8 +557,8 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         threads when fewer (pythoncdt and the kernels let the GIL go; where
         numba's threading layer is not thread-safe, one after the other).
         Each face is refined on its own, so the result does not depend on
-        ``jobs``. Unless 1, the check for coinciding points also runs in a
-        thread beside the whole map's triangulation.
+        ``jobs``. Unless 1, the two halves of a large map (see
+        :data:`SPLIT_POINTS`) are triangulated one beside the other.
     executor : optional
         Where to refine the faces instead (anything with ``submit``: a
         ``dask.distributed.Client``, each face a task carrying its data).
@@ -598,23 +598,25 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     w, h = xmax - xmin, ymax - ymin
     min_len = max(1e-9 * np.hypot(w, h), min_split)
     # the whole map once: its faces, with what refining them needs. Above SPLIT_POINTS, in two halves along a
-    # contour, one beside the other (see _divide). Coinciding points are looked for beside them unless
-    # ``jobs`` is 1 (pythoncdt lets the GIL go, and raises on a duplicate vertex): they are the first thing
-    # to report
+    # contour, one beside the other (see _divide; pythoncdt lets the GIL go)
     whole = functools.partial(_triangulated, pts, seg, segnear, min_len)
     halves = _divide(pts, seg, segframe, line, contours) if len(pts) >= SPLIT_POINTS else None
-    work = [whole] if halves is None else [functools.partial(whole, half=h) for h in halves[:2]]
-    if jobs == 1:
-        _check_duplicates(pts, line, contours)
-        parts = [w() for w in work]
-    else:
-        with concurrent.futures.ThreadPoolExecutor(len(work)) as ex:
-            futures = [ex.submit(w) for w in work]
-            _check_duplicates(pts, line, contours)
-            parts = [f.result() for f in futures]
-    res = parts[0] if halves is None else _joined(parts, seg, halves[2], len(pts))
-    if res is None:  # a half that pythoncdt could not make (a crossing: the whole map reports it), or join
+    if halves is None:
         res = whole()
+    else:
+        tasks = [functools.partial(whole, half=h) for h in halves[:2]]
+        if jobs == 1:
+            parts = [t() for t in tasks]
+        else:
+            with concurrent.futures.ThreadPoolExecutor(1) as ex:
+                other = ex.submit(tasks[1])
+                parts = [tasks[0](), other.result()]
+        res = _joined(parts, seg, halves[2], len(pts))
+    if res is None or isinstance(res, RuntimeError):
+        # pythoncdt raises on coinciding points as on crossing segments: coinciding points are looked for
+        # only then, and reported first (located); a half that could not be made, or joined, is made whole
+        _check_duplicates(pts, line, contours)
+        res = whole() if res is None else res
     if isinstance(res, RuntimeError):
         raise _crossing_error(res, pts, line, contours) from None
     simplices, neighbors, constrained, can, enc, face = res
