@@ -455,20 +455,6 @@ def _side_rows(simplices, tt, kk, start, partner, which):
     return out
 
 
-@numba.njit(cache=True, parallel=True)
-def _sides_on(simplices, start, partner, which, flag):
-    """Whether some edge of each triangle is a segment with ``flag``: ``np.isin(edge keys, keys of the
-    flagged segments).any(axis=1)``."""
-    out = np.zeros(len(simplices), np.bool_)
-    for t in numba.prange(len(simplices)):
-        for k in range(3):
-            a, b = simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
-            for j in range(start[a], start[a + 1]):
-                if partner[j] == b and flag[which[j]]:
-                    out[t] = True
-    return out
-
-
 def _edge_keys(simplices: np.ndarray, n: int) -> np.ndarray:
     """Key of edge k (opposite vertex k) of every triangle, shape (T, 3)."""
     a = simplices[:, [1, 2, 0]]
@@ -936,7 +922,6 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     index = _segment_index(seg, n)
     segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
     order_k = np.argsort(segk)
-    cand = unique(face[_sides_on(simplices, *index, can)])  # the faces with a segment to split
     nf = int(face.max()) + 1
     # each face's segments: its constrained sides, less one of the two of each segment inside it (a dangling
     # line has the face on both sides)
@@ -946,6 +931,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     fe, r = face[enc[0]][r >= 0], r[r >= 0]
     code = unique(fe[can[r]] * np.int64(len(seg)) + r[can[r]])
     n_can = np.bincount(code // len(seg), minlength=nf)
+    cand = unique(code // len(seg))  # the faces with a segment to split from inside them
     todo = cand[(n_can[cand] > 5e-4 * n_seg[cand]) & (max_iter > 0)]
     # the vertices and the segments (ascending) of those refined, for all of them at once: sorted (face, item)
     # pairs (face labels are small integers: a lookup table)
