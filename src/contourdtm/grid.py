@@ -792,14 +792,17 @@ def _spot_cells(tin, spec, V, X0, Y0):
 
 def _vertex_support(tin, spec):
     """The input contour vertices that bilinear interpolation between cell centres reaches, with their
-    four cells: (per cell CSR start, vertex list, row, col, row and col fractions, level)."""
-    rows, cols = spec.shape
+    four cells: (their first cells, ascending, with the vertices in that order (a stable sort), and the
+    row, col, row and col fractions and level of each). The vertices that read cell c are those whose
+    first cell is c, c - 1, c - cols or c - cols - 1 (a first cell is never in the last column): a
+    binary search each, for the few cells the drainage changes, where a table of every cell's vertices
+    took 0.2 s a tile at 1e6 (benchmarks/speed.py)."""
+    cols = spec.shape[1]
     n = int(tin.n_input)
     k, r0, c0, fr, fc = _bilinear_support(spec, tin.xy[:n] + tin.origin)
     base = r0 * cols + c0
-    cell = np.concatenate([base, base + 1, base + cols, base + cols + 1])
-    o, start = group(cell, rows * cols)  # the stable sort by cell, and each cell's start
-    return (start, o % max(len(k), 1), r0, c0, fr, fc, np.ascontiguousarray(tin.z[:n][k], dtype=np.float64))
+    o = np.argsort(base, kind="stable")
+    return base[o], o, r0, c0, fr, fc, np.ascontiguousarray(tin.z[:n][k], dtype=np.float64)
 
 
 def _bilinear_support(spec: GridSpec, xy):
@@ -1235,33 +1238,51 @@ def _any_per_label(lab, flag, n):
     return out
 
 
+@numba.njit(cache=True, inline="always")
+def _readers(vbase, c, cols, q):
+    """The positions in ``vbase`` (:func:`_vertex_support`) of the vertices that read cell c through
+    their q-th cell (q = 0..3: c is their first cell, the next, the one below, below and next)."""
+    b = c - (0, 1, cols, cols + 1)[q]
+    lo = np.searchsorted(vbase, b)
+    hi = lo
+    while hi < len(vbase) and vbase[hi] == b:
+        hi += 1
+    return lo, hi
+
+
 @numba.njit(cache=True)
-def _misfit_change(cells, vals, n, w, v, vstart, vlist, vr, vc, vfr, vfc, vz, cols, mark):
+def _misfit_change(cells, vals, n, w, v, vbase, vlist, vr, vc, vfr, vfc, vz, cols, mark):
     """Change of the summed squared misfit at the contour vertices when ``cells[:n]`` take ``vals[:n]``
     (``w``: a scratch copy of ``v``, restored on return)."""
     for k in range(n):
         w[cells[k]] = vals[k]
     d = 0.0
     for k in range(n):
-        for q in range(vstart[cells[k]], vstart[cells[k] + 1]):
-            p = vlist[q]
-            if mark[p]:
-                continue
-            mark[p] = True
-            i = vr[p] * cols + vc[p]
-            a, b = vfr[p], vfc[p]
-            s1 = w[i] * (1 - a) * (1 - b) + w[i + 1] * (1 - a) * b + w[i + cols] * a * (1 - b) + w[i + cols + 1] * a * b
-            s0 = v[i] * (1 - a) * (1 - b) + v[i + 1] * (1 - a) * b + v[i + cols] * a * (1 - b) + v[i + cols + 1] * a * b
-            d += (s1 - vz[p]) ** 2 - (s0 - vz[p]) ** 2
+        for r in range(4):
+            lo, hi = _readers(vbase, cells[k], cols, r)
+            for q in range(lo, hi):
+                p = vlist[q]
+                if mark[p]:
+                    continue
+                mark[p] = True
+                i = vr[p] * cols + vc[p]
+                a, b = vfr[p], vfc[p]
+                s1 = (w[i] * (1 - a) * (1 - b) + w[i + 1] * (1 - a) * b + w[i + cols] * a * (1 - b) +
+                      w[i + cols + 1] * a * b)
+                s0 = (v[i] * (1 - a) * (1 - b) + v[i + 1] * (1 - a) * b + v[i + cols] * a * (1 - b) +
+                      v[i + cols + 1] * a * b)
+                d += (s1 - vz[p]) ** 2 - (s0 - vz[p]) ** 2
     for k in range(n):
         w[cells[k]] = v[cells[k]]
-        for q in range(vstart[cells[k]], vstart[cells[k] + 1]):
-            mark[vlist[q]] = False
+        for r in range(4):
+            lo, hi = _readers(vbase, cells[k], cols, r)
+            for q in range(lo, hi):
+                mark[vlist[q]] = False
     return d
 
 
 @numba.njit(cache=True)
-def _option_costs(region_cells, region_start, tree, v, depressed, fv, vstart, vlist, vr, vc, vfr, vfc, vz, cols):
+def _option_costs(region_cells, region_start, tree, v, depressed, fv, vbase, vlist, vr, vc, vfr, vfc, vz, cols):
     """For each depression (cells ``region_cells[region_start[r]:region_start[r + 1]]``) alone: summed
     squared change and contour-vertex misfit change of carving it (columns 0, 1) and of filling it
     (2, 3)."""
@@ -1301,7 +1322,7 @@ def _option_costs(region_cells, region_start, tree, v, depressed, fv, vstart, vl
                 vals[n] = lx
                 n += 1
         out[r, 0] = c
-        out[r, 1] = _misfit_change(touched, vals, n, w, v, vstart, vlist, vr, vc, vfr, vfc, vz, cols, mark)
+        out[r, 1] = _misfit_change(touched, vals, n, w, v, vbase, vlist, vr, vc, vfr, vfc, vz, cols, mark)
         n = 0
         c = 0.0
         for q in range(region_start[r], region_start[r + 1]):
@@ -1311,5 +1332,5 @@ def _option_costs(region_cells, region_start, tree, v, depressed, fv, vstart, vl
             c += (fv[s] - v[s]) ** 2
             n += 1
         out[r, 2] = c
-        out[r, 3] = _misfit_change(touched, vals, n, w, v, vstart, vlist, vr, vc, vfr, vfc, vz, cols, mark)
+        out[r, 3] = _misfit_change(touched, vals, n, w, v, vbase, vlist, vr, vc, vfr, vfc, vz, cols, mark)
     return out
