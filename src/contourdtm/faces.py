@@ -24,10 +24,11 @@ Two facts make this the right substrate for the medial axis:
   triangle (Ruppert's lemma), so every axis point stays in its own face.
 
 Faces are independent (the paper's divide and conquer): the whole map is
-triangulated once to find the faces, then every face that needs splitting is
-refined on its own, in parallel processes, and the result does not depend on
-how many. The later stages work face by face, vectorised over all faces at
-once.
+triangulated once to find the faces (a large one in two halves, divided by a
+contour, one beside the other: :func:`_divide`), then every face that needs
+splitting is refined on its own, in parallel, and the result does not depend
+on how many workers. The later stages work face by face, vectorised over all
+faces at once.
 """
 from __future__ import annotations
 
