@@ -647,13 +647,16 @@ def _divide(pts, seg, segframe, line, contours):
     this side of it), up to the choice among cocircular points. So the two
     halves are triangulated apart, one beside the other (pythoncdt lets the
     GIL go), and joined (:func:`_joined`); on ``benchmarks/speed.py``'s 1e6
-    case, 1.39 M points, the whole map in one took 2.5 s.
+    case, 1.41 M points, the whole map in one took 2.3-2.9 s, the halves
+    (554 k and 862 k points) 1.0-1.2 and 1.6-1.8 s beside each other.
 
-    Of the :data:`SPLIT_CANDIDATES` longest contours from box to box, the one
-    that leaves the most points on its smaller side is taken, the contours
-    (by a vertex off the box) and the spot heights on each side found by a
-    point-in-polygon test. A contour that makes a ring beyond the map (its
-    two continuations meet) does not reach the box.
+    Of the :data:`SPLIT_CANDIDATES` contours from box to box that look the
+    most even (counting the points of the lines that reach the box, by where
+    they do, and the box's own), the one that leaves the most points on its
+    smaller side is taken, the contours (by a vertex off the box) and the
+    spot heights on each side found by a point-in-polygon test. A contour
+    that makes a ring beyond the map (its two continuations meet) does not
+    reach the box.
 
     Returns
     -------

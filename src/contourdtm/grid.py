@@ -796,7 +796,7 @@ def _vertex_support(tin, spec):
     row, col, row and col fractions and level of each). The vertices that read cell c are those whose
     first cell is c, c - 1, c - cols or c - cols - 1 (a first cell is never in the last column): a
     binary search each, for the few cells the drainage changes, where a table of every cell's vertices
-    took 0.2 s a tile at 1e6 (benchmarks/speed.py)."""
+    took 0.13-0.19 s a tile at 1e6 (benchmarks/speed.py)."""
     cols = spec.shape[1]
     n = int(tin.n_input)
     k, r0, c0, fr, fc = _bilinear_support(spec, tin.xy[:n] + tin.origin)
