@@ -882,7 +882,7 @@ def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols
         for k in range(3):
             a, b = 3 + k, 3 + (k + 1) % 3
             _footprint_side(R0, R1, cols, lo, hi, U[a], V[a], P[a, 2], U[b], V[b], P[b, 2], 0.0, False)
-    _footprint_corners(R0, R1, rows, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], P, n)
+    _footprint_corners(R0, R1, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], P, n)
 
 
 @numba.njit(cache=True, inline="always")
@@ -919,15 +919,13 @@ def _along(za, zb, zm, bent, f):
 
 
 @numba.njit(cache=True, inline="always")
-def _footprint_corners(R0, R1, rows, cols, lo, hi, u0, u1, u2, v0, v1, v2, P, n):
+def _footprint_corners(R0, R1, cols, lo, hi, u0, u1, u2, v0, v1, v2, P, n):
     """The cells' corners inside a triangle of nodes P (``_nodes``; corner coordinates u, v of the cell
     edges), at its values (:func:`_piece_value`), over the cells of rows R0..R1-1 (a NaN value widens
-    nothing)."""
+    nothing). The caller has left out a triangle off the grid."""
     U, V = (u0, u1, u2), (v0, v1, v2)
     umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
     vmin, vmax = min(V[0], V[1], V[2]), max(V[0], V[1], V[2])
-    if umax < 0 or vmax < 0 or umin > cols or vmin > rows:
-        return
     d = (V[1] - V[2]) * (U[0] - U[2]) + (U[2] - U[1]) * (V[0] - V[2])
     if d == 0.0:
         return
