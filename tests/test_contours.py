@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import contourdtm
 from contourdtm import InputError, detect_interval, from_lines
-from contourdtm.contours import (_feature_size, _subdivide, clip_contours, extend_to_frame, refine_samples,
+from contourdtm.contours import (_any_within, _feature_size, _subdivide, clip_contours, extend_to_frame, refine_samples,
                                  sample_contours, snap_gaps)
 
 MERGED = "duplicate or near-duplicate consecutive vertices merged"
@@ -456,6 +456,28 @@ def test_refine_samples_measures_again_only_what_changed(seed, min_piece):
     np.testing.assert_array_equal(got.xy, xy)
     np.testing.assert_array_equal(got.seg, seg)
     np.testing.assert_array_equal(gflags, flags)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.integers(0, 300), st.floats(0.0, 50.0), st.booleans())
+def test_any_within_is_the_brute_force_answer(seed, npts, scale, clustered):
+    """_any_within (refine_samples' check of the segments a new sample came near) says, for each row,
+    whether some point lies within its radius: as a brute force does, except where a point is within
+    1e-9 of the radius (it may then say near: a doubt only measures a segment again)."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-20, 120, (rng.integers(0, 200), 2))
+    pts = rng.uniform(0, 100, (npts, 2))
+    if clustered and npts:  # most points in a few tight clusters, or all at one place
+        pts = pts[rng.integers(0, min(3, npts), npts)] + rng.normal(0, rng.choice([0.0, 0.5]), (npts, 2))
+    radius = scale * rng.uniform(0, 1, len(xy))
+    radius[rng.random(len(xy)) < 0.05] = np.inf
+    radius[rng.random(len(xy)) < 0.05] = 0.0
+    got = _any_within(xy, radius, pts)
+    d2 = ((xy[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2)  # (rows, 0) without points: none is near
+    exact = (d2 <= radius[:, None] ** 2).any(axis=1)
+    doubt = (np.abs(d2 - radius[:, None] ** 2) <= 1e-8 * np.maximum(radius[:, None] ** 2, 1e-300)).any(axis=1)
+    assert np.all(got[~doubt] == exact[~doubt])
+    assert np.all(got[exact])
 
 
 @settings(max_examples=25, deadline=None)

@@ -808,6 +808,61 @@ def _nearest_other(d, j, line, seg_line, length):
     return out
 
 
+def _any_within(xy, radius, pts):
+    """Whether some point of ``pts`` lies within ``radius`` (one per row of ``xy``, inclusive, with a
+    margin of 1e-9 of it: a doubt counts as near) of each row of ``xy``. The points are binned in a
+    uniform grid of about 16 cells per point (4 M at most), no finer than the median radius (the
+    points cluster where contours come close), and each row looks
+    at the cells its disc overlaps: one pass over the rows (refine_samples' check of the segments a
+    new sample may have come near; on ``benchmarks/speed.py``'s 1e6 case, 1.3 M rows against 6 k to
+    348 k points)."""
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    radius = np.ascontiguousarray(radius, dtype=np.float64)
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    if len(pts) == 0 or len(xy) == 0:
+        return np.zeros(len(xy), bool)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    ext = float(max(hi[0] - lo[0], hi[1] - lo[1]))
+    r = radius[np.isfinite(radius)]
+    h = max(float(np.median(r)) if len(r) else 0.0, ext / np.sqrt(min(16.0 * len(pts), 4e6)), ext * 1e-6)
+    h = h if h > 0 else 1.0  # the points all at one place: one cell
+    nx, ny = int((hi[0] - lo[0]) / h) + 1, int((hi[1] - lo[1]) / h) + 1
+    cell = np.minimum(((pts[:, 1] - lo[1]) / h).astype(np.int64), ny - 1) * nx + \
+        np.minimum(((pts[:, 0] - lo[0]) / h).astype(np.int64), nx - 1)
+    order = np.argsort(cell, kind="stable")
+    start = np.searchsorted(cell[order], np.arange(nx * ny + 1))
+    return _any_within_kernel(xy, radius, pts[order], start, lo[0], lo[1], h, nx, ny)
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def _any_within_kernel(xy, radius, pts, start, x0, y0, h, nx, ny):
+    out = np.zeros(len(xy), np.bool_)
+    for i in numba.prange(len(xy)):
+        x, y, r = xy[i, 0], xy[i, 1], radius[i]
+        if not r >= 0:
+            continue
+        r = min(r, 4.0 * h * (nx + ny))  # an infinite radius reaches every cell
+        # the disc's cells, clamped in floating point first (a quotient may be huge)
+        c0 = int(max(0.0, np.floor((x - r - x0) / h)))
+        c1 = int(min(nx - 1.0, np.floor((x + r - x0) / h)))
+        r0 = int(max(0.0, np.floor((y - r - y0) / h)))
+        r1 = int(min(ny - 1.0, np.floor((y + r - y0) / h)))
+        if c0 > c1 or r0 > r1:
+            continue
+        rr = r * r * (1.0 + 1e-9)
+        found = False
+        for row in range(r0, r1 + 1):
+            for k in range(start[row * nx + c0], start[row * nx + c1 + 1]):
+                dx, dy = pts[k, 0] - x, pts[k, 1] - y
+                if dx * dx + dy * dy <= rr:
+                    found = True
+                    break
+            if found:
+                break
+        out[i] = found
+    return out
+
+
 def _subdivide(xy, line, seg, piece, with_parent=False):
     """Cut each segment into ceil(length / piece) equal pieces; new points are
     appended. Returns (xy, line, seg), and with ``with_parent`` the index of
@@ -884,10 +939,14 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     A distance is sought only as far as length / 0.9 (beyond it, the
     segment is not cut). After the first pass, a segment that was not cut
     keeps its distance unless a new sample comes within the radius its
-    search covered (its k-th nearest sample, or its bound): only the new
-    pieces and those segments are measured again, with the same result as
-    measuring all. The next pass's tree is built beside that check (the build
-    lets the GIL go)."""
+    search covered (its k-th nearest sample, or its bound) and within
+    length / 0.9 (a sample farther cannot make it cut): only the new pieces
+    and those segments are measured again, with the same result as
+    measuring all (:func:`_any_within` finds them; on ``benchmarks/speed.py``'s
+    1e6 case the three checks took 0.35 s, against 1.3 s for a KD tree of the
+    new samples queried at every kept segment, and the second pass measured
+    765 k segments instead of 881 k). The next pass's tree is built beside
+    that check (the build lets the GIL go)."""
     import concurrent.futures
 
     xy, line, seg = samples.xy, samples.line, samples.seg
@@ -917,11 +976,11 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
             flags, fs, kth = flags[parent], fs[parent], kth[parent]
             todo = flags & cut
             keep = np.flatnonzero(flags & ~cut)
-            mid = 0.5 * (xy[seg[keep, 0]] + xy[seg[keep, 1]])
-            # (only a new sample within the largest of those k-th distances can count: the query stops there)
-            bound = np.nextafter(kth[keep].max(initial=0.0), np.inf)
-            dnew, _ = _query_tree(xy[n0:]).query(mid, k=1, workers=-1, distance_upper_bound=bound)
-            todo[keep[dnew <= kth[keep]]] = True
+            p, q = xy[seg[keep, 0]], xy[seg[keep, 1]]
+            # a new sample farther than the segment's bound cannot make it cut (its distance stays at or
+            # beyond the bound, or stays what it was), so the radius checked is the lesser of the two
+            radius = np.minimum(kth[keep], np.hypot(*(q - p).T) / 0.9 * (1 + 1e-6))
+            todo[keep[_any_within(0.5 * (p + q), radius, xy[n0:])]] = True
     return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices), flags
 
 
