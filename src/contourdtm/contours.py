@@ -739,59 +739,136 @@ class Samples:
     n_vertices: int
 
 
-def _feature_size(xy, line, seg, k=8, bound=None, tree=None):
+def _feature_size(xy, line, seg, k=8, bound=None, grid=None):
     """For each segment, the distance from its midpoint to the nearest sample
     that is not one of its own ends or their next neighbours on the same line
     (i.e. nearer the midpoint than 1.5 segment lengths), among its ``k``
     nearest samples (inf if all are); and the distance to the k-th of them
     (inf if there are fewer samples).
 
-    With ``bound`` (one distance per segment), only what lies nearer than the
-    segment's bound is sought: a distance at or beyond it may come back inf,
-    and the second array is then the radius searched (the k-th distance, or a
-    bound at least the segment's where fewer than k samples lie within it).
-    The segments are searched in :data:`BOUND_CLASSES` classes of bound, each
-    as far as its greatest, in their own order (the queries stay near each
-    other in memory). ``tree``: :func:`_query_tree` of ``xy``, if already built."""
-    p, q = xy[seg[:, 0]], xy[seg[:, 1]]
-    mid = 0.5 * (p + q)
-    length = np.hypot(*(q - p).T)
-    kk = min(k, len(xy))
-    tree = _query_tree(xy) if tree is None else tree
-    if bound is None:
-        d, j = tree.query(mid, k=kk, workers=-1)
-        d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
-        kth = d[:, -1] if kk == k else np.full(len(mid), np.inf)
-    else:
-        d, j = np.empty((len(mid), kk)), np.empty((len(mid), kk), np.int64)
-        kth = np.empty(len(mid))
-        cls = np.zeros(len(mid), np.int64)
-        if len(mid) > BOUND_CLASSES:  # classes of (about) equal count
-            cuts = np.quantile(bound, np.linspace(0, 1, BOUND_CLASSES + 1)[1:-1])
-            cls = np.searchsorted(cuts, bound, side="left")
-        for c in range(int(cls.max(initial=0)) + 1):
-            rows = np.flatnonzero(cls == c)
-            if len(rows) == 0:
-                continue
-            reach = np.nextafter(bound[rows].max(), np.inf)
-            dc, jc = tree.query(mid[rows], k=kk, workers=-1, distance_upper_bound=reach)
-            d[rows], j[rows] = dc.reshape(len(rows), -1), jc.reshape(len(rows), -1)
-            kth[rows] = np.where(np.isfinite(d[rows, -1]) & (kk == k), d[rows, -1], reach)
-    return _nearest_other(d, j, np.ascontiguousarray(line), np.ascontiguousarray(line[seg[:, 0]]), length), kth
-
-
-def _query_tree(xy):
-    """A KD tree built for one query (sliding midpoint, not balanced: a third of the build and a
-    faster query)."""
+    With ``bound`` (one distance per segment), only the samples at or within
+    the segment's bound are looked at: a distance beyond it comes back inf,
+    and the second array is then the radius searched (the k-th distance, or
+    the bound where fewer than k samples lie within it). The samples are
+    binned in a uniform grid (:func:`_bin_points`; ``grid``: that of ``xy``,
+    if already made) and each segment looks at the cells its disc overlaps,
+    keeping its k nearest (on ``benchmarks/speed.py``'s 1e6 case, the first
+    pass's 0.99 M segments: 0.2 s against 1.2 s for a KD tree queried in
+    four classes of bound). Without a bound, a KD tree (scipy) answers."""
+    mid, length = _mid_length(xy, seg)
+    seg_line = np.ascontiguousarray(line[seg[:, 0]])
+    if bound is not None:
+        pts, pline, start, x0, y0, h, nx, ny = _bin_points(xy, line) if grid is None else grid
+        return _bounded_nearest_other(mid, np.ascontiguousarray(bound, dtype=np.float64), seg_line, length, pts,
+                                      pline, start, x0, y0, h, nx, ny, k)
     from scipy.spatial import cKDTree
 
-    return cKDTree(xy, balanced_tree=False, compact_nodes=False)
+    kk = min(k, len(xy))
+    d, j = cKDTree(xy).query(mid, k=kk, workers=-1)
+    d, j = d.reshape(len(mid), -1), j.reshape(len(mid), -1)
+    kth = d[:, -1] if kk == k else np.full(len(mid), np.inf)
+    return _nearest_other(d, j, np.ascontiguousarray(line), seg_line, length), kth
 
 
-#: :func:`_feature_size`'s classes of search bound (on ``benchmarks/speed.py``'s 1e6 case, the first
-#: pass's queries of 1 M segments: 0.48-0.89 s in four classes against 0.78-1.03 s unbounded; in 2, 3,
-#: 6 and 8 classes 0.54-0.92, 0.81, 1.03 and 0.58 s: 3 or 4 is best, within this VM's noise).
-BOUND_CLASSES = 4
+@numba.njit(cache=True, parallel=True, nogil=True)
+def _mid_length(xy, seg):
+    """The midpoints and the lengths of the segments ``seg`` (pairs of rows of ``xy``)."""
+    mid, length = np.empty((len(seg), 2)), np.empty(len(seg))
+    for i in numba.prange(len(seg)):
+        a, b = seg[i, 0], seg[i, 1]
+        mid[i, 0], mid[i, 1] = 0.5 * (xy[a, 0] + xy[b, 0]), 0.5 * (xy[a, 1] + xy[b, 1])
+        length[i] = np.hypot(xy[b, 0] - xy[a, 0], xy[b, 1] - xy[a, 1])
+    return mid, length
+
+
+def _bin_points(pts, line=None, per_point=1.0, finest=0.0):
+    """``pts`` (and their ``line``) sorted into a uniform grid of about ``per_point`` cells per point
+    (4 M cells at most), cells no smaller than ``finest``: (sorted points, their lines, the start of
+    each cell's in the sorted order (cells by row, then column; one more at the end), x0, y0, cell
+    size, columns, rows)."""
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    line = np.zeros(len(pts), np.int64) if line is None else np.asarray(line)
+    if len(pts) == 0:
+        return pts, line, np.zeros(2, np.int64), 0.0, 0.0, 1.0, 1, 1
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    ext = float(max(hi[0] - lo[0], hi[1] - lo[1]))
+    h = max(float(finest), ext / np.sqrt(min(per_point * len(pts), 4e6)), ext * 1e-6)
+    h = h if h > 0 else 1.0  # the points all at one place: one cell
+    nx, ny = int((hi[0] - lo[0]) / h) + 1, int((hi[1] - lo[1]) / h) + 1
+    cell = (np.minimum(((pts[:, 1] - lo[1]) / h).astype(np.int64), ny - 1) * nx +
+            np.minimum(((pts[:, 0] - lo[0]) / h).astype(np.int64), nx - 1))
+    order, start = _counting_sort(cell, nx * ny)
+    return pts[order], np.ascontiguousarray(line[order]), start, float(lo[0]), float(lo[1]), h, nx, ny
+
+
+@numba.njit(cache=True, nogil=True)
+def _counting_sort(key, nkeys):
+    """The stable order of ``key`` (integers in [0, nkeys)) and the start of each key in it (one more
+    at the end): a counting sort, linear in both."""
+    start = np.zeros(nkeys + 1, np.int64)
+    for v in key:
+        start[v + 1] += 1
+    for c in range(nkeys):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(len(key), np.int64)
+    for i in range(len(key)):
+        order[fill[key[i]]] = i
+        fill[key[i]] += 1
+    return order, start
+
+
+@numba.njit(inline="always")
+def _disc_cells(x, y, r, x0, y0, h, nx, ny):
+    """The columns and rows of the cells a disc overlaps (c0 > c1 or r0 > r1: none), clamped in floating
+    point first (a quotient may be huge, or the radius infinite)."""
+    c0 = int(max(0.0, np.floor((x - r - x0) / h)))
+    c1 = int(min(nx - 1.0, np.floor((x + r - x0) / h)))
+    r0 = int(max(0.0, np.floor((y - r - y0) / h)))
+    r1 = int(min(ny - 1.0, np.floor((y + r - y0) / h)))
+    return c0, c1, r0, r1
+
+
+_CHUNK = 4096
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def _bounded_nearest_other(mid, bound, seg_line, length, pts, pline, start, x0, y0, h, nx, ny, k):
+    """:func:`_feature_size` with a bound: per segment, its k nearest samples at or within its bound
+    (an insertion into a sorted buffer; of equal distances the first met stays), then the nearest of
+    them not on its own line within 1.5 lengths, and the k-th distance (or the bound)."""
+    m = len(mid)
+    fs, kth = np.empty(m), np.empty(m)
+    for b in numba.prange((m + _CHUNK - 1) // _CHUNK):
+        bd = np.empty(k)
+        bx = np.empty(k, np.bool_)  # excluded: on the segment's own line within 1.5 lengths
+        for i in range(b * _CHUNK, min(m, (b + 1) * _CHUNK)):
+            x, y, r = mid[i, 0], mid[i, 1], bound[i]
+            cnt = 0
+            if r >= 0:
+                c0, c1, r0, r1 = _disc_cells(x, y, r, x0, y0, h, nx, ny)
+                if c0 <= c1:
+                    for row in range(r0, r1 + 1):
+                        for t in range(start[row * nx + c0], start[row * nx + c1 + 1]):
+                            dx, dy = pts[t, 0] - x, pts[t, 1] - y
+                            d = np.sqrt(dx * dx + dy * dy)
+                            if d > r or (cnt == k and d >= bd[k - 1]):
+                                continue
+                            e = pline[t] == seg_line[i] and d <= 1.5 * length[i]
+                            c = cnt if cnt < k else k - 1
+                            while c > 0 and bd[c - 1] > d:
+                                bd[c], bx[c] = bd[c - 1], bx[c - 1]
+                                c -= 1
+                            bd[c], bx[c] = d, e
+                            cnt = min(cnt + 1, k)
+            f = np.inf
+            for c in range(cnt):
+                if not bx[c]:
+                    f = bd[c]
+                    break
+            fs[i] = f
+            kth[i] = bd[k - 1] if cnt == k else r
+    return fs, kth
 
 
 @numba.njit(cache=True, parallel=True)
@@ -818,20 +895,11 @@ def _any_within(xy, radius, pts):
     348 k points)."""
     xy = np.ascontiguousarray(xy, dtype=np.float64)
     radius = np.ascontiguousarray(radius, dtype=np.float64)
-    pts = np.ascontiguousarray(pts, dtype=np.float64)
     if len(pts) == 0 or len(xy) == 0:
         return np.zeros(len(xy), bool)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    ext = float(max(hi[0] - lo[0], hi[1] - lo[1]))
     r = radius[np.isfinite(radius)]
-    h = max(float(np.median(r)) if len(r) else 0.0, ext / np.sqrt(min(16.0 * len(pts), 4e6)), ext * 1e-6)
-    h = h if h > 0 else 1.0  # the points all at one place: one cell
-    nx, ny = int((hi[0] - lo[0]) / h) + 1, int((hi[1] - lo[1]) / h) + 1
-    cell = np.minimum(((pts[:, 1] - lo[1]) / h).astype(np.int64), ny - 1) * nx + \
-        np.minimum(((pts[:, 0] - lo[0]) / h).astype(np.int64), nx - 1)
-    order = np.argsort(cell, kind="stable")
-    start = np.searchsorted(cell[order], np.arange(nx * ny + 1))
-    return _any_within_kernel(xy, radius, pts[order], start, lo[0], lo[1], h, nx, ny)
+    pts, _, start, x0, y0, h, nx, ny = _bin_points(pts, per_point=16.0, finest=float(np.median(r)) if len(r) else 0.0)
+    return _any_within_kernel(xy, radius, pts, start, x0, y0, h, nx, ny)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
@@ -841,12 +909,7 @@ def _any_within_kernel(xy, radius, pts, start, x0, y0, h, nx, ny):
         x, y, r = xy[i, 0], xy[i, 1], radius[i]
         if not r >= 0:
             continue
-        r = min(r, 4.0 * h * (nx + ny))  # an infinite radius reaches every cell
-        # the disc's cells, clamped in floating point first (a quotient may be huge)
-        c0 = int(max(0.0, np.floor((x - r - x0) / h)))
-        c1 = int(min(nx - 1.0, np.floor((x + r - x0) / h)))
-        r0 = int(max(0.0, np.floor((y - r - y0) / h)))
-        r1 = int(min(ny - 1.0, np.floor((y + r - y0) / h)))
+        c0, c1, r0, r1 = _disc_cells(x, y, r, x0, y0, h, nx, ny)
         if c0 > c1 or r0 > r1:
             continue
         rr = r * r * (1.0 + 1e-9)
@@ -867,8 +930,7 @@ def _subdivide(xy, line, seg, piece, with_parent=False):
     """Cut each segment into ceil(length / piece) equal pieces; new points are
     appended. Returns (xy, line, seg), and with ``with_parent`` the index of
     the old segment each new one is a piece of."""
-    p, q = xy[seg[:, 0]], xy[seg[:, 1]]
-    length = np.hypot(*(q - p).T)
+    length = _mid_length(xy, seg)[1]
     with np.errstate(divide="ignore", invalid="ignore"):
         npieces = np.where(piece > 0, np.ceil(length / piece), 1)
     npieces = np.clip(np.nan_to_num(npieces, nan=1, posinf=1), 1, 1e6).astype(np.int64)
@@ -881,21 +943,27 @@ def _subdivide(xy, line, seg, piece, with_parent=False):
     return (xy, line, seg, parent) if with_parent else (xy, line, seg)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def _subdivide_kernel(xy, line, seg, npieces, total_new):
     """:func:`_subdivide`'s arrays: the new points appended in segment order (point k of a segment's
-    npieces - 1 at k / npieces of the way), each segment replaced by its pieces in order."""
+    npieces - 1 at k / npieces of the way), each segment replaced by its pieces in order (in parallel
+    over segments, each writing where the running sums of the pieces put it)."""
     n0, m = len(xy), len(seg)
     oxy = np.empty((n0 + total_new, 2))
-    oxy[:n0] = xy
     oline = np.empty(n0 + total_new, line.dtype)
-    oline[:n0] = line
+    for i in numba.prange(n0):
+        oxy[i, 0], oxy[i, 1], oline[i] = xy[i, 0], xy[i, 1], line[i]
+    first = np.empty(m + 1, np.int64)  # each segment's first piece
+    first[0] = 0
+    for i in range(m):
+        first[i + 1] = first[i] + npieces[i]
     oseg = np.empty((m + total_new, 2), np.int64)
     parent = np.empty(m + total_new, np.int64)
-    v, s = n0, 0
-    for i in range(m):
+    for i in numba.prange(m):
         a, b = seg[i, 0], seg[i, 1]
         px, py, qx, qy = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1]
+        s = first[i]
+        v = n0 + s - i  # the new points before it: its pieces before it less one per segment
         prev = a
         for k in range(1, npieces[i]):
             t = k / npieces[i]
@@ -906,7 +974,6 @@ def _subdivide_kernel(xy, line, seg, npieces, total_new):
             v += 1
             s += 1
         oseg[s, 0], oseg[s, 1], parent[s] = prev, b, i
-        s += 1
     return oxy, oline, oseg, parent
 
 
@@ -945,24 +1012,24 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     measuring all (:func:`_any_within` finds them; on ``benchmarks/speed.py``'s
     1e6 case the three checks took 0.35 s, against 1.3 s for a KD tree of the
     new samples queried at every kept segment, and the second pass measured
-    765 k segments instead of 881 k). The next pass's tree is built beside
-    that check (the build lets the GIL go)."""
+    765 k segments instead of 881 k). The next pass's grid is made beside
+    that check (numpy's sort lets the GIL go)."""
     import concurrent.futures
 
     xy, line, seg = samples.xy, samples.line, samples.seg
     flags = np.ones(len(seg), bool) if near is None else np.asarray(near, bool)
     fs, kth = np.full(len(seg), np.inf), np.full(len(seg), np.inf)
     todo = flags.copy()
-    tree = None
+    grid = None
     with concurrent.futures.ThreadPoolExecutor(1) as ex:
         for i in range(passes):
             if todo.any():
                 # a segment is cut where 0.9 x its distance is below its length: only a distance below
                 # length / 0.9 need be found (the margin is far above the rounding of that test)
                 s = seg[todo]
-                bound = np.hypot(*(xy[s[:, 1]] - xy[s[:, 0]]).T) / 0.9 * (1 + 1e-6)
+                bound = _mid_length(xy, s)[1] / 0.9 * (1 + 1e-6)
                 fs[todo], kth[todo] = _feature_size(xy, line, s, bound=bound,
-                                                    tree=None if tree is None else tree.result())
+                                                    grid=None if grid is None else grid.result())
             piece = np.where(flags, 0.9 * np.maximum(fs, min_piece / 0.9), np.inf)
             n0 = len(xy)
             xy, line, seg, parent = _subdivide(xy, line, seg, piece, with_parent=True)
@@ -971,16 +1038,16 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
             if i + 1 == passes:  # no pass is left to measure anything again
                 flags = flags[parent]
                 break
-            tree = ex.submit(_query_tree, xy)
+            grid = ex.submit(_bin_points, xy, line)
             cut = (np.bincount(parent, minlength=len(piece)) > 1)[parent]
             flags, fs, kth = flags[parent], fs[parent], kth[parent]
             todo = flags & cut
             keep = np.flatnonzero(flags & ~cut)
-            p, q = xy[seg[keep, 0]], xy[seg[keep, 1]]
+            mid, length = _mid_length(xy, seg[keep])
             # a new sample farther than the segment's bound cannot make it cut (its distance stays at or
             # beyond the bound, or stays what it was), so the radius checked is the lesser of the two
-            radius = np.minimum(kth[keep], np.hypot(*(q - p).T) / 0.9 * (1 + 1e-6))
-            todo[keep[_any_within(0.5 * (p + q), radius, xy[n0:])]] = True
+            radius = np.minimum(kth[keep], length / 0.9 * (1 + 1e-6))
+            todo[keep[_any_within(mid, radius, xy[n0:])]] = True
     return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices), flags
 
 
