@@ -753,8 +753,9 @@ def _feature_size(xy, line, seg, k=8, bound=None, grid=None):
     binned in a uniform grid (:func:`_bin_points`; ``grid``: that of ``xy``,
     if already made) and each segment looks at the cells its disc overlaps,
     keeping its k nearest (on ``benchmarks/speed.py``'s 1e6 case, the first
-    pass's 0.99 M segments: 0.2 s against 1.2 s for a KD tree queried in
-    four classes of bound). Without a bound, a KD tree (scipy) answers."""
+    pass's 0.99 M segments: 0.33 s with the grid's making, against 1.3 s
+    for a KD tree queried in four classes of bound). Without a bound, a KD
+    tree (scipy) answers."""
     mid, length = _mid_length(xy, seg)
     seg_line = np.ascontiguousarray(line[seg[:, 0]])
     if bound is not None:
