@@ -481,12 +481,15 @@ def test_any_within_is_the_brute_force_answer(seed, npts, scale, clustered):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.integers(0, 2 ** 31 - 1), st.floats(0.1, 3.0))
-def test_bounded_feature_size_is_exact_below_its_bound(seed, scale):
-    """_feature_size with a bound per segment: every distance below the bound is the unbounded one, and the
-    radius it reports covers the k nearest samples or the bound."""
+@given(st.integers(0, 2 ** 31 - 1), st.floats(0.1, 3.0), st.booleans())
+def test_bounded_feature_size_is_exact_below_its_bound(seed, scale, clustered):
+    """_feature_size with a bound per segment (a grid of the samples): every distance below the bound is
+    the unbounded one (a KD tree's), and the radius it reports covers the k nearest samples or the bound;
+    also where the samples crowd in a few tight clusters."""
     rng = np.random.default_rng(seed)
     xy = rng.uniform(0, 100, (rng.integers(3, 400), 2))
+    if clustered:
+        xy = xy[rng.integers(0, 3, len(xy))] + rng.normal(0, 0.3, xy.shape)
     line = rng.integers(0, 5, len(xy))
     seg = rng.integers(0, len(xy), (rng.integers(1, 300), 2))
     bound = scale * rng.uniform(0, 20, len(seg))

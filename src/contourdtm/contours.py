@@ -793,7 +793,7 @@ def _bin_points(pts, line=None, per_point=1.0, finest=0.0):
         return pts, line, np.zeros(2, np.int64), 0.0, 0.0, 1.0, 1, 1
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     ext = float(max(hi[0] - lo[0], hi[1] - lo[1]))
-    h = max(float(finest), ext / np.sqrt(min(per_point * len(pts), 4e6)), ext * 1e-6)
+    h = max(float(finest), ext / np.sqrt(min(per_point * len(pts), 4e6)))
     h = h if h > 0 else 1.0  # the points all at one place: one cell
     nx, ny = int((hi[0] - lo[0]) / h) + 1, int((hi[1] - lo[1]) / h) + 1
     cell = (np.minimum(((pts[:, 1] - lo[1]) / h).astype(np.int64), ny - 1) * nx +
@@ -819,7 +819,7 @@ def _counting_sort(key, nkeys):
     return order, start
 
 
-@numba.njit(inline="always")
+@numba.njit(cache=True, inline="always")
 def _disc_cells(x, y, r, x0, y0, h, nx, ny):
     """The columns and rows of the cells a disc overlaps (c0 > c1 or r0 > r1: none), clamped in floating
     point first (a quotient may be huge, or the radius infinite)."""
@@ -889,11 +889,10 @@ def _nearest_other(d, j, line, seg_line, length):
 def _any_within(xy, radius, pts):
     """Whether some point of ``pts`` lies within ``radius`` (one per row of ``xy``, inclusive, with a
     margin of 1e-9 of it: a doubt counts as near) of each row of ``xy``. The points are binned in a
-    uniform grid of about 16 cells per point (4 M at most), no finer than the median radius (the
-    points cluster where contours come close), and each row looks
-    at the cells its disc overlaps: one pass over the rows (refine_samples' check of the segments a
-    new sample may have come near; on ``benchmarks/speed.py``'s 1e6 case, 1.3 M rows against 6 k to
-    348 k points)."""
+    uniform grid of about 16 cells per point (4 M at most; the points cluster where contours come
+    close), no finer than the median radius, and each row looks at the cells its disc overlaps: one
+    pass over the rows (refine_samples' check of the segments a new sample may have come near; on
+    ``benchmarks/speed.py``'s 1e6 case, 1.3 M rows against 6 k to 348 k points)."""
     xy = np.ascontiguousarray(xy, dtype=np.float64)
     radius = np.ascontiguousarray(radius, dtype=np.float64)
     if len(pts) == 0 or len(xy) == 0:
@@ -1014,7 +1013,7 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     1e6 case the three checks took 0.35 s, against 1.3 s for a KD tree of the
     new samples queried at every kept segment, and the second pass measured
     765 k segments instead of 881 k). The next pass's grid is made beside
-    that check (numpy's sort lets the GIL go)."""
+    that check (its counting sort lets the GIL go)."""
     import concurrent.futures
 
     xy, line, seg = samples.xy, samples.line, samples.seg
