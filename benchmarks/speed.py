@@ -17,6 +17,10 @@ same run, on the same contours and grid template, it times:
   (``v.in.ogr``, ``g.region`` from numbers, ``v.to.rast use=attr``, ``r.surf.contour``,
   ``r.out.gdal``), skipped with a note when ``grass`` is absent.
 
+With ``--repeat N`` every method runs N rounds on each case, one method after the other in each
+round (so that a drift of the machine's speed falls on all alike): the tables give each method's
+median wall time and its range, and the ratio is the median of the rounds' ratios.
+
 Every method runs in its own process under a timeout; its peak RSS is the ``ru_maxrss`` that
 ``os.wait4`` reports for it (the largest of the process and the children it waited for).
 The ratio column is contourdtm's end-to-end CLI wall time divided by the method's
@@ -32,6 +36,7 @@ vertex count) so that the contours have about the target number of vertices.
     python benchmarks/speed.py                                # 1e4, 1e5, 1e6 vertices
     python benchmarks/speed.py --sizes 1e4,1e5 --markdown --json speed.json --plot speed.png
     python benchmarks/speed.py --sizes 1e7 --cells 1e8 --timeout 3600
+    python benchmarks/speed.py --repeat 3                     # medians of 3 rounds
 """
 from __future__ import annotations
 
@@ -375,17 +380,23 @@ def tables(cases, records, markdown):
     rows = []
     for c in cases:
         recs = [r for r in records if r["target"] == c["target"]]
-        ref = next((r for r in recs if r["method"] == "contourdtm-cli" and r["status"] == "ok"), None)
-        if ref is None:  # without the CLI run, the stage-by-stage run's whole process
-            ref = next((r for r in recs if r["method"] == "contourdtm" and r["status"] == "ok"), None)
+        by = {}
         for r in recs:
+            by.setdefault(r["method"], []).append(r)
+        ref = "contourdtm-cli" if "contourdtm-cli" in by else "contourdtm"  # without the CLI run, the other
+        for m, rs in by.items():
+            r = summary(rs)
             ratio = "—"
-            if ref is not None and r["status"] == "ok" and r["wall"] > 0:
-                ratio = f"{ref['wall'] / r['wall']:.2f}"
-            elif ref is not None and r["status"] == "timeout":
-                ratio = f"< {ref['wall'] / r['wall']:.2f}"
-            rows.append([f"{c['target']:.0e}", f"{c['n_vertices']:,}", f"{c['cells']:,}", r["method"], r["status"],
-                         fmt_s(r["wall"]) if r["status"] != "timeout" else f"> {fmt_s(r['wall'])}",
+            pairs = [(a["wall"], b["wall"], b["status"]) for a in by.get(ref, []) for b in rs
+                     if a.get("round", 0) == b.get("round", 0) and a["status"] == "ok" and b["wall"] > 0]
+            if pairs and all(st == "ok" for _, _, st in pairs):
+                ratio = f"{median([a / b for a, b, _ in pairs]):.2f}"
+            elif pairs and any(st == "timeout" for _, _, st in pairs):
+                ratio = f"< {max(a / b for a, b, st in pairs if st == 'timeout'):.2f}"
+            wall = fmt_s(r["wall"]) if r["status"] != "timeout" else f"> {fmt_s(r['wall'])}"
+            if len(rs) > 1 and r["status"] == "ok":
+                wall += f" ({fmt_s(min(x['wall'] for x in rs))}-{fmt_s(max(x['wall'] for x in rs))})"
+            rows.append([f"{c['target']:.0e}", f"{c['n_vertices']:,}", f"{c['cells']:,}", m, r["status"], wall,
                          f"{r['peak_rss_mib']:.0f}", ratio])
     lines += _render(head, rows, markdown)
     lines.append("")
@@ -393,10 +404,10 @@ def tables(cases, records, markdown):
                                                     "memory pass ms", "grid / pass"])
     srows = []
     for c in cases:
-        r = next((r for r in records if r["target"] == c["target"] and r["method"] == "contourdtm"
-                  and r["status"] == "ok"), None)
-        if r is None:
+        rs = [r for r in records if r["target"] == c["target"] and r["method"] == "contourdtm" and r["status"] == "ok"]
+        if not rs:
             continue
+        r = sorted(rs, key=lambda x: x["seconds"])[(len(rs) - 1) // 2]  # the run of median time
         srows.append([f"{c['n_vertices']:,}", f"{c['cells']:,}"] + [fmt_s(r["stages"].get(s)) for s in STAGES]
                      + [fmt_s(r["seconds"]), fmt_s(r["import_seconds"]), f"{r['n_tin_vertices']:,}",
                         f"{r['n_triangles']:,}", f"{1e3 * r['memory_pass']:.2f}" if "memory_pass" in r else "—",
@@ -405,6 +416,20 @@ def tables(cases, records, markdown):
         lines.append("contourdtm per stage, seconds:" if not markdown else "contourdtm per stage, seconds:\n")
         lines += _render(shead, srows, markdown)
     return lines
+
+
+def median(xs):
+    xs = sorted(xs)
+    n = len(xs)
+    return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
+
+
+def summary(rs):
+    """One method's runs on one case as one record: the median wall time of its runs (all of them ok;
+    else the first that was not), the largest peak RSS."""
+    bad = [r for r in rs if r["status"] != "ok"]
+    wall = bad[0]["wall"] if bad else median([r["wall"] for r in rs])
+    return dict(status=bad[0]["status"] if bad else "ok", wall=wall, peak_rss_mib=max(r["peak_rss_mib"] for r in rs))
 
 
 def _render(head, rows, markdown):
@@ -421,7 +446,12 @@ def plot(path, cases, records):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for m in METHODS:
-        pts = [(r["n_vertices"], r["wall"], r["status"]) for r in records if r["method"] == m]
+        pts = []
+        for c in cases:
+            rs = [r for r in records if r["method"] == m and r["target"] == c["target"]]
+            if rs:
+                s = summary(rs)
+                pts.append((rs[0]["n_vertices"], s["wall"], s["status"]))
         if not pts:
             continue
         ok = [(v, t) for v, t, s in pts if s == "ok"]
@@ -463,6 +493,10 @@ def parse_args(argv=None):
     ap.add_argument("--methods", default=",".join(METHODS), help=f"default {','.join(METHODS)}")
     ap.add_argument("--seed", type=int, default=1, help="terrain seed (default 1)")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per method call (default 600)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="rounds of every method on each case, one method after the other in each round; the "
+                         "tables give the median wall time (and the range), the ratio the median of the rounds' "
+                         "ratios (default 1)")
     ap.add_argument("--out", default=None, help="work folder (default a new temporary folder; kept)")
     ap.add_argument("--json", default=None, help="write every record, the machine and versions here")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
@@ -531,11 +565,14 @@ def main(argv=None):
               f"({case['contoured_by']}), {case['n_lines']:,} lines, {case['n_vertices']:,} vertices; grid "
               f"{case['grid_side']}² at {case['resolution']:.3g} m ({case['prepare_seconds']:.1f} s to make)",
               flush=True)
-        for m in methods:
-            rec = run_method(m, case, a.timeout)
-            records.append(rec)
-            print(f"  {m:22s} {rec['status']:10s} {rec['wall']:8.2f} s  {rec['peak_rss_mib']:8.0f} MiB"
-                  + (f"  (last: {rec['last_stage']})" if rec.get("last_stage") else ""), flush=True)
+        for k in range(max(1, a.repeat)):
+            for m in methods:
+                rec = run_method(m, case, a.timeout)
+                rec["round"] = k
+                records.append(rec)
+                print(f"  {m:22s} {rec['status']:10s} {rec['wall']:8.2f} s  {rec['peak_rss_mib']:8.0f} MiB"
+                      + (f"  round {k + 1}" if a.repeat > 1 else "")
+                      + (f"  (last: {rec['last_stage']})" if rec.get("last_stage") else ""), flush=True)
     driver = peak_rss_mib()
     print(f"\ndriver RSS (included in every peak RSS): {driver:.0f} MiB")
     print(f"load average at end {', '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
