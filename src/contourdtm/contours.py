@@ -23,6 +23,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike
 
+from ._sorting import group
 from .errors import InputError
 
 __all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
@@ -798,25 +799,8 @@ def _bin_points(pts, line=None, per_point=1.0, finest=0.0):
     nx, ny = int((hi[0] - lo[0]) / h) + 1, int((hi[1] - lo[1]) / h) + 1
     cell = (np.minimum(((pts[:, 1] - lo[1]) / h).astype(np.int64), ny - 1) * nx +
             np.minimum(((pts[:, 0] - lo[0]) / h).astype(np.int64), nx - 1))
-    order, start = _counting_sort(cell, nx * ny)
+    order, start = group(cell, nx * ny)
     return pts[order], np.ascontiguousarray(line[order]), start, float(lo[0]), float(lo[1]), h, nx, ny
-
-
-@numba.njit(cache=True, nogil=True)
-def _counting_sort(key, nkeys):
-    """The stable order of ``key`` (integers in [0, nkeys)) and the start of each key in it (one more
-    at the end): a counting sort, linear in both."""
-    start = np.zeros(nkeys + 1, np.int64)
-    for v in key:
-        start[v + 1] += 1
-    for c in range(nkeys):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    order = np.empty(len(key), np.int64)
-    for i in range(len(key)):
-        order[fill[key[i]]] = i
-        fill[key[i]] += 1
-    return order, start
 
 
 @numba.njit(cache=True, inline="always")
@@ -1013,7 +997,7 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     1e6 case the three checks took 0.35 s, against 1.3 s for a KD tree of the
     new samples queried at every kept segment, and the second pass measured
     765 k segments instead of 881 k). The next pass's grid is made beside
-    that check (its counting sort lets the GIL go)."""
+    that check (its counting sort, :func:`contourdtm._sorting.group`, lets the GIL go)."""
     import concurrent.futures
 
     xy, line, seg = samples.xy, samples.line, samples.seg
