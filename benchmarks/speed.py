@@ -52,6 +52,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from statistics import median
 
 import _machine  # this folder (the script's) is on sys.path
 
@@ -416,12 +417,6 @@ def tables(cases, records, markdown):
         lines.append("contourdtm per stage, seconds:" if not markdown else "contourdtm per stage, seconds:\n")
         lines += _render(shead, srows, markdown)
     return lines
-
-
-def median(xs):
-    xs = sorted(xs)
-    n = len(xs)
-    return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
 
 
 def summary(rs):

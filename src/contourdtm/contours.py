@@ -760,9 +760,9 @@ def _feature_size(xy, line, seg, k=8, bound=None, grid=None):
     mid, length = _mid_length(xy, seg)
     seg_line = np.ascontiguousarray(line[seg[:, 0]])
     if bound is not None:
-        pts, pline, start, x0, y0, h, nx, ny = _bin_points(xy, line) if grid is None else grid
+        pts, order, start, x0, y0, h, nx, ny = _bin_points(xy) if grid is None else grid
         return _bounded_nearest_other(mid, np.ascontiguousarray(bound, dtype=np.float64), seg_line, length, pts,
-                                      pline, start, x0, y0, h, nx, ny, k)
+                                      np.ascontiguousarray(line[order]), start, x0, y0, h, nx, ny, k)
     from scipy.spatial import cKDTree
 
     kk = min(k, len(xy))
@@ -783,15 +783,13 @@ def _mid_length(xy, seg):
     return mid, length
 
 
-def _bin_points(pts, line=None, per_point=1.0, finest=0.0):
-    """``pts`` (and their ``line``) sorted into a uniform grid of about ``per_point`` cells per point
-    (4 M cells at most), cells no smaller than ``finest``: (sorted points, their lines, the start of
-    each cell's in the sorted order (cells by row, then column; one more at the end), x0, y0, cell
-    size, columns, rows)."""
+def _bin_points(pts, per_point=1.0, finest=0.0):
+    """``pts`` sorted into a uniform grid of about ``per_point`` cells per point (4 M cells at most),
+    cells no smaller than ``finest``: (sorted points, their order (rows of ``pts``), the start of each
+    cell's in it (cells by row, then column; one more at the end), x0, y0, cell size, columns, rows)."""
     pts = np.ascontiguousarray(pts, dtype=np.float64)
-    line = np.zeros(len(pts), np.int64) if line is None else np.asarray(line)
     if len(pts) == 0:
-        return pts, line, np.zeros(2, np.int64), 0.0, 0.0, 1.0, 1, 1
+        return pts, np.zeros(0, np.int64), np.zeros(2, np.int64), 0.0, 0.0, 1.0, 1, 1
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     ext = float(max(hi[0] - lo[0], hi[1] - lo[1]))
     h = max(float(finest), ext / np.sqrt(min(per_point * len(pts), 4e6)))
@@ -800,7 +798,7 @@ def _bin_points(pts, line=None, per_point=1.0, finest=0.0):
     cell = (np.minimum(((pts[:, 1] - lo[1]) / h).astype(np.int64), ny - 1) * nx +
             np.minimum(((pts[:, 0] - lo[0]) / h).astype(np.int64), nx - 1))
     order, start = group(cell, nx * ny)
-    return pts[order], np.ascontiguousarray(line[order]), start, float(lo[0]), float(lo[1]), h, nx, ny
+    return pts[order], order, start, float(lo[0]), float(lo[1]), h, nx, ny
 
 
 @numba.njit(cache=True, inline="always")
@@ -1022,7 +1020,7 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
             if i + 1 == passes:  # no pass is left to measure anything again
                 flags = flags[parent]
                 break
-            grid = ex.submit(_bin_points, xy, line)
+            grid = ex.submit(_bin_points, xy)
             cut = (np.bincount(parent, minlength=len(piece)) > 1)[parent]
             flags, fs, kth = flags[parent], fs[parent], kth[parent]
             todo = flags & cut
