@@ -236,16 +236,11 @@ def several_faces_case():
     return cs, sample_contours(cs, 2.0, adaptive=False), local_frame(cs, frame)
 
 
-@pytest.mark.parametrize("workers", ["ProcessPoolExecutor", "ThreadPoolExecutor"])
-def test_faces_are_refined_independently_of_the_workers(monkeypatch, workers):
-    """jobs=2 refines the faces in a process pool (from POOL_VERTICES vertices) or in threads (below):
-    the same faces as one by one."""
+def test_faces_are_refined_independently_of_the_workers(monkeypatch):
+    """jobs=2 refines the faces in threads: the same faces as one by one."""
     import concurrent.futures
 
-    import contourdtm.faces as faces_module
-
-    if workers == "ProcessPoolExecutor":
-        monkeypatch.setattr(faces_module, "POOL_VERTICES", 0)  # a pool for these few vertices too
+    workers = "ThreadPoolExecutor"
     made = []
     real = getattr(concurrent.futures, workers)
     monkeypatch.setattr(concurrent.futures, workers, lambda *a, **k: made.append(1) or real(*a, **k))
@@ -281,6 +276,124 @@ def test_first_splits_are_the_faces_own(monkeypatch, case):
     cs, s, fr = case()
     f = decompose(cs, s, fr, 3.0 if case is refinement_case else 2.0, jobs=1)
     assert len(seen) >= (1 if case is refinement_case else 10) and f.n_split >= sum(seen) > 0
+
+
+def _incircle_exact(pts, a, b, c, d):
+    """The in-circle determinant of d against the counter-clockwise a, b, c, in exact arithmetic
+    (positive: inside)."""
+    from fractions import Fraction
+
+    (ax, ay), (bx, by), (cx, cy), (dx, dy) = ((Fraction(float(v)) for v in pts[i]) for i in (a, b, c, d))
+    m = [(ax - dx, ay - dy), (bx - dx, by - dy), (cx - dx, cy - dy)]
+    lift = [u * u + v * v for u, v in m]
+    return (lift[0] * (m[1][0] * m[2][1] - m[2][0] * m[1][1]) + lift[1] * (m[2][0] * m[0][1] - m[0][0] * m[2][1])
+            + lift[2] * (m[0][0] * m[1][1] - m[1][0] * m[0][1]))
+
+
+def _refining(monkeypatch, exactly=False):
+    """What _refine_face is given and returns, face by face, in a list (with ``exactly``, every face
+    refined as where the kernel's predicates are not certain: each round a new triangulation)."""
+    import contourdtm.faces as faces_module
+
+    real, seen = faces_module._refine_face, []
+    if exactly:
+        kernel = faces_module._refine_kernel
+        monkeypatch.setattr(faces_module, "_refine_kernel", lambda *a: kernel(*a)[:-1] + (False,))
+    monkeypatch.setattr(faces_module, "_refine_face", lambda task: seen.append(
+        (faces_module._face_data(task, **faces_module._SHARED), real(task))) or seen[-1][1])
+    return seen
+
+
+@pytest.mark.parametrize("exactly", [False, True])
+@pytest.mark.parametrize("case", [refinement_case, several_faces_case])
+def test_refined_face_is_its_constrained_delaunay_triangulation(monkeypatch, case, exactly):
+    """Each refined face (its split points inserted into the whole map's triangles in it, with Lawson's
+    flips; or, where those cannot be certain, each round a new triangulation): counter-clockwise
+    triangles that cover the face's area, neighbours that hold the sides they are across, every side
+    that is not a segment locally Delaunay in exact arithmetic (so the whole is the constrained
+    Delaunay triangulation of the face's points), the face's segments split as constrained sides at
+    the new points on them; and the same triangles as pythoncdt's triangulation of the face's final
+    points, except where four points lie on one circle."""
+    import contourdtm.faces as faces_module
+
+    fell_back = []
+    real = faces_module._refine_face_exactly
+    monkeypatch.setattr(faces_module, "_refine_face_exactly", lambda g: fell_back.append(1) or real(g))
+    seen = _refining(monkeypatch, exactly)
+    cs, s, fr = case()
+    decompose(cs, s, fr, 3.0 if case is refinement_case else 2.0, jobs=1)
+    assert len(seen) >= (1 if case is refinement_case else 10)
+    if exactly:
+        assert len(fell_back) == len(seen)
+    elif case is several_faces_case:  # (the refinement case's symmetric Vs put four split points on a circle)
+        assert len(fell_back) < len(seen)
+    _check_refined(seen)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1))
+def test_refined_faces_of_random_maps_are_constrained_delaunay(monkeypatch, seed):
+    """As above, on random tilted hills (tests/test_faces.py's halves case, sampled at 3 units)."""
+    from conftest import contour_surface
+
+    rng = np.random.default_rng(seed)
+    c, h = rng.uniform(5, 45, (4, 2)), rng.uniform(-20, 20, 4)
+    tilt = rng.uniform(0.3, 1, 2) * rng.choice([-1, 1], 2)
+    geoms, levels, frame = contour_surface(
+        lambda x, y: tilt[0] * x + tilt[1] * y + sum(hh * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / 60.0)
+                                                     for (cx, cy), hh in zip(c, h)), 60, 50.0, 2.0)
+    cs = from_lines(geoms, levels)
+    s = sample_contours(cs, 3.0, adaptive=False)
+    with monkeypatch.context() as m:
+        seen = _refining(m)
+        decompose(cs, s, local_frame(cs, frame), 3.0, jobs=1)
+    _check_refined(seen)
+
+
+def _check_refined(seen):
+    """The checks of test_refined_face_is_its_constrained_delaunay_triangulation, of each face seen."""
+    import contourdtm.faces as faces_module
+
+    for g, (new_pts, new_line, simp, nb, con, cseg, n_split) in seen:
+        pts = np.vstack([g["pts"], new_pts])
+        assert len(new_pts) == n_split > 0
+        a, b, c = pts[simp[:, 0]], pts[simp[:, 1]], pts[simp[:, 2]]
+        area = lambda s: 0.5 * ((s[1][:, 0] - s[0][:, 0]) * (s[2][:, 1] - s[0][:, 1])  # noqa: E731
+                                - (s[1][:, 1] - s[0][:, 1]) * (s[2][:, 0] - s[0][:, 0]))
+        assert (area((a, b, c)) > 0).all()
+        old = g["pts"][g["simp"]]
+        assert np.isclose(area((a, b, c)).sum(), area((old[:, 0], old[:, 1], old[:, 2])).sum(), rtol=1e-12)
+        t, k = np.nonzero(nb >= 0)
+        assert len(t)  # a face of more than one triangle
+        for ti, ki, ui in zip(t, k, nb[t, k]):
+            j = np.flatnonzero(nb[ui] == ti)
+            assert len(j) == 1 and {simp[ui, (j[0] + 1) % 3], simp[ui, (j[0] + 2) % 3]} == \
+                {simp[ti, (ki + 1) % 3], simp[ti, (ki + 2) % 3]}
+            if not con[ti, ki]:
+                assert _incircle_exact(pts, *simp[ti], simp[ui, j[0]]) <= 0
+        # the constrained sides: the face's segments, each split at the new points on it (the contour
+        # segments among them returned)
+        n0 = len(g["pts"])
+        want, want_contour = set(), set()
+        for (a, b), on_box in zip(g["seg"], g["segframe"]):
+            d = pts[b] - pts[a]
+            f = (new_pts - pts[a]) @ d / (d @ d)
+            off = np.abs((new_pts[:, 0] - pts[a, 0]) * d[1] - (new_pts[:, 1] - pts[a, 1]) * d[0])
+            on = np.flatnonzero((f > 0) & (f < 1) & (off <= 1e-9 * (d @ d)))
+            assert (new_line[on] == (FRAME if on_box else g["line"][a])).all()
+            chain = [a] + (n0 + on[np.argsort(f[on])]).tolist() + [b]
+            edges = {frozenset(e) for e in zip(chain, chain[1:])}
+            want |= edges
+            want_contour |= set() if on_box else edges
+        cons = {frozenset((simp[t, (k + 1) % 3], simp[t, (k + 2) % 3])) for t, k in zip(*np.nonzero(con))}
+        assert cons == want and {frozenset(e) for e in cseg.tolist()} == want_contour
+        segs = np.array([sorted(e) for e in cons], np.int64)
+        ref = faces_module._cdt(pts, segs, within=segs)
+        key = lambda s: set(map(tuple, np.sort(s, axis=1).tolist()))  # noqa: E731
+        only_new, only_ref = key(simp) - key(ref[0]), key(ref[0]) - key(simp)
+        assert len(only_new) == len(only_ref)
+        for tri in (only_new, only_ref):
+            assert _tied(pts, np.array(sorted(tri), np.int64).reshape(-1, 3)).all()
 
 
 def _cdt_by_pythoncdt(pts, seg):

@@ -861,7 +861,7 @@ def _hills(size=1000.0):
 
 def _refined():
     """Narrow Vs and a wavy line (tests/test_faces.py's refinement case) with --spacing 3: encroached
-    segments in several faces, refined face by face, in the processes of --jobs."""
+    segments in several faces, refined face by face, in the threads of --jobs."""
     x = np.linspace(0, 10, 41)
     geoms = [shapely.LineString([(1, 1), (9, 1.6), (1, 2.2)]), shapely.LineString([(9, 8), (1, 7.5), (9, 7.0)]),
              shapely.LineString(np.column_stack([x, 4.5 + 0.3 * np.sin(3 * x)]))]
@@ -869,13 +869,10 @@ def _refined():
 
 
 @pytest.mark.parametrize("case", ["hills", "hills-tiles-of-64", "refined-faces-tiles-of-64"])
-def test_jobs_give_byte_identical_outputs(tmp_path, fixed_gpkg_date, case, monkeypatch):
+def test_jobs_give_byte_identical_outputs(tmp_path, fixed_gpkg_date, case):
     """--jobs 1 and --jobs 2: the same GeoTIFF and TIN bytes, on one tile and tile by tile (150 x 150
-    cells in tiles of 64: 9 tiles; 100 x 100: 4), with the faces refined in 2 processes (a pool also
-    for these few vertices), and the same again at a UTM-like offset."""
-    import contourdtm.faces as faces_module
-
-    monkeypatch.setattr(faces_module, "POOL_VERTICES", 0)
+    cells in tiles of 64: 9 tiles; 100 x 100: 4), with the faces refined in 2 threads, and the same
+    again at a UTM-like offset."""
     if case.startswith("hills"):
         (geoms, levels), size, cell, extra = _hills(), 1000.0, 1000.0 / 150, []
     else:
@@ -894,7 +891,7 @@ def test_jobs_give_byte_identical_outputs(tmp_path, fixed_gpkg_date, case, monke
                     "--extent", *np.r_[o, o + size], "--jobs", jobs] + extra
             code, text, _ = run_cli(*args)
             assert code == 0, text
-            assert ("faces: split" in text) == case.startswith("refined")  # the processes had work
+            assert ("faces: split" in text) == case.startswith("refined")  # the threads had work
             runs.append(d)
         a, b = runs
         with rasterio.open(a / "dtm.tif") as ds:

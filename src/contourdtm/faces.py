@@ -539,10 +539,9 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         Segments shorter than this are not split further (where two contours
         come closer than that, no grid of that resolution can tell them apart).
     jobs : int, optional
-        Workers for the faces that need splitting (default: all cores):
-        processes when they hold :data:`POOL_VERTICES` vertices or more,
-        threads when fewer (pythoncdt and the kernels let the GIL go; where
-        numba's threading layer is not thread-safe, one after the other).
+        Threads for the faces that need splitting (default: all cores; the
+        kernels let the GIL go; where numba's threading layer is not
+        thread-safe, one after the other).
         Each face is refined on its own, so the result does not depend on
         ``jobs``. Unless 1, the two halves of a large map (see
         :data:`SPLIT_POINTS`) are triangulated one beside the other.
@@ -893,22 +892,18 @@ def _encroaching(pts, simplices, constrained):
     return tt[:n], kk[:n]
 
 
-#: what the worker processes of _refine_faces read (set before they fork)
+#: what the threads of _refine_faces read
 _SHARED: dict = {}
-#: Vertices of the faces to refine from which they are refined in a process pool: below, forking the
-#: pool and sending the faces back costs more than it saves (at 1e6 vertices, benchmarks/speed.py:
-#: 272 k vertices, 1.5 s of work, took 0.4 s longer in 2 processes than in one), and they are refined
-#: in threads (the same faces 0.65 s sooner there).
-POOL_VERTICES = 1_000_000
 
 
 def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, enc, min_len,
                   max_iter, jobs, executor=None):
     """Make every face whose segments are encroached conforming, face by face:
     its own constrained Delaunay triangulation of its own points and segments
-    (which is the whole map's, restricted to the face), split until Gabriel.
-    A contour segment between two faces may so be split on one side only; the
-    surface stays continuous (both sides are at the contour's level).
+    (which is the whole map's, restricted to the face: its triangles in it),
+    split until Gabriel (:func:`_refine_face`). A contour segment between two
+    faces may so be split on one side only; the surface stays continuous
+    (both sides are at the contour's level).
 
     A face is refined only where its own first round would split: where more
     than 0.05 % of its segments are encroached from inside it (``enc``: the
@@ -916,7 +911,6 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     the same triangles). The others keep the whole map's triangles: at 1e6
     vertices (benchmarks/speed.py), 476 of the 1171 faces with an encroached
     segment, 2.1 M of their 2.4 M vertices, which split nothing."""
-    import multiprocessing
     import os
 
     from .parallel import kernels_thread_safe, map_ordered
@@ -945,12 +939,25 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     con = constrained[tt]
     keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), _edge_keys(simplices[tt], n)[con], todo)
     rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
-    del tt, con, keys
+    del con, keys
     # the first round's splits, as each face's own triangulation would find them (the same triangles): the
     # segments encroached from inside it, as positions in its segment rows
     first = _first_splits(rows, kstart, todo, code, len(seg))
-    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]], first[i])
-             for i, f in enumerate(todo)]
+    # each face's triangles (in order), in its own numbering: its vertices' positions in its vertices, its
+    # neighbours' in its triangles (-1 across its boundary)
+    o, tstart = group(face[tt], nf)
+    tt = tt[o]
+    tstart = tstart[np.r_[todo, todo[-1] + 1]] if len(todo) else np.zeros(1, np.int64)
+    rank = np.repeat(np.arange(len(todo)), np.diff(tstart))
+    pos = np.full(len(simplices), -1, np.int64)
+    pos[tt] = np.arange(len(tt)) - tstart[rank]
+    vkey = np.repeat(np.arange(len(todo), dtype=np.int64), np.diff(vstart)) * n + verts
+    loc_simp = np.searchsorted(vkey, rank[:, None] * np.int64(n) + simplices[tt]) - vstart[rank][:, None]
+    nbt = neighbors[tt]
+    loc_nb = np.where((nbt >= 0) & (face[np.maximum(nbt, 0)] == face[tt][:, None]), pos[np.maximum(nbt, 0)], -1)
+    del pos, nbt, rank, vkey
+    tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]], first[i],
+              loc_simp[tstart[i]:tstart[i + 1]], loc_nb[tstart[i]:tstart[i + 1]]) for i, f in enumerate(todo)]
     # the contour segments of the faces kept as they are (a serial kernel that lets the GIL go: beside the
     # faces' threads, if they run in threads)
     def kept_segments():
@@ -965,12 +972,8 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
                        max_iter=max_iter)
         jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
         try:
-            if jobs > 1 and len(tasks) > 1 and len(verts) >= POOL_VERTICES:
-                ctx = multiprocessing.get_context("fork")
-                with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
-                    results = list(ex.map(_refine_face, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
-            elif jobs > 1 and len(tasks) > 1 and kernels_thread_safe():
-                # pythoncdt and the kernels let the GIL go: the faces in threads, the results in order
+            if jobs > 1 and len(tasks) > 1 and kernels_thread_safe():
+                # the kernel lets the GIL go: the faces in threads, the results in order
                 with concurrent.futures.ThreadPoolExecutor(jobs) as ex:
                     running = ex.map(_refine_face, tasks)
                     kept_seg = kept_segments()
@@ -992,7 +995,7 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     kept_seg = kept_segments() if kept_seg is None else kept_seg
     add_pts, add_line, segs, n_split = [], [], [seg[kept_seg]], 0
     base = n
-    for (f, verts, _, _), (loc_pts, loc_line, loc_simp, loc_nb, loc_con, loc_seg, loc_split) in zip(tasks, results):
+    for (f, verts, *_), (loc_pts, loc_line, loc_simp, loc_nb, loc_con, loc_seg, loc_split) in zip(tasks, results):
         gid = np.r_[verts, base + np.arange(len(loc_pts))]
         base += len(loc_pts)
         add_pts.append(loc_pts)
@@ -1080,50 +1083,327 @@ def _first_splits(rows, kstart, todo, code, nseg):
 
 def _face_data(task, pts, line, seg, segframe, segnear, min_len, max_iter):
     """A face's task with its own data (see :func:`_refine_face`)."""
-    f, verts, rows, first = task
+    f, verts, rows, first, simp, nb = task
     # the segments' ends among the face's vertices (ascending; every end is one of them)
     return dict(pts=pts[verts], line=line[verts], seg=np.searchsorted(verts, seg[rows]), segframe=segframe[rows],
-                segnear=segnear[rows], min_len=min_len, max_iter=max_iter, first=first)
+                segnear=segnear[rows], min_len=min_len, max_iter=max_iter, first=first, simp=simp, nb=nb)
 
 
 def _refine_face(task):
     """One face, on its own: see :func:`_refine_faces`. ``task``: its data
     (:func:`_face_data`), or (face, vertices, segment rows, the positions in
-    those of the segments to split first) of the data in ``_SHARED``. Its
-    first round splits those without triangulating the face: they are what
-    its own triangulation, the whole map's triangles in it, finds encroached
-    (at 1e6 vertices, benchmarks/speed.py: 816 of the 1049 faces refined
-    need no other round but the last, and the faces' triangulations took
-    2.4 s of the threads' time with that first one). Returns its new points
-    (coordinates and lines), triangles, neighbours and constrained flags in
-    local numbering (its old points first, then the new ones), its contour
-    segments, and how many it split."""
+    those of the segments to split first, its triangles and their
+    neighbours in the face, in its numbering) of the data in ``_SHARED``.
+    Returns its new points (coordinates and lines), triangles, neighbours
+    and constrained flags in local numbering (its old points first, then the
+    new ones), its contour segments, and how many it split.
+
+    The split points are inserted into the face's triangles by
+    :func:`_refine_kernel`, with floating-point predicates; where one of
+    those cannot be certain of its sign (four points on one circle, or
+    nearly: at 1e6 vertices, benchmarks/speed.py, 2 of the 1049 faces), the
+    face is refined by :func:`_refine_face_exactly`, each round a new
+    constrained Delaunay triangulation of it (pythoncdt, exact predicates):
+    the same triangulation, up to the choice of a diagonal between four
+    points on one circle. (pythoncdt cannot start from given triangles: a
+    face's, out of the whole map's.)"""
     g = task if isinstance(task, dict) else _face_data(task, **_SHARED)
+    c = np.ascontiguousarray
+    out = _refine_kernel(c(g["pts"], np.float64), c(g["line"], np.int64), c(g["seg"], np.int64),
+                         c(g["segframe"], np.bool_), c(g["segnear"], np.bool_), c(g["simp"], np.int64),
+                         c(g["nb"], np.int64), c(g["first"], np.int64), float(g["min_len"]), int(g["max_iter"]))
+    return out[:-1] if out[-1] else _refine_face_exactly(g)
+
+
+def _refine_face_exactly(g):
+    """:func:`_refine_face` of the face's data ``g``, each round a new triangulation of the whole face."""
     pts, line, seg, segframe, segnear = g["pts"], g["line"], g["seg"], g["segframe"], g["segnear"]
     n0 = len(pts)
-    n_initial = n0
     n_split = 0
     for it in range(g["max_iter"] + 1):
         if it == 0:  # the whole map's triangles in the face are its own: their encroached segments
-            idx = g["first"]
+            idx = np.asarray(g["first"], np.int64)
         else:
             simp, nb = _cdt(pts, seg, holes=True)
             con, can, _ = _encroached(pts, seg, simp, segnear, g["min_len"])
             if can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
                 break
             idx = np.flatnonzero(can)
-        mid = _split_points(pts, seg[idx], n_initial)
-        new = len(pts) + np.arange(len(idx))
-        pts = np.vstack([pts, mid])
-        line = np.r_[line, np.where(segframe[idx], FRAME, line[seg[idx, 0]])]
-        tail = np.column_stack([new, seg[idx, 1]])
-        seg = seg.copy()
-        seg[idx, 1] = new
-        seg = np.vstack([seg, tail])
-        segframe = np.r_[segframe, segframe[idx]]
-        segnear = np.r_[segnear, segnear[idx]]
+        pts, line, seg, segframe, segnear = _split_segments(pts, line, seg, segframe, segnear,
+                                                            np.asarray(idx, np.int64), n0)[:5]
         n_split += len(idx)
     return pts[n0:], line[n0:], simp, nb, con, seg[~segframe], n_split
+
+
+@numba.njit(cache=True, nogil=True)
+def _refine_kernel(pts, line, seg, segframe, segnear, simp, nb, first, min_len, max_iter):
+    """A face's refinement (see :func:`_refine_faces`): its points (and
+    their lines), its segments (rows of point pairs, with whether each is
+    on the box and near the map), its triangles and their neighbours in the
+    face (counter-clockwise, the whole map's in it: its constrained Delaunay
+    triangulation), and the segments to split first (rows).
+
+    Round by round, the segments to split are split (:func:`_split_at`),
+    each at its new point inserted where it lies (:func:`_split_kernel`),
+    and the face's triangulation is so kept its constrained Delaunay
+    triangulation, which a new triangulation of the whole face gave before
+    (at 1e6 vertices, benchmarks/speed.py: 1049 faces, 441 k vertices, for
+    2391 splits). The first round's are given: those the whole map's
+    triangles find encroached from inside the face. Each later round splits
+    the segments it finds encroached (:func:`_encroached_rows`), unless they
+    are no more than 0.05 % of the face's segments (a whole re-triangulation
+    was not worth a handful), or ``max_iter`` rounds have split. Serial (see
+    :func:`_constrained_kernel`). Returns (the new points, their lines,
+    triangles, neighbours, constrained sides, the contour segments, the
+    number of splits, and whether every predicate was certain: if not, it
+    stops there, and the rest is not to be used)."""
+    n0 = len(pts)
+    srow = _segment_sides(simp, seg, n0)
+    idx = first
+    n_split = 0
+    for it in range(max_iter + 1):
+        if it > 0:
+            idx = np.flatnonzero(_encroached_rows(pts, simp, srow, seg, segnear, min_len))
+            if len(idx) <= 5e-4 * len(seg) or it == max_iter:
+                break
+        ns = len(seg)
+        pts, line, seg, segframe, segnear, a, new = _split_segments(pts, line, seg, segframe, segnear, idx, n0)
+        simp, nb, srow, certain = _split_kernel(pts, simp, nb, srow, idx, new, a, ns)
+        if not certain:
+            return pts[n0:], line[n0:], simp, nb, srow >= 0, seg[~segframe], n_split, False
+        n_split += len(idx)
+    return pts[n0:], line[n0:], simp, nb, srow >= 0, seg[~segframe], n_split, True
+
+
+@numba.njit(cache=True, nogil=True)
+def _split_segments(pts, line, seg, segframe, segnear, idx, n_initial):
+    """The segments ``idx`` (rows of ``seg``) split at new points (:func:`_split_at`), appended to the
+    points (and their lines: the box's, or the contour's): each row keeps its half at its first end,
+    the other halves are appended to the rows (with their flags). Returns the new (points, lines,
+    segments, box flags, near flags), and the split segments' first ends and new points."""
+    k, ns = len(idx), len(seg)
+    a, b = np.empty(k, np.int64), np.empty(k, np.int64)
+    for i in range(k):
+        a[i], b[i] = seg[idx[i], 0], seg[idx[i], 1]
+    new = len(pts) + np.arange(k)
+    nl = np.empty(k, np.int64)
+    for i in range(k):
+        nl[i] = FRAME if segframe[idx[i]] else line[a[i]]
+    grown = np.empty((ns + k, 2), np.int64)
+    grown[:ns] = seg
+    for i in range(k):
+        grown[idx[i], 1] = new[i]
+        grown[ns + i, 0], grown[ns + i, 1] = new[i], b[i]
+    return (np.concatenate((pts, _split_at(pts, a, b, n_initial))), np.concatenate((line, nl)), grown,
+            np.concatenate((segframe, segframe[idx])), np.concatenate((segnear, segnear[idx])), a, new)
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_sides(simp, seg, n):
+    """The segment row of each side of the triangles (side k opposite vertex k; -1: none; the first
+    row of a segment given twice)."""
+    key = np.empty(len(seg), np.int64)
+    for r in range(len(seg)):
+        key[r] = min(seg[r, 0], seg[r, 1]) * n + max(seg[r, 0], seg[r, 1])
+    o = np.argsort(key, kind="mergesort")
+    ks = key[o]
+    out = np.full(simp.shape, -1, np.int64)
+    for t in range(len(simp)):
+        for k in range(3):
+            a, b = simp[t, (k + 1) % 3], simp[t, (k + 2) % 3]
+            q = min(a, b) * n + max(a, b)
+            i = np.searchsorted(ks, q)
+            if i < len(ks) and ks[i] == q:
+                out[t, k] = o[i]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _encroached_rows(pts, simp, srow, seg, segnear, min_len):
+    """The segments to split (as :func:`_encroached` finds them): near the map, longer than ``min_len``,
+    with a triangle beside them whose angle opposite them is 90 degrees or more."""
+    out = np.zeros(len(seg), np.bool_)
+    for t in range(len(simp)):
+        for k in range(3):
+            r = srow[t, k]
+            if r >= 0 and not out[r]:
+                o, p, q = simp[t, k], simp[t, (k + 1) % 3], simp[t, (k + 2) % 3]
+                ux, uy = pts[p, 0] - pts[o, 0], pts[p, 1] - pts[o, 1]
+                vx, vy = pts[q, 0] - pts[o, 0], pts[q, 1] - pts[o, 1]
+                dx, dy = pts[p, 0] - pts[q, 0], pts[p, 1] - pts[q, 1]
+                out[r] = ux * vx + uy * vy <= 1e-12 * (dx * dx + dy * dy)
+    for r in range(len(seg)):
+        if out[r]:
+            a, b = seg[r, 0], seg[r, 1]
+            out[r] = segnear[r] and np.hypot(pts[b, 0] - pts[a, 0], pts[b, 1] - pts[a, 1]) > min_len
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _split_at(pts, a, b, n_initial):
+    """Where to split the segments a-b: the midpoint, except that a segment with one end at an initial
+    point (below ``n_initial``) and the other at a split point is split at a power of two distance
+    from the initial point ("concentric shells", as in Ruppert's and Shewchuk's refinement), so that
+    the splits of two segments meeting at a sharp angle match and do not encroach on each other
+    without end."""
+    out = np.empty((len(a), 2))
+    for i in range(len(a)):
+        ax, ay, bx, by = pts[a[i], 0], pts[a[i], 1], pts[b[i], 0], pts[b[i], 1]
+        length = np.hypot(bx - ax, by - ay)
+        d = 2.0 ** np.round(np.log2(max(length, 1e-300) / 2))
+        ia, ib = a[i] < n_initial, b[i] < n_initial
+        f = 0.5
+        if ia and not ib:
+            f = d / length
+        elif ib and not ia:
+            f = 1 - d / length
+        out[i, 0], out[i, 1] = ax + (bx - ax) * f, ay + (by - ay) * f
+    return out
+
+
+#: Relative error bounds of the floating-point in-circle and orientation determinants (Shewchuk's
+#: ``iccerrboundA`` and ``ccwerrboundA``, eps = 2^-53): beyond them, their signs are exact.
+_INCIRCLE_ERR = (10.0 + 96.0 * 2.0 ** -53) * 2.0 ** -53
+_ORIENT_ERR = (3.0 + 16.0 * 2.0 ** -53) * 2.0 ** -53
+
+
+@numba.njit(cache=True, inline="always")
+def _incircle(pts, a, b, c, d):
+    """The sign of the in-circle determinant of d against the counter-clockwise a, b, c (1: inside),
+    where the floating-point value is certain of it; 0 where it is not."""
+    adx, ady = pts[a, 0] - pts[d, 0], pts[a, 1] - pts[d, 1]
+    bdx, bdy = pts[b, 0] - pts[d, 0], pts[b, 1] - pts[d, 1]
+    cdx, cdy = pts[c, 0] - pts[d, 0], pts[c, 1] - pts[d, 1]
+    bc, cb = bdx * cdy, cdx * bdy
+    ca, ac = cdx * ady, adx * cdy
+    ab, ba = adx * bdy, bdx * ady
+    al, bl, cl = adx * adx + ady * ady, bdx * bdx + bdy * bdy, cdx * cdx + cdy * cdy
+    det = al * (bc - cb) + bl * (ca - ac) + cl * (ab - ba)
+    bound = _INCIRCLE_ERR * ((abs(bc) + abs(cb)) * al + (abs(ca) + abs(ac)) * bl + (abs(ab) + abs(ba)) * cl)
+    return 1 if det > bound else (-1 if det < -bound else 0)
+
+
+@numba.njit(cache=True, inline="always")
+def _orient(pts, a, b, c):
+    """The sign of the orientation of a, b, c (1: counter-clockwise), where certain; 0 where not."""
+    u = (pts[b, 0] - pts[a, 0]) * (pts[c, 1] - pts[a, 1])
+    v = (pts[b, 1] - pts[a, 1]) * (pts[c, 0] - pts[a, 0])
+    bound = _ORIENT_ERR * (abs(u) + abs(v))
+    return 1 if u - v > bound else (-1 if u - v < -bound else 0)
+
+
+@numba.njit(cache=True, inline="always")
+def _side_to(nb, t, u):
+    """The side of triangle t across which u lies."""
+    for k in range(3):
+        if nb[t, k] == u:
+            return k
+    return -1
+
+
+@numba.njit(cache=True, inline="always")
+def _set(simp, nb, srow, own, t, v, n, r):
+    """Triangle t: vertices v, neighbours n, segment rows r (side k opposite vertex k); the segments'
+    owners (``own``: a triangle and side of each segment row) follow."""
+    for k in range(3):
+        simp[t, k], nb[t, k], srow[t, k] = v[k], n[k], r[k]
+        if r[k] >= 0:
+            own[r[k], 0], own[r[k], 1] = t, k
+
+
+@numba.njit(cache=True, inline="always")
+def _repoint(nb, t, old, new):
+    """Triangle t's neighbour ``old`` is now ``new`` (nothing if t is none)."""
+    if t >= 0:
+        k = _side_to(nb, t, old)
+        if k >= 0:
+            nb[t, k] = new
+
+
+@numba.njit(cache=True, nogil=True)
+def _split_kernel(pts, simp, nb, srow, idx, new, first_end, nrow):
+    """Split the segments ``idx`` (rows) of a face's constrained Delaunay
+    triangulation (counter-clockwise triangles ``simp``, neighbours ``nb`` in
+    the face, -1 for none; ``srow``: the segment row of each side, -1 for
+    none) at their new points ``new`` (in ``pts``), one after the other: row
+    ``idx[i]`` keeps its half at ``first_end[i]`` (its first end), its other
+    half is row ``nrow + i``. The triangle beside the segment (both, where
+    the face lies on both sides) becomes two, then the sides opposite the new
+    point are flipped while its opposite vertex is inside their circle
+    (Lawson's flips), never a segment's. Serial (see
+    :func:`_constrained_kernel`). Returns new arrays (the old triangles
+    first, in place; the new ones after), and whether every in-circle and
+    orientation test was certain of its sign in floating point
+    (:func:`_incircle`, :func:`_orient`; it stops at the first that is
+    not)."""
+    m0 = len(simp)
+    cap = m0 + 2 * len(idx)
+    S, N, R = np.empty((cap, 3), np.int64), np.empty((cap, 3), np.int64), np.empty((cap, 3), np.int64)
+    S[:m0], N[:m0], R[:m0] = simp, nb, srow
+    own = np.full((nrow + len(idx), 2), -1, np.int64)
+    for t in range(m0):
+        for k in range(3):
+            if srow[t, k] >= 0:
+                own[srow[t, k], 0], own[srow[t, k], 1] = t, k
+    m = m0
+    stack = np.empty((64, 2), np.int64)
+    for i in range(len(idx)):
+        r, p, rn = idx[i], new[i], nrow + i
+        t, k = own[r, 0], own[r, 1]
+        o, a, b = S[t, k], S[t, (k + 1) % 3], S[t, (k + 2) % 3]
+        r_ap, r_pb = (r, rn) if a == first_end[i] else (rn, r)
+        u = N[t, k]  # the face on both sides of the segment (a line that ends in it): the triangle beyond
+        nA, sA, nB, sB = N[t, (k + 1) % 3], R[t, (k + 1) % 3], N[t, (k + 2) % 3], R[t, (k + 2) % 3]
+        t2 = m
+        m += 1
+        if u >= 0:
+            j = _side_to(N, u, t)
+            q = S[u, j]  # u is (q, b, a)
+            nUa, sUa, nUb, sUb = N[u, (j + 1) % 3], R[u, (j + 1) % 3], N[u, (j + 2) % 3], R[u, (j + 2) % 3]
+            u2 = m
+            m += 1
+            _set(S, N, R, own, u, (q, b, p), (t2, u2, nUb), (r_pb, -1, sUb))
+            _set(S, N, R, own, u2, (q, p, a), (t, nUa, u), (r_ap, sUa, -1))
+            _repoint(N, nUa, u, u2)
+        else:
+            u2 = -1
+        _set(S, N, R, own, t, (o, a, p), (u2, t2, nB), (r_ap, -1, sB))
+        _set(S, N, R, own, t2, (o, p, b), (u, nA, t), (r_pb, sA, -1))
+        _repoint(N, nA, t, t2)
+        # Lawson's flips about p: the sides opposite it
+        ns = 0
+        for x, kx in ((t, 2), (t2, 1), (u, 2), (u2, 1)):
+            if x >= 0:
+                stack[ns, 0], stack[ns, 1] = x, kx
+                ns += 1
+        while ns:
+            ns -= 1
+            x, kx = stack[ns, 0], stack[ns, 1]
+            y = N[x, kx]
+            if S[x, kx] != p or R[x, kx] >= 0 or y < 0:
+                continue
+            c, s = S[x, (kx + 1) % 3], S[x, (kx + 2) % 3]  # x is (p, c, s); y, across c-s, is (d, s, c)
+            jy = _side_to(N, y, x)
+            d = S[y, jy]
+            inside = _incircle(pts, p, c, s, d)
+            if inside < 0:
+                continue
+            if inside == 0 or _orient(pts, p, c, d) <= 0 or _orient(pts, p, d, s) <= 0:
+                return S[:m], N[:m], R[:m], False  # not certain in floating point: see _refine_face
+            X1, S1, X2, S2 = N[x, (kx + 1) % 3], R[x, (kx + 1) % 3], N[x, (kx + 2) % 3], R[x, (kx + 2) % 3]
+            Y1, R1, Y2, R2 = N[y, (jy + 1) % 3], R[y, (jy + 1) % 3], N[y, (jy + 2) % 3], R[y, (jy + 2) % 3]
+            _set(S, N, R, own, x, (p, c, d), (Y1, y, X2), (R1, -1, S2))
+            _set(S, N, R, own, y, (p, d, s), (Y2, X1, x), (R2, S1, -1))
+            _repoint(N, Y1, y, x)
+            _repoint(N, X1, x, y)
+            if ns + 2 > len(stack):
+                grown = np.empty((2 * len(stack), 2), np.int64)
+                grown[:ns] = stack[:ns]
+                stack = grown
+            stack[ns, 0], stack[ns, 1] = x, 0
+            stack[ns + 1, 0], stack[ns + 1, 1] = y, 0
+            ns += 2
+    return S[:m], N[:m], R[:m], True
 
 
 def _cdt(pts, seg, holes=False, within=None):
@@ -1282,25 +1562,6 @@ def _crossing_error(err, pts, line, contours):
                 f"features {contours.fids[l1]} and {contours.fids[l2]})")
         return InputError(what, fid=int(contours.fids[l1]), xy=where)
     return InputError("a contour crosses the map frame", fid=_fid(contours, line, a if l1 >= 0 else c), xy=where)
-
-
-def _split_points(pts, seg, n_initial):
-    """Where to split segments: the midpoint, except that a segment with one end
-    at an initial point and the other at a split point is split at a power of
-    two distance from the initial point ("concentric shells", as in Ruppert's
-    and Shewchuk's refinement), so that the splits of two segments meeting at a
-    sharp angle match and do not encroach on each other without end."""
-    a, b = pts[seg[:, 0]], pts[seg[:, 1]]
-    ia = seg[:, 0] < n_initial
-    ib = seg[:, 1] < n_initial
-    length = np.hypot(*(b - a).T)
-    d = 2.0 ** np.round(np.log2(np.maximum(length, 1e-300) / 2))
-    frac = np.full(len(seg), 0.5)
-    one_a = ia & ~ib
-    one_b = ib & ~ia
-    frac[one_a] = d[one_a] / length[one_a]
-    frac[one_b] = 1 - d[one_b] / length[one_b]
-    return a + (b - a) * frac[:, None]
 
 
 def _fid(contours, line, i):

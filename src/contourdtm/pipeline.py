@@ -104,10 +104,9 @@ def build_tin(contours: Any, levels: ArrayLike | None = None, *, field: str | No
     top_cap : float
         Tops and depressions stay within this fraction of the interval.
     jobs : int, optional
-        Processes for the faces that need refining (default: all cores; a
-        pool only for a million vertices or more to refine, see
-        :data:`contourdtm.faces.POOL_VERTICES`); faces are refined
-        independently, so the result does not depend on it.
+        Threads for the faces that need refining (default: all cores);
+        faces are refined independently, so the result does not depend on
+        it.
     executor : optional
         Refine the faces there instead (a ``dask.distributed.Client``, or any
         executor with ``submit``; see :mod:`contourdtm.parallel`). The

@@ -25,7 +25,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     ``executor``: where the per-face and per-tile tasks run (a
     ``dask.distributed.Client``; see :mod:`contourdtm.parallel`), with as
     many tiles in flight as ``memory_limit`` holds beside the TIN; default:
-    here, the faces in ``jobs`` processes, the tiles one after the other
+    here, the faces in ``jobs`` threads, the tiles one after the other
     (their kernels use ``jobs`` threads: a pool of processes measured slower,
     185 s against 167 s on benchmarks/speed.py's 1e6 case, for the sub-TINs
     it must pickle). Returns ``(tin, grid, written)``;
@@ -248,7 +248,7 @@ def _fmt_bytes(n):
               help="Join line ends of one level closer than this, and extend ends this close to the frame to it "
               "(default: the cell size; 0: never).")
 @click.option("-j", "--jobs", type=int, default=None,
-              help="Processes for the faces, threads for the grid's kernels (default: all cores).")
+              help="Threads for the faces and for the grid's kernels (default: all cores).")
 @click.option("--memory-limit", default=None, metavar="SIZE",
               help="Memory for the grid's tiles beside the TIN (e.g. 4GB, 512MiB; default: half the RAM): bounds the "
               "tiles in flight on a Dask cluster, and warns when one tile does not fit. A grid larger than one tile "
