@@ -412,55 +412,19 @@ def _segment_index(seg, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def _constrained_kernel(simplices, start, partner):
-    """Whether edge k (opposite vertex k) of each triangle is one of the segments (each vertex's segments'
-    other ends: ``partner``, CSR, see :func:`_segment_index`). Serial, as every kernel that
-    :func:`_refine_face` runs: a process forked from one that has used OpenMP must not use it (GNU
-    OpenMP stops the process)."""
-    out = np.zeros(simplices.shape, np.bool_)
+def _side_segments(simplices, start, partner, which):
+    """The segment row of edge k (opposite vertex k) of each triangle (-1: none; the first of a segment
+    given twice), from each vertex's segments (``partner``, ``which``: CSR, see :func:`_segment_index`).
+    Serial, as every kernel that :func:`_refine_face` runs, beside the others in threads."""
+    out = np.full(simplices.shape, -1, np.int64)
     for t in range(len(simplices)):
         for k in range(3):
             a, b = simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
             for i in range(start[a], start[a + 1]):
                 if partner[i] == b:
-                    out[t, k] = True
+                    out[t, k] = which[i]
+                    break
     return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _mark_segments(simplices, sides, start, partner, which, nseg):
-    """The segments that are edge k (opposite vertex k) of a triangle t with ``sides[t, k]``: ``np.isin``
-    of the segments' keys in those edges' keys (serial: see :func:`_constrained_kernel`)."""
-    out = np.zeros(nseg, np.bool_)
-    for t in range(len(simplices)):
-        for k in range(3):
-            if sides[t, k]:
-                a, b = simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
-                for j in range(start[a], start[a + 1]):
-                    if partner[j] == b:
-                        out[which[j]] = True
-    return out
-
-
-@numba.njit(cache=True)
-def _side_rows(simplices, tt, kk, start, partner, which):
-    """The segment that is edge kk[i] (opposite vertex kk[i]) of triangle tt[i] (the first, of a
-    segment given twice), or -1."""
-    out = np.full(len(tt), -1, np.int64)
-    for i in range(len(tt)):
-        a, b = simplices[tt[i], (kk[i] + 1) % 3], simplices[tt[i], (kk[i] + 2) % 3]
-        for j in range(start[a], start[a + 1]):
-            if partner[j] == b:
-                out[i] = which[j]
-                break
-    return out
-
-
-def _edge_keys(simplices: np.ndarray, n: int) -> np.ndarray:
-    """Key of edge k (opposite vertex k) of every triangle, shape (T, 3)."""
-    a = simplices[:, [1, 2, 0]]
-    b = simplices[:, [2, 0, 1]]
-    return np.minimum(a, b).astype(np.int64) * n + np.maximum(a, b)
 
 
 def _frame_points(samples_xy, frame, spacing):
@@ -605,13 +569,14 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
         res = whole() if res is None else res
     if isinstance(res, RuntimeError):
         raise _crossing_error(res, pts, line, contours) from None
-    simplices, neighbors, constrained, can, enc, face = res
+    simplices, neighbors, srow, can, enc, face = res
+    constrained = srow >= 0
     n_split = 0
     contour_seg = seg[~segframe]
     if can.sum() > 5e-4 * len(seg):
         # then every face with segments to split, on its own (in parallel)
         simplices, neighbors, constrained, face, pts, line, contour_seg, n_split = _refine_faces(
-            pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, enc, min_len,
+            pts, line, seg, segframe, segnear, simplices, neighbors, srow, face, can, enc, min_len,
             max_iter, jobs, executor)
     neighbors = np.where(constrained, -1, neighbors)  # faces meet only across contours and the box
     if n_split:
@@ -749,10 +714,11 @@ def _divide(pts, seg, segframe, line, contours):
 
 def _triangulated(pts, seg, segnear, min_len, half=None):
     """The whole map's triangulation, or a half's (``half``: points, segment rows and boundary rows, from
-    :func:`_divide`), with what :func:`decompose` needs of it: (simplices, neighbors, constrained, the
-    segments to split (of ``seg``), the encroaching sides (triangles, sides), the face labels), the
-    points in the map's numbering (a half's triangles and neighbours its own). pythoncdt's RuntimeError
-    (a crossing) is returned; so is None where a half's boundary is not all edges."""
+    :func:`_divide`), with what :func:`decompose` needs of it: (simplices, neighbors, the segment row of
+    each side (of ``seg``; -1: none), the segments to split (of ``seg``), the encroaching sides
+    (triangles, sides), the face labels), the points in the map's numbering (a half's triangles and
+    neighbours its own). pythoncdt's RuntimeError (a crossing) is returned; so is None where a half's
+    boundary is not all edges."""
     if half is None:
         rows = np.arange(len(seg))
         try:
@@ -770,10 +736,11 @@ def _triangulated(pts, seg, segnear, min_len, half=None):
         if res is None:
             return None
         simplices, neighbors = idx[res[0]], res[1]
-    constrained, bad, enc = _encroached(pts, seg[rows], simplices, segnear[rows], min_len)
+    srow, bad, enc = _encroached(pts, seg[rows], simplices, segnear[rows], min_len)
+    srow = np.where(srow >= 0, rows[srow], -1)  # rows of seg
     can = np.zeros(len(seg), bool)
     can[rows] = bad
-    return simplices, neighbors, constrained, can, enc, _label(neighbors, constrained)
+    return simplices, neighbors, srow, can, enc, _label(neighbors, srow >= 0)
 
 
 def _joined(parts, seg, divide, n):
@@ -856,19 +823,19 @@ def _in_order_kernel(simplices, neighbors, constrained, face, order):
 
 
 def _encroached(pts, seg, simplices, segnear, min_len):
-    """Constrained edges of the triangles, and the segments to split: those
-    near the map, longer than ``min_len``, with a triangle on either side whose
-    angle opposite the segment is 90 degrees or more (its vertex is in the
-    segment's diametral circle); and those triangles' sides (triangles, sides)."""
+    """The segment row of each side of the triangles (-1: none; the first of
+    a segment given twice), and the segments to split: those near the map,
+    longer than ``min_len``, with a triangle on either side whose angle
+    opposite the segment is 90 degrees or more (its vertex is in the
+    segment's diametral circle); and those triangles' sides (triangles,
+    sides)."""
     simplices = np.ascontiguousarray(simplices, np.int64)
-    index = _segment_index(seg, len(pts))
-    constrained = _constrained_kernel(simplices, *index[:2])
-    t, k = _encroaching(np.ascontiguousarray(pts, dtype=np.float64), simplices, constrained)
-    sides = np.zeros(simplices.shape, np.bool_)
-    sides[t, k] = True
-    bad = _mark_segments(simplices, sides, *index, len(seg))
+    srow = _side_segments(simplices, *_segment_index(seg, len(pts)))
+    t, k = _encroaching(np.ascontiguousarray(pts, dtype=np.float64), simplices, srow >= 0)
+    bad = np.zeros(len(seg), bool)
+    bad[srow[t, k]] = True
     seglen = np.hypot(*(pts[seg[:, 1]] - pts[seg[:, 0]]).T)
-    return constrained, bad & (seglen > min_len) & segnear, (t, k)
+    return srow, bad & (seglen > min_len) & segnear, (t, k)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -896,7 +863,7 @@ def _encroaching(pts, simplices, constrained):
 _SHARED: dict = {}
 
 
-def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, constrained, face, can, enc, min_len,
+def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, srow, face, can, enc, min_len,
                   max_iter, jobs, executor=None):
     """Make every face whose segments are encroached conforming, face by face:
     its own constrained Delaunay triangulation of its own points and segments
@@ -917,15 +884,13 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
 
     n = len(pts)
     simplices = np.ascontiguousarray(simplices, np.int64)
-    index = _segment_index(seg, n)
-    segk = np.minimum(seg[:, 0], seg[:, 1]).astype(np.int64) * n + np.maximum(seg[:, 0], seg[:, 1])
-    order_k = np.argsort(segk)
+    constrained = srow >= 0
     nf = int(face.max()) + 1
     # each face's segments: its constrained sides, less one of the two of each segment inside it (a dangling
     # line has the face on both sides)
     n_seg = _segment_counts(constrained, neighbors, face, nf)
     # the segments to split, per face, from inside it: the distinct (face, segment) of the encroaching sides
-    r = _side_rows(simplices, *enc, *index)
+    r = srow[enc]
     fe, r = face[enc[0]][r >= 0], r[r >= 0]
     code = unique(fe[can[r]] * np.int64(len(seg)) + r[can[r]])
     n_can = np.bincount(code // len(seg), minlength=nf)
@@ -936,10 +901,9 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     in_todo = np.isin(face, todo, kind="table")
     tt = np.flatnonzero(in_todo)
     verts, vstart = _pairs(np.repeat(face[tt], 3), simplices[tt].ravel(), todo)
-    con = constrained[tt]
-    keys, kstart = _pairs(np.repeat(face[tt], con.sum(axis=1)), _edge_keys(simplices[tt], n)[con], todo)
-    rows = order_k[np.searchsorted(segk, keys, sorter=order_k)]
-    del con, keys
+    con = srow[tt]
+    rows, kstart = _pairs(np.repeat(face[tt], (con >= 0).sum(axis=1)), con[con >= 0], todo)
+    del con
     # the first round's splits, as each face's own triangulation would find them (the same triangles): the
     # segments encroached from inside it, as positions in its segment rows
     first = _first_splits(rows, kstart, todo, code, len(seg))
@@ -958,10 +922,12 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, const
     del pos, nbt, rank, vkey
     tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]], first[i],
               loc_simp[tstart[i]:tstart[i + 1]], loc_nb[tstart[i]:tstart[i + 1]]) for i, f in enumerate(todo)]
-    # the contour segments of the faces kept as they are (a serial kernel that lets the GIL go: beside the
-    # faces' threads, if they run in threads)
+    # the contour segments of the faces kept as they are (beside the faces' threads, if they run in threads)
     def kept_segments():
-        return _mark_segments(simplices, constrained & ~in_todo[:, None], *index, len(seg)) & ~segframe
+        kept = np.zeros(len(seg), bool)
+        r = srow[~in_todo]
+        kept[r[r >= 0]] = True
+        return kept & ~segframe
 
     kept_seg = None
     if executor is not None:  # each task carries its face's data (a Dask cluster's workers share nothing)
@@ -1126,6 +1092,7 @@ def _refine_face_exactly(g):
         else:
             simp, nb = _cdt(pts, seg, holes=True)
             con, can, _ = _encroached(pts, seg, simp, segnear, g["min_len"])
+            con = con >= 0
             if can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
                 break
             idx = np.flatnonzero(can)
@@ -1153,12 +1120,13 @@ def _refine_kernel(pts, line, seg, segframe, segnear, simp, nb, first, min_len, 
     the segments it finds encroached (:func:`_encroached_rows`), unless they
     are no more than 0.05 % of the face's segments (a whole re-triangulation
     was not worth a handful), or ``max_iter`` rounds have split. Serial (see
-    :func:`_constrained_kernel`). Returns (the new points, their lines,
+    :func:`_side_segments`). Returns (the new points, their lines,
     triangles, neighbours, constrained sides, the contour segments, the
     number of splits, and whether every predicate was certain: if not, it
     stops there, and the rest is not to be used)."""
     n0 = len(pts)
-    srow = _segment_sides(simp, seg, n0)
+    o, start = group(np.concatenate((seg[:, 0], seg[:, 1])), n0)  # _segment_index's CSR
+    srow = _side_segments(simp, start, np.concatenate((seg[:, 1], seg[:, 0]))[o], o % max(len(seg), 1))
     idx = first
     n_split = 0
     for it in range(max_iter + 1):
@@ -1196,26 +1164,6 @@ def _split_segments(pts, line, seg, segframe, segnear, idx, n_initial):
         grown[ns + i, 0], grown[ns + i, 1] = new[i], b[i]
     return (np.concatenate((pts, _split_at(pts, a, b, n_initial))), np.concatenate((line, nl)), grown,
             np.concatenate((segframe, segframe[idx])), np.concatenate((segnear, segnear[idx])), a, new)
-
-
-@numba.njit(cache=True, nogil=True)
-def _segment_sides(simp, seg, n):
-    """The segment row of each side of the triangles (side k opposite vertex k; -1: none; the first
-    row of a segment given twice)."""
-    key = np.empty(len(seg), np.int64)
-    for r in range(len(seg)):
-        key[r] = min(seg[r, 0], seg[r, 1]) * n + max(seg[r, 0], seg[r, 1])
-    o = np.argsort(key, kind="mergesort")
-    ks = key[o]
-    out = np.full(simp.shape, -1, np.int64)
-    for t in range(len(simp)):
-        for k in range(3):
-            a, b = simp[t, (k + 1) % 3], simp[t, (k + 2) % 3]
-            q = min(a, b) * n + max(a, b)
-            i = np.searchsorted(ks, q)
-            if i < len(ks) and ks[i] == q:
-                out[t, k] = o[i]
-    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1331,7 +1279,7 @@ def _split_kernel(pts, simp, nb, srow, idx, new, first_end, nrow):
     the face lies on both sides) becomes two, then the sides opposite the new
     point are flipped while its opposite vertex is inside their circle
     (Lawson's flips), never a segment's. Serial (see
-    :func:`_constrained_kernel`). Returns new arrays (the old triangles
+    :func:`_side_segments`). Returns new arrays (the old triangles
     first, in place; the new ones after), and whether every in-circle and
     orientation test was certain of its sign in floating point
     (:func:`_incircle`, :func:`_orient`; it stops at the first that is
