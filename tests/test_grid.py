@@ -362,15 +362,24 @@ def test_enforce_drainage_options_and_nodata():
     assert np.isnan(contourdtm.grid.enforce_drainage(empty, tin).values).all()
 
 
-def test_footprint_range_is_exact():
+@pytest.mark.parametrize("seed", [3, 4, 5])
+@pytest.mark.parametrize("hull", ["beyond", "on the grid's edge"])
+def test_footprint_range_is_exact(seed, hull):
     """The TIN's minimum and maximum over each cell's square, against shapely clipping of every
-    triangle with every cell."""
+    triangle with every cell: the TIN reaching beyond the grid, or ending on its outer edge (where
+    a cell's extreme can be at a corner that rounding puts just outside the triangle above it, and
+    only the side on the edge gives it)."""
     from scipy.spatial import Delaunay
 
     from contourdtm.grid import _footprint_range
 
-    rng = np.random.default_rng(3)
-    xy = np.vstack([rng.uniform(0, 10, (40, 2)), [[-1, -1], [11, -1], [11, 11], [-1, 11]]])
+    rng = np.random.default_rng(seed)
+    if hull == "beyond":
+        box = [[-1, -1], [11, -1], [11, 11], [-1, 11]]
+    else:  # the grid's corners, and points along its edges
+        box = [[0.3, 0.5], [8.8, 0.5], [8.8, 9.6], [0.3, 9.6], [0.3 + 1.7 * 2, 0.5], [8.8, 9.6 - 1.3 * 3],
+               [0.3 + 1.7 * 1.5, 9.6], [0.3, 4.0]]
+    xy = np.vstack([rng.uniform(0.5, 8.5, (40, 2)) + [0, 0.5], box])
     z = rng.normal(size=len(xy))
     tri = Delaunay(xy).simplices
     spec = GridSpec(Affine(1.7, 0, 0.3, 0, -1.3, 9.6), (7, 5))
