@@ -333,7 +333,8 @@ def test_refined_face_is_its_constrained_delaunay_triangulation(monkeypatch, cas
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1))
 def test_refined_faces_of_random_maps_are_constrained_delaunay(monkeypatch, seed):
-    """As above, on random tilted hills (tests/test_faces.py's halves case, sampled at 3 units)."""
+    """As above, on random tilted hills (the surface of _halves_case, sampled every 3 units, the frame
+    not continued: 10 to 17 faces refined in seeds 0-7)."""
     from conftest import contour_surface
 
     rng = np.random.default_rng(seed)
@@ -347,6 +348,7 @@ def test_refined_faces_of_random_maps_are_constrained_delaunay(monkeypatch, seed
     with monkeypatch.context() as m:
         seen = _refining(m)
         decompose(cs, s, local_frame(cs, frame), 3.0, jobs=1)
+    assert seen
     _check_refined(seen)
 
 
