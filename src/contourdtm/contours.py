@@ -998,6 +998,11 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     that check (its counting sort, :func:`contourdtm._sorting.group`, lets the GIL go)."""
     import concurrent.futures
 
+    def reach(length):
+        # a segment is cut where 0.9 x its distance is below its length: only a distance below length / 0.9
+        # need be found (the margin is far above the rounding of that test)
+        return length / 0.9 * (1 + 1e-6)
+
     xy, line, seg = samples.xy, samples.line, samples.seg
     flags = np.ones(len(seg), bool) if near is None else np.asarray(near, bool)
     fs, kth = np.full(len(seg), np.inf), np.full(len(seg), np.inf)
@@ -1006,10 +1011,8 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
     with concurrent.futures.ThreadPoolExecutor(1) as ex:
         for i in range(passes):
             if todo.any():
-                # a segment is cut where 0.9 x its distance is below its length: only a distance below
-                # length / 0.9 need be found (the margin is far above the rounding of that test)
                 s = seg[todo]
-                bound = _mid_length(xy, s)[1] / 0.9 * (1 + 1e-6)
+                bound = reach(_mid_length(xy, s)[1])
                 fs[todo], kth[todo] = _feature_size(xy, line, s, bound=bound,
                                                     grid=None if grid is None else grid.result())
             piece = np.where(flags, 0.9 * np.maximum(fs, min_piece / 0.9), np.inf)
@@ -1028,7 +1031,7 @@ def refine_samples(samples: Samples, passes: int = 4, min_piece: float = 0.0,
             mid, length = _mid_length(xy, seg[keep])
             # a new sample farther than the segment's bound cannot make it cut (its distance stays at or
             # beyond the bound, or stays what it was), so the radius checked is the lesser of the two
-            radius = np.minimum(kth[keep], length / 0.9 * (1 + 1e-6))
+            radius = np.minimum(kth[keep], reach(length))
             todo[keep[_any_within(mid, radius, xy[n0:])]] = True
     return Samples(xy=xy, line=line, seg=seg, n_vertices=samples.n_vertices), flags
 

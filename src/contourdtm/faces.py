@@ -406,9 +406,14 @@ def frame_ring(faces: "Faces"):
 def _segment_index(seg, n):
     """Each vertex's segments (CSR, by a stable counting sort): for the segments at vertex v,
     ``partner[start[v]:start[v + 1]]`` are their other ends and ``which[...]`` their rows."""
-    seg = np.ascontiguousarray(seg, np.int64)
-    o, start = group(np.r_[seg[:, 0], seg[:, 1]], n)
-    return start, np.r_[seg[:, 1], seg[:, 0]][o], o % max(len(seg), 1)
+    return _segment_csr(np.ascontiguousarray(seg, np.int64).reshape(-1, 2), n)
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_csr(seg, n):
+    """:func:`_segment_index` of int64 segments (also for the kernels)."""
+    o, start = group(np.concatenate((seg[:, 0], seg[:, 1])), n)
+    return start, np.concatenate((seg[:, 1], seg[:, 0]))[o], o % max(len(seg), 1)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -838,6 +843,16 @@ def _encroached(pts, seg, simplices, segnear, min_len):
     return srow, bad & (seglen > min_len) & segnear, (t, k)
 
 
+@numba.njit(cache=True, inline="always")
+def _encroaches(pts, o, p, q):
+    """Whether vertex o sees the side p-q at 90 degrees or more (it lies in the side's diametral
+    circle)."""
+    ux, uy = pts[p, 0] - pts[o, 0], pts[p, 1] - pts[o, 1]
+    vx, vy = pts[q, 0] - pts[o, 0], pts[q, 1] - pts[o, 1]
+    dx, dy = pts[p, 0] - pts[q, 0], pts[p, 1] - pts[q, 1]
+    return ux * vx + uy * vy <= 1e-12 * (dx * dx + dy * dy)
+
+
 @numba.njit(cache=True, nogil=True)
 def _encroaching(pts, simplices, constrained):
     """The constrained sides (triangle, side k: the edge opposite vertex k) whose opposite angle is 90
@@ -847,15 +862,10 @@ def _encroaching(pts, simplices, constrained):
     kk = np.empty(len(tt), np.int64)
     for t in range(len(simplices)):
         for k in range(3):
-            if constrained[t, k]:
-                o, p, q = simplices[t, k], simplices[t, (k + 1) % 3], simplices[t, (k + 2) % 3]
-                ux, uy = pts[p, 0] - pts[o, 0], pts[p, 1] - pts[o, 1]
-                vx, vy = pts[q, 0] - pts[o, 0], pts[q, 1] - pts[o, 1]
-                dot = ux * vx + uy * vy
-                dx, dy = pts[p, 0] - pts[q, 0], pts[p, 1] - pts[q, 1]
-                if dot <= 1e-12 * (dx * dx + dy * dy):
-                    tt[n], kk[n] = t, k
-                    n += 1
+            if constrained[t, k] and _encroaches(pts, simplices[t, k], simplices[t, (k + 1) % 3],
+                                                 simplices[t, (k + 2) % 3]):
+                tt[n], kk[n] = t, k
+                n += 1
     return tt[:n], kk[:n]
 
 
@@ -1125,8 +1135,7 @@ def _refine_kernel(pts, line, seg, segframe, segnear, simp, nb, first, min_len, 
     number of splits, and whether every predicate was certain: if not, it
     stops there, and the rest is not to be used)."""
     n0 = len(pts)
-    o, start = group(np.concatenate((seg[:, 0], seg[:, 1])), n0)  # _segment_index's CSR
-    srow = _side_segments(simp, start, np.concatenate((seg[:, 1], seg[:, 0]))[o], o % max(len(seg), 1))
+    srow = _side_segments(simp, *_segment_csr(seg, n0))
     idx = first
     n_split = 0
     for it in range(max_iter + 1):
@@ -1175,11 +1184,7 @@ def _encroached_rows(pts, simp, srow, seg, segnear, min_len):
         for k in range(3):
             r = srow[t, k]
             if r >= 0 and not out[r]:
-                o, p, q = simp[t, k], simp[t, (k + 1) % 3], simp[t, (k + 2) % 3]
-                ux, uy = pts[p, 0] - pts[o, 0], pts[p, 1] - pts[o, 1]
-                vx, vy = pts[q, 0] - pts[o, 0], pts[q, 1] - pts[o, 1]
-                dx, dy = pts[p, 0] - pts[q, 0], pts[p, 1] - pts[q, 1]
-                out[r] = ux * vx + uy * vy <= 1e-12 * (dx * dx + dy * dy)
+                out[r] = _encroaches(pts, simp[t, k], simp[t, (k + 1) % 3], simp[t, (k + 2) % 3])
     for r in range(len(seg)):
         if out[r]:
             a, b = seg[r, 0], seg[r, 1]
