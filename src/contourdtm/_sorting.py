@@ -1,5 +1,5 @@
 """A compiled counting sort, shared by the stages that group elements by a small integer key, and the
-Z-order (Morton) order of points or elements on the map, made with it."""
+Z-order (Morton) order of points or elements on the map, made with it; and the extent of points."""
 from __future__ import annotations
 
 import numba
@@ -97,12 +97,22 @@ def spatial_order(xy, el=None, bounds=None, bits: int = Z_BITS):
     if not len(el):
         return np.zeros(0, np.int64)
     if bounds is None:
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        lo, hi = extent(xy)
     else:
         lo, hi = np.asarray(bounds[:2], np.float64), np.asarray(bounds[2:], np.float64)
     span = np.where(hi > lo, hi - lo, 1.0) * (1 + 1e-12)
     codes = _z_codes(xy, el, lo[0], lo[1], (1 << bits) / span[0], (1 << bits) / span[1], bits)
     return group(codes, 1 << (2 * bits))[0]
+
+
+def extent(xy):
+    """The least and the greatest x and y of the points ``xy`` (n, 2): ``(lo, hi)``, arrays of two.
+    Column by column: numpy reduces an (n, 2) array along its rows 16 times as slowly (0.14 s for 4 M
+    points)."""
+    xy = np.asarray(xy)
+    lo = np.array([xy[:, 0].min(), xy[:, 1].min()])
+    hi = np.array([xy[:, 0].max(), xy[:, 1].max()])
+    return lo, hi
 
 
 def unique(a):

@@ -23,7 +23,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike
 
-from ._sorting import group
+from ._sorting import extent, group
 from .errors import InputError
 
 __all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
@@ -95,8 +95,8 @@ class ContourSet:
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) in map coordinates."""
-        lo = self.coords.min(axis=0) + self.origin
-        hi = self.coords.max(axis=0) + self.origin
+        lo, hi = extent(self.coords)
+        lo, hi = lo + self.origin, hi + self.origin
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
     def geometries(self) -> np.ndarray:
@@ -114,6 +114,12 @@ class ContourSet:
 def _count(repairs, key, n):
     if n:
         repairs[key] = repairs.get(key, 0) + int(n)
+
+
+def _diagonal(xy) -> float:
+    """The length of the diagonal of the points' bounding box."""
+    lo, hi = extent(xy)
+    return float(np.hypot(*(hi - lo)))
 
 
 def from_lines(geoms: Any, levels: ArrayLike | None = None, fids: ArrayLike | None = None, crs: Any = None,
@@ -231,12 +237,12 @@ def from_lines(geoms: Any, levels: ArrayLike | None = None, fids: ArrayLike | No
         raise InputError(f"non-finite coordinate (vertex {k - int(np.flatnonzero(cidx == p)[0])} is "
                          f"{', '.join(f'{v:g}' for v in coords[k])}) in a contour line", fid=fids[src[p]], xy=xy)
     if origin is None:
-        origin = np.floor(coords.min(axis=0)) if len(coords) else np.zeros(2)
+        origin = np.floor(extent(coords)[0]) if len(coords) else np.zeros(2)
     origin = np.asarray(origin, dtype=np.float64)
     local = coords - origin
 
     # rings: first vertex repeated at the end (within the merge tolerance)
-    tol = MERGE_TOL * max(1.0, float(np.hypot(*np.ptp(local, axis=0)))) if len(local) else 0.0
+    tol = MERGE_TOL * max(1.0, _diagonal(local)) if len(local) else 0.0
     npart = len(parts)
     first = np.r_[0, np.flatnonzero(cidx[1:] != cidx[:-1]) + 1] if len(cidx) else np.zeros(0, int)
     last = np.r_[first[1:] - 1, len(cidx) - 1] if len(cidx) else np.zeros(0, int)
@@ -368,7 +374,7 @@ def _merge_per_level(cs: ContourSet, involved, extra=(), extra_levels=(), report
     keep[involved] = False
     new_g, new_l, new_f = list(geoms[keep]), list(cs.levels[keep]), list(cs.fids[keep])
     tree = shapely.STRtree(geoms[involved])
-    tol = MERGE_TOL * max(1.0, float(np.hypot(*np.ptp(cs.coords, axis=0))))
+    tol = MERGE_TOL * max(1.0, _diagonal(cs.coords))
 
     def spiky(part):  # the join turns back on itself (from_lines would remove the spike, and more)
         c = shapely.get_coordinates(part)
@@ -790,7 +796,7 @@ def _bin_points(pts, per_point=1.0, finest=0.0):
     pts = np.ascontiguousarray(pts, dtype=np.float64)
     if len(pts) == 0:
         return pts, np.zeros(0, np.int64), np.zeros(2, np.int64), 0.0, 0.0, 1.0, 1, 1
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    lo, hi = extent(pts)
     ext = float(max(hi[0] - lo[0], hi[1] - lo[1]))
     h = max(float(finest), ext / np.sqrt(min(per_point * len(pts), 4e6)))
     h = h if h > 0 else 1.0  # the points all at one place: one cell

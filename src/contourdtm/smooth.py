@@ -50,8 +50,8 @@ import dataclasses
 import numba
 import numpy as np
 
-from ._sorting import group
-from .tin import BREAK_VERTEX, TIN
+from ._sorting import group, spatial_order
+from .tin import BREAK_VERTEX, TIN, _renumbered
 
 __all__ = ["half_height_breaks", "split_four", "break_at_half_heights"]
 
@@ -279,17 +279,25 @@ def half_height_breaks(tin: TIN) -> TIN:
     n, m = len(xy), len(tri)
     if m == 0 or tin.breaks is not None:
         return tin
+    # the kernels see the vertices renumbered in Z-order on the map: the faces' points come in the order of
+    # their contours, far in memory from their neighbours across a band (at 1e6 vertices,
+    # benchmarks/speed.py: the edges and the breaks 2.5 -> 1.6 s, the renumbering 0.2 s). The triangles, and
+    # the corners of each, keep their order: the breaks of their sides are the same
+    order = spatial_order(xy)
+    where = np.empty(n, np.int64)
+    where[order] = np.arange(n)
+    xy, z = np.ascontiguousarray(xy[order], dtype=np.float64), np.ascontiguousarray(z[order], dtype=np.float64)
+    tri = _renumbered(np.ascontiguousarray(tri, dtype=np.int64), np.arange(m), where)
+    del order, where
     # side k of a triangle runs from corner k to corner k + 1; inv: the edge of each side
-    tri = np.ascontiguousarray(tri, dtype=np.int64)
     a, b, inv = _edges(tri, n)
     # the triangles beyond a (coming towards it along the edge) and beyond b (going on past it); one with a
     # vertex beyond the map frame does not count (see the module's notes)
     inside = tin.in_frame(xy)
     corner, start = group(tri.ravel(), n)
     zm = np.empty(len(a))
-    _break_kernel(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64), tri, a, b,
-                  start, corner, inside, _triangles_in(inside, tri), zm)
-    del corner, start  # the TIN is large: what is done with goes before the breaks are made
+    _break_kernel(xy, z, tri, a, b, start, corner, inside, _triangles_in(inside, tri), zm)
+    del corner, start, tri  # the TIN is large: what is done with goes before the breaks are made
     st = dict(tin.stats)
     st.update(n_triangles=4 * m, n_vertices=int(n + len(a)), n_breaks=len(a))
     return dataclasses.replace(tin, breaks=_side_breaks(zm, inv), stats=st)

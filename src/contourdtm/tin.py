@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numba
 import numpy as np
 
-from ._sorting import group, spatial_order
+from ._sorting import extent, group, spatial_order
 from .axis import MedialAxis
 from .faces import SPOT, Faces
 from .heights import Heights
@@ -142,8 +142,8 @@ class TIN:
             x0, y0, x1, y1 = self.frame
             return (float(x0 + self.origin[0]), float(y0 + self.origin[1]), float(x1 + self.origin[0]),
                     float(y1 + self.origin[1]))
-        lo = self.xy.min(axis=0) + self.origin
-        hi = self.xy.max(axis=0) + self.origin
+        lo, hi = extent(self.xy)
+        lo, hi = lo + self.origin, hi + self.origin
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
     def grid(self, like: Any = None, *, transform: Any = None, shape: tuple[int, int] | None = None, crs: Any = None,
