@@ -92,10 +92,15 @@ def test_a_grid_of_one_tile_is_the_whole_grid(case):
 
 
 def test_tiles_do_not_depend_on_the_executor(case):
+    """Here one tile at a time, here with each tile's drainage beside the next tile (the default), or in
+    a process pool: the same values, bit for bit."""
     tin, spec = case
-    serial = assemble(grid_tiles(tin, spec, tile=48), spec.shape)
+    serial = assemble(grid_tiles(tin, spec, tile=48, in_flight=1), spec.shape)
+    beside = assemble(grid_tiles(tin, spec, tile=48), spec.shape)
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("forkserver")) as ex:
         pooled = assemble(grid_tiles(tin, spec, tile=48, executor=ex, in_flight=3), spec.shape)
+    assert np.isfinite(serial).any()
+    assert np.array_equal(serial, beside, equal_nan=True)
     assert np.array_equal(serial, pooled, equal_nan=True)
 
 

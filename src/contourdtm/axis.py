@@ -290,8 +290,10 @@ def _nearest_root(xy, e, roots, n, scale):
 
     No shortest path runs along an edge between two roots (the second root is nearer), so only the
     edges with an end that is not a root are searched, from the roots at their ends: at 10^6 vertices
-    (benchmarks/speed.py) 0.6 M of the 2.8 M edges. The other roots have length 0 and no predecessor,
-    as Dijkstra gives them; vertices no root reaches get an infinite length."""
+    (benchmarks/speed.py) 0.6 M of the 2.8 M edges. The search runs on the 0.75 M vertices they touch,
+    renumbered in their order (so that ties break as on the whole graph), as a directed graph (the
+    matrix holds each edge both ways): 0.62 -> 0.45 s. The other roots have length 0 and no
+    predecessor, as Dijkstra gives them; vertices no root reaches get an infinite length."""
     root = np.zeros(n, bool)
     root[roots] = True
     e = e[~(root[e[:, 0]] & root[e[:, 1]])]
@@ -301,12 +303,17 @@ def _nearest_root(xy, e, roots, n, scale):
     touched[e.ravel()] = True
     sources = roots[touched[roots]]
     if len(sources):
+        sub = np.flatnonzero(touched)
+        renum = np.full(n, -1, np.int64)
+        renum[sub] = np.arange(len(sub))
         w = np.maximum(_lengths(xy, e[:, 0], e[:, 1]), 1e-12 * scale)
-        ts, ps, ss = dijkstra(_graph(e, w, n), directed=False, indices=sources, min_only=True,
+        ts, ps, ss = dijkstra(_graph(renum[e], w, len(sub)), directed=True, indices=renum[sources], min_only=True,
                               return_predecessors=True)
         reached = np.isfinite(ts)
-        t[reached], pred[reached], src[reached] = ts[reached], ps[reached], ss[reached]
-        pred[pred < 0] = -1
+        v = sub[reached]
+        t[v], src[v] = ts[reached], sub[ss[reached]]
+        ps = ps[reached]
+        pred[v] = np.where(ps >= 0, sub[np.maximum(ps, 0)], -1)
     return t, pred, src
 
 
@@ -392,7 +399,9 @@ def medial_axis(faces: Faces) -> MedialAxis:
         t[unreached] = 0.0
         src[unreached] = np.flatnonzero(unreached)
     wpar = _lengths(xy, np.arange(n), pred)
-    order = np.argsort(-t, kind="stable")
+    # np.argsort(-t, kind="stable"), sorting only the lengths that are not 0 (most vertices are roots)
+    far = np.flatnonzero(t > 0)
+    order = np.r_[far[np.argsort(-t[far], kind="stable")], np.flatnonzero(t <= 0)]
     seed = main.copy()
     seed[roots] = True
     # a dangling end on the box that closes the continued contours is not an

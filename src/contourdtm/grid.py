@@ -212,7 +212,7 @@ def _raster_element(xy, z, tri, breaks, t, i0, i1, X0, ax, Y0, ey, cols, out, P)
                 out[i, j] = _piece_value(P, n, l1, l2, l3)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def _raster_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r0o, r1o, X0, ax, Y0, ey, out):
     """Strips of ``_STRIP`` rows in parallel; in each, the short triangles that start in the strip
     or up to ``_LONG`` rows before it, in order, then the long ones."""
@@ -338,6 +338,19 @@ def grid_tin(tin, like=None, *, transform=None, shape=None, crs=None, resolution
 
 def _grid_whole(tin, spec, fit_contours=True, drainage=True) -> Grid:
     """:func:`grid_tin` of one window, computed whole."""
+    return _drained(tin, *_sampled(tin, spec, fit_contours, drainage), drainage)
+
+
+def _drained(tin, grid, ranges, drainage=True) -> Grid:
+    """The second part of :func:`_grid_whole`: the drainage, of serial kernels that let the GIL go
+    (:func:`contourdtm.tiles.grid_tiles` runs it beside the next tile's first part)."""
+    return enforce_drainage(grid, tin, ranges=ranges) if drainage else grid
+
+
+def _sampled(tin, spec, fit_contours=True, drainage=True):
+    """The first part of :func:`_grid_whole`: the TIN sampled at the cell centres, fitted to the
+    contours, with the spots burnt in (a :class:`Grid`), and the cell ranges (:func:`cell_range`; None
+    without the fit and the drainage)."""
     import concurrent.futures
 
     vals = rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)
@@ -349,10 +362,7 @@ def _grid_whole(tin, spec, fit_contours=True, drainage=True) -> Grid:
         if fit is not None:
             vals = _with_changes(vals, *fit.result(), bounds=ranges[:2])
     _burn_spots(vals, spec, tin)
-    grid = Grid(values=vals, spec=spec)
-    if drainage:
-        grid = enforce_drainage(grid, tin, ranges=ranges)
-    return grid
+    return Grid(values=vals, spec=spec), ranges
 
 
 def _burn_spots(vals, spec, tin):
@@ -1113,7 +1123,7 @@ def _fill(key, outlet):
     return filled.reshape(rows, cols)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _rank_flat(tree, i):
     """Number the cells of i's flat (8-connected, of one filled level) in the order a priority flood
     on the filled surface takes them: it reaches the flat at its outlets and its cells next to a lower
@@ -1160,7 +1170,7 @@ def _rank_flat(tree, i):
                     hn = _heap_push(hk, hi, hn, 0.0, j)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _parent(tree, i):
     """Cell i's parent in the tree of a priority flood on the filled surface (-1 for an outlet): among
     its neighbours flooded before it, the one of the lowest ``guide``, the first of them (row by row)
@@ -1197,7 +1207,7 @@ def _flood_tree(F, guide, outlet):
             np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64), *F.shape)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _carve(tree, V1, V, B, valid, depressed):
     """The carved grid: each valid cell lowered to M, the lowest value of a depressed cell upstream of
     it along the flood's tree (passed on from a cell to its parent while the cell is depressed or
@@ -1248,7 +1258,7 @@ def _readers(vbase, c, cols, q):
     return lo, hi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _misfit_change(cells, vals, n, w, v, vbase, vlist, vr, vc, vfr, vfc, vz, cols, mark):
     """Change of the summed squared misfit at the contour vertices when ``cells[:n]`` take ``vals[:n]``
     (``w``: a scratch copy of ``v``, restored on return)."""
@@ -1279,7 +1289,7 @@ def _misfit_change(cells, vals, n, w, v, vbase, vlist, vr, vc, vfr, vfc, vz, col
     return d
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _option_costs(region_cells, region_start, tree, v, depressed, fv, vbase, vlist, vr, vc, vfr, vfc, vz, cols):
     """For each depression (cells ``region_cells[region_start[r]:region_start[r + 1]]``) alone: summed
     squared change and contour-vertex misfit change of carving it (columns 0, 1) and of filling it

@@ -29,7 +29,7 @@ import numba
 from affine import Affine
 import numpy as np
 
-from .grid import GridSpec, _grid_whole
+from .grid import GridSpec, _drained, _grid_whole, _sampled
 from .parallel import submit
 
 __all__ = ["TILE", "HALO", "tile_windows", "window_tin", "grid_tiles", "tile_bytes"]
@@ -195,9 +195,35 @@ def _renumbered(el, sel, renum):
 def _grid_window(task):
     """One tile: its window's grid, cut to the core (a task for an executor)."""
     sub, spec, core, kw = task
-    vals = _grid_whole(sub, spec, **kw).values
+    return _core(_grid_whole(sub, spec, **kw).values, core)
+
+
+def _core(vals, core):
     (r0, r1), (c0, c1) = core
     return np.ascontiguousarray(vals[r0:r1, c0:c1])
+
+
+def _drained_core(sub, grid, ranges, drainage, core):
+    return _core(_drained(sub, grid, ranges, drainage).values, core)
+
+
+def _pipelined(windows, tasks):
+    """The tiles here, one after the other, each one's drainage (serial kernels that let the GIL go) in
+    a thread beside the next one's sampling and ranges (parallel kernels, which leave a core idle
+    while a tile drains): two tiles are held at once. The same values as :func:`_grid_window`."""
+    import concurrent.futures
+
+    with concurrent.futures.ThreadPoolExecutor(1) as ex:
+        prev = None
+        for w, (sub, spec, core, kw) in zip(windows, tasks):
+            grid, ranges = _sampled(sub, spec, **kw)
+            fut = ex.submit(_drained_core, sub, grid, ranges, kw["drainage"], core)
+            del sub, grid, ranges
+            if prev is not None:
+                yield prev[0], prev[1].result()
+            prev = w, fut
+        if prev is not None:
+            yield prev[0], prev[1].result()
 
 
 def _tasks(tin, spec, windows, tile, halo, kw):
@@ -235,6 +261,9 @@ def grid_tiles(tin, spec: GridSpec, *, fit_contours=True, drainage=True, tile: i
         TIN travels with it). None: one after the other, here.
     in_flight : int
         Tiles submitted and not yet yielded, at most (bounds the memory).
+        Without an executor, 2 or more: each tile drains in a thread beside
+        the next one's first part (two tiles held at once); 1: one tile at a
+        time.
 
     Yields
     ------
@@ -249,6 +278,9 @@ def grid_tiles(tin, spec: GridSpec, *, fit_contours=True, drainage=True, tile: i
         return
     tasks = _tasks(tin, spec, windows, tile, halo, kw)
     if executor is None:
+        if in_flight >= 2:
+            yield from _pipelined(windows, tasks)
+            return
         for w, task in zip(windows, tasks):
             yield w, _grid_window(task)
         return

@@ -101,11 +101,11 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     windows = tile_windows(spec.shape, tile)
     show = lines or (bars and len(windows) > 1)
     kept = []
-    # here, the tiles one after the other (the kernels use every core); on a cluster, as many in flight as
-    # the memory limit holds here
+    # here, the tiles one after the other (the kernels use every core), each one's drainage beside the next
+    # one if the memory limit holds two; on a cluster, as many in flight as it holds here
     in_flight = _in_flight(memory_limit, tin, len(windows), tile)
     tiles = grid_tiles(tin, spec, fit_contours=fit_contours, drainage=drainage, tile=tile, executor=executor,
-                       in_flight=in_flight if executor is not None else 1)
+                       in_flight=in_flight)
     if len(windows) == 1:  # one tile: the grid is small, keep it for the caller
         tiles = kept = list(tiles)
     with ((ProgressLines if lines else click.progressbar)(tiles, length=len(windows), label="gridding",
