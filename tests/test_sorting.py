@@ -58,3 +58,20 @@ def test_spatial_order_is_the_z_order_of_the_cells(n, seed, bits):
     centroid = xy[el].mean(axis=1)
     inside = spatial_order(np.vstack([xy, centroid]), np.c_[np.arange(n, n + 50)], bounds=(*lo, *hi), bits=bits)
     assert np.array_equal(spatial_order(xy, el, bounds=(*lo, *hi), bits=bits), inside)
+
+
+def test_a_parallel_sort_reached_first_from_a_compiled_kernel_runs():
+    """A fresh process whose first numba work is a serial kernel calling group's parallel path (the
+    faces' segment index of 1.2 M ends): numba's threads must already be started (it crashed the
+    process before)."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np\n"
+            "from contourdtm.faces import _segment_index\n"
+            "seg = np.random.default_rng(0).integers(0, 10 ** 6, (600000, 2))\n"
+            "start, partner, which = _segment_index(seg, 10 ** 6)\n"
+            "print(int(start[-1]))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["1200000"]
