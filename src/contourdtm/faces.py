@@ -925,11 +925,10 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, srow,
     rank = np.repeat(np.arange(len(todo)), np.diff(tstart))
     pos = np.full(len(simplices), -1, np.int64)
     pos[tt] = np.arange(len(tt)) - tstart[rank]
-    vkey = np.repeat(np.arange(len(todo), dtype=np.int64), np.diff(vstart)) * n + verts
-    loc_simp = np.searchsorted(vkey, rank[:, None] * np.int64(n) + simplices[tt]) - vstart[rank][:, None]
+    loc_simp = _local_vertices(verts, vstart, simplices, tt, tstart, n)
     nbt = neighbors[tt]
     loc_nb = np.where((nbt >= 0) & (face[np.maximum(nbt, 0)] == face[tt][:, None]), pos[np.maximum(nbt, 0)], -1)
-    del pos, nbt, rank, vkey
+    del pos, nbt, rank
     tasks = [(int(f), verts[vstart[i]:vstart[i + 1]], rows[kstart[i]:kstart[i + 1]], first[i],
               loc_simp[tstart[i]:tstart[i + 1]], loc_nb[tstart[i]:tstart[i + 1]]) for i, f in enumerate(todo)]
     # the contour segments of the faces kept as they are (beside the faces' threads, if they run in threads)
@@ -984,10 +983,28 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, srow,
         n_split += loc_split
     pts = np.vstack([pts] + add_pts)
     line = np.concatenate([line] + add_line)
-    s = np.sort(np.vstack(segs), axis=1)
-    code = unique(s[:, 0] * np.int64(len(pts)) + s[:, 1])  # the rows' unique, as np.unique(axis=0) sorts them
+    s = np.vstack(segs)
+    # the rows' unique, as np.unique(axis=0) sorts them, each row's ends in order (np.sort(axis=1) of pairs is
+    # slow)
+    code = unique(np.minimum(s[:, 0], s[:, 1]) * np.int64(len(pts)) + np.maximum(s[:, 0], s[:, 1]))
     contour_seg = np.column_stack([code // len(pts), code % len(pts)])
     return out_simp, out_nb, out_con, out_face, pts, line, contour_seg, n_split
+
+
+@numba.njit(cache=True, nogil=True)
+def _local_vertices(verts, vstart, simplices, tt, tstart, n):
+    """Face i's triangles ``simplices[tt[tstart[i]:tstart[i + 1]]]`` in its own numbering: their vertices'
+    positions in its vertices ``verts[vstart[i]:vstart[i + 1]]`` (a table of the map's vertices, filled
+    face by face; a binary search of every vertex took 0.1 s at 1e6)."""
+    where = np.empty(n, np.int64)
+    out = np.empty((len(tt), 3), np.int64)
+    for i in range(len(vstart) - 1):
+        for k in range(vstart[i], vstart[i + 1]):
+            where[verts[k]] = k - vstart[i]
+        for r in range(tstart[i], tstart[i + 1]):
+            for c in range(3):
+                out[r, c] = where[simplices[tt[r], c]]
+    return out
 
 
 @numba.njit(cache=True, parallel=True)
@@ -1028,21 +1045,28 @@ def _pairs(labels, item, groups):
     return _pairs_kernel(np.ascontiguousarray(item, np.int64), o, start, np.ascontiguousarray(groups, np.int64))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _pairs_kernel(item, o, start, groups):
-    out = np.empty(len(item), np.int64)
-    gstart = np.empty(len(groups) + 1, np.int64)
-    m = 0
-    for i in range(len(groups)):
-        gstart[i] = m
+    """The groups in parallel: each one's distinct items where its items were, then packed."""
+    ng = len(groups)
+    buf = np.empty(len(item), np.int64)
+    count = np.zeros(ng + 1, np.int64)
+    for i in numba.prange(ng):
         g = groups[i]
         v = np.sort(item[o[start[g]:start[g + 1]]])
+        c = 0
         for k in range(len(v)):
             if k == 0 or v[k] != v[k - 1]:
-                out[m] = v[k]
-                m += 1
-    gstart[len(groups)] = m
-    return out[:m], gstart
+                buf[start[g] + c] = v[k]
+                c += 1
+        count[i + 1] = c
+    gstart = np.cumsum(count)
+    out = np.empty(gstart[ng], np.int64)
+    for i in numba.prange(ng):
+        g = groups[i]
+        for k in range(count[i + 1]):
+            out[gstart[i] + k] = buf[start[g] + k]
+    return out, gstart
 
 
 def _first_splits(rows, kstart, todo, code, nseg):
