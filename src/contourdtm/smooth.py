@@ -51,7 +51,7 @@ import numba
 import numpy as np
 
 from ._sorting import group, spatial_order
-from .tin import BREAK_VERTEX, TIN, _renumbered
+from .tin import BREAK_VERTEX, TIN
 
 __all__ = ["half_height_breaks", "split_four", "break_at_half_heights"]
 
@@ -192,15 +192,14 @@ def _edges(tri, n):
     and merged, the vertices in parallel: a first pass counts each one's edges, a second writes them."""
     m = len(tri)
     lo = np.empty(3 * m, np.int64)
-    hi = np.empty(3 * m, np.int64)
     for t in numba.prange(m):
         for k in range(3):
-            p, q = tri[t, k], tri[t, (k + 1) % 3]
-            lo[3 * t + k], hi[3 * t + k] = min(p, q), max(p, q)
+            lo[3 * t + k] = min(tri[t, k], tri[t, (k + 1) % 3])
     order, start = group(lo, n)
     hs = lo  # done with: it now holds the higher vertices in that order (read in sequence below)
     for i in numba.prange(3 * m):
-        hs[i] = hi[order[i]]
+        t, k = order[i] // 3, order[i] % 3
+        hs[i] = max(tri[t, k], tri[t, (k + 1) % 3])
     count = np.zeros(n + 1, np.int64)
     for v in numba.prange(n):
         s0, s1 = start[v], start[v + 1]
@@ -281,13 +280,14 @@ def half_height_breaks(tin: TIN) -> TIN:
         return tin
     # the kernels see the vertices renumbered in Z-order on the map: the faces' points come in the order of
     # their contours, far in memory from their neighbours across a band (at 1e6 vertices,
-    # benchmarks/speed.py: the edges and the breaks 2.5 -> 1.6 s, the renumbering 0.2 s). The triangles, and
-    # the corners of each, keep their order: the breaks of their sides are the same
+    # benchmarks/speed.py: the edges and the breaks 2.3-2.4 -> 1.5-1.7 s; the renumbering takes 0.2 s and its
+    # copies 0.3 GB). The triangles, and the corners of each, keep their order: the breaks of their sides are
+    # the same
     order = spatial_order(xy)
     where = np.empty(n, np.int64)
     where[order] = np.arange(n)
     xy, z = np.ascontiguousarray(xy[order], dtype=np.float64), np.ascontiguousarray(z[order], dtype=np.float64)
-    tri = _renumbered(np.ascontiguousarray(tri, dtype=np.int64), np.arange(m), where)
+    tri = where[tri]
     del order, where
     # side k of a triangle runs from corner k to corner k + 1; inv: the edge of each side
     a, b, inv = _edges(tri, n)

@@ -217,6 +217,9 @@ def _pipelined(windows, tasks):
         prev = None
         for w, (sub, spec, core, kw) in zip(windows, tasks):
             grid, ranges = _sampled(sub, spec, **kw)
+            # the drainage reads the TIN's vertices only (its ranges are given): the triangles, their
+            # breaks and the faces go now (a quarter of the 1e6 TIN's, per tile held)
+            sub = dataclasses.replace(sub, triangles=np.zeros((0, 3), np.int64), breaks=None, faces=None)
             fut = ex.submit(_drained_core, sub, grid, ranges, kw["drainage"], core)
             del sub, grid, ranges
             if prev is not None:
