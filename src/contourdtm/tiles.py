@@ -217,8 +217,8 @@ def _pipelined(windows, tasks):
         prev = None
         for w, (sub, spec, core, kw) in zip(windows, tasks):
             grid, ranges = _sampled(sub, spec, **kw)
-            # the drainage reads the TIN's vertices only (its ranges are given): the triangles, their
-            # breaks and the faces go now (a quarter of the 1e6 TIN's, per tile held)
+            # the drainage reads the TIN's vertices only (its ranges are given): the window's triangles,
+            # their breaks and its faces are let go now (about 0.16 GB a tile at 1e6)
             sub = dataclasses.replace(sub, triangles=np.zeros((0, 3), np.int64), breaks=None, faces=None)
             fut = ex.submit(_drained_core, sub, grid, ranges, kw["drainage"], core)
             del sub, grid, ranges
