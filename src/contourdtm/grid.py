@@ -636,14 +636,22 @@ def _fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
     cells = np.column_stack([r0 * cols + c0, r0 * cols + c0 + 1, (r0 + 1) * cols + c0, (r0 + 1) * cols + c0 + 1])
     w = np.column_stack([(1 - fc) * (1 - fr), fc * (1 - fr), (1 - fc) * fr, fc * fr])
     flat = values.ravel()
-    use = np.isfinite(flat[cells]).all(axis=1)
-    cells, w, lv = cells[use], w[use], lv[use]
+    fv = flat[cells]
+    # the four columns one by one (numpy reduces an (n, 4) array along its rows slowly; the same sums)
+    use = np.isfinite(fv[:, 0]) & np.isfinite(fv[:, 1]) & np.isfinite(fv[:, 2]) & np.isfinite(fv[:, 3])
+    cells, w, lv, fv = cells[use], w[use], lv[use], fv[use]
     if not len(lv):
         return none
-    # unknowns: only the cells some equation uses
-    used, inv = np.unique(cells.ravel(), return_inverse=True)
-    a = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(len(lv)), 4), inv.ravel())), shape=(len(lv), len(used)))
-    r = lv - (flat[cells] * w).sum(axis=1)
+    # unknowns: only the cells some equation uses (np.unique with its inverse, by a table of the cells)
+    mark = np.zeros(rows * cols, bool)
+    mark[cells.ravel()] = True
+    used = np.flatnonzero(mark)
+    renum = np.empty(rows * cols, np.int64)
+    renum[used] = np.arange(len(used))
+    a = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(len(lv)), 4), renum[cells.ravel()])),
+                      shape=(len(lv), len(used)))
+    del mark, renum
+    r = lv - (fv[:, 0] * w[:, 0] + fv[:, 1] * w[:, 1] + fv[:, 2] * w[:, 2] + fv[:, 3] * w[:, 3])
     if not damp > 0:
         raise ValueError(f"damp must be positive, not {damp!r}")
     dz = a.T @ spsolve((a @ a.T + damp ** 2 * sp.identity(len(lv), format="csr")).tocsc(), r)
