@@ -228,7 +228,7 @@ def from_lines(geoms: Any, levels: ArrayLike | None = None, fids: ArrayLike | No
         part_level = zmin
     else:
         part_level = levels[src]
-    finite = np.isfinite(coords).all(axis=1)
+    finite = np.isfinite(coords[:, 0]) & np.isfinite(coords[:, 1])  # (numpy's all(axis=1) of pairs is slow)
     if not finite.all():
         k = int(np.flatnonzero(~finite)[0])
         p = int(cidx[k])
