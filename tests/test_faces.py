@@ -240,13 +240,12 @@ def test_faces_are_refined_independently_of_the_workers(monkeypatch):
     """jobs=2 refines the faces in threads: the same faces as one by one."""
     import concurrent.futures
 
-    workers = "ThreadPoolExecutor"
     made = []
-    real = getattr(concurrent.futures, workers)
-    monkeypatch.setattr(concurrent.futures, workers, lambda *a, **k: made.append(1) or real(*a, **k))
+    real = concurrent.futures.ThreadPoolExecutor
+    monkeypatch.setattr(concurrent.futures, "ThreadPoolExecutor", lambda *a, **k: made.append(1) or real(*a, **k))
     cs, s, fr = several_faces_case()
     two = decompose(cs, s, fr, 2.0, jobs=2)
-    assert made, f"no {workers}"
+    assert made, "no ThreadPoolExecutor"
     n = len(made)
     one = decompose(cs, s, fr, 2.0, jobs=1)
     assert len(made) == n  # jobs=1: here

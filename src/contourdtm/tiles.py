@@ -14,16 +14,20 @@ several, or as tasks on a Dask cluster. A grid of one tile is computed whole,
 as before tiling existed.
 
 The tiles' computations are independent: :func:`grid_tiles` runs them in
-order, or in parallel on an executor (a process pool, or a
+order (each one's drainage in a thread beside the next one's sampling), or
+in parallel on an executor (a process pool, or a
 ``dask.distributed`` client), with a bounded number in flight, and yields
 them in row-major order so that a writer can put each window in place and
 let it go: the whole grid is never held.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import logging
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 from affine import Affine
@@ -207,26 +211,16 @@ def _drained_core(sub, grid, ranges, drainage, core):
     return _core(_drained(sub, grid, ranges, drainage).values, core)
 
 
-def _pipelined(windows, tasks):
-    """The tiles here, one after the other, each one's drainage (serial kernels that let the GIL go) in
-    a thread beside the next one's sampling and ranges (parallel kernels, which leave a core idle
-    while a tile drains): two tiles are held at once. The same values as :func:`_grid_window`."""
-    import concurrent.futures
-
-    with concurrent.futures.ThreadPoolExecutor(1) as ex:
-        prev = None
-        for w, (sub, spec, core, kw) in zip(windows, tasks):
-            grid, ranges = _sampled(sub, spec, **kw)
-            # the drainage reads the TIN's vertices only (its ranges are given): the window's triangles,
-            # their breaks and its faces are let go now (about 0.16 GB a tile at 1e6)
-            sub = dataclasses.replace(sub, triangles=np.zeros((0, 3), np.int64), breaks=None, faces=None)
-            fut = ex.submit(_drained_core, sub, grid, ranges, kw["drainage"], core)
-            del sub, grid, ranges
-            if prev is not None:
-                yield prev[0], prev[1].result()
-            prev = w, fut
-        if prev is not None:
-            yield prev[0], prev[1].result()
+def _drain_beside(ex, task):
+    """One tile's first part here (its sampling and ranges: parallel kernels), its drainage (serial
+    kernels that let the GIL go) submitted to ``ex``, a thread, to run beside the next tile's first
+    part: a future of what :func:`_grid_window` returns."""
+    sub, spec, core, kw = task
+    grid, ranges = _sampled(sub, spec, **kw)
+    # the drainage reads the TIN's vertices only (its ranges are given): the window's triangles, their
+    # breaks and its faces are let go now (about 0.16 GB a tile at 1e6)
+    sub = dataclasses.replace(sub, triangles=np.zeros((0, 3), np.int64), breaks=None, faces=None)
+    return ex.submit(_drained_core, sub, grid, ranges, kw["drainage"], core)
 
 
 def _tasks(tin, spec, windows, tile, halo, kw):
@@ -280,19 +274,22 @@ def grid_tiles(tin, spec: GridSpec, *, fit_contours=True, drainage=True, tile: i
         yield windows[0], _grid_whole(tin, spec, **kw).values
         return
     tasks = _tasks(tin, spec, windows, tile, halo, kw)
-    if executor is None:
-        if in_flight >= 2:
-            yield from _pipelined(windows, tasks)
-            return
+    if executor is None and in_flight < 2:
         for w, task in zip(windows, tasks):
             yield w, _grid_window(task)
         return
-    pending = deque()
-    for w, task in zip(windows, tasks):
-        pending.append((w, submit(executor, _grid_window, task)))
-        if len(pending) >= max(1, in_flight):
+    with contextlib.ExitStack() as stack:
+        if executor is None:  # here, each tile draining beside the next one's first part: two held at once
+            start, limit = functools.partial(_drain_beside, stack.enter_context(ThreadPoolExecutor(1))), 2
+        else:
+            start, limit = functools.partial(submit, executor, _grid_window), max(1, in_flight)
+        pending = deque()
+        for w, task in zip(windows, tasks):
+            pending.append((w, start(task)))
+            del task  # (its window's TIN: what the tile still needs, its future holds)
+            if len(pending) >= limit:
+                w0, fut = pending.popleft()
+                yield w0, fut.result()
+        while pending:
             w0, fut = pending.popleft()
             yield w0, fut.result()
-    while pending:
-        w0, fut = pending.popleft()
-        yield w0, fut.result()
