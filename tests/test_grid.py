@@ -364,11 +364,14 @@ def test_enforce_drainage_options_and_nodata():
 
 @pytest.mark.parametrize("seed", [3, 4, 5])
 @pytest.mark.parametrize("hull", ["beyond", "on the grid's edge"])
-def test_footprint_range_is_exact(seed, hull):
+@pytest.mark.parametrize("turned", [False, True])
+def test_footprint_range_is_exact(seed, hull, turned):
     """The TIN's minimum and maximum over each cell's square, against shapely clipping of every
     triangle with every cell: the TIN reaching beyond the grid, or ending on its outer edge (where
     a cell's extreme can be at a corner that rounding puts just outside the triangle above it, and
-    only the side on the edge gives it)."""
+    only the side on the edge gives it); the triangles oriented one way, or some of them turned (a
+    side two triangles share is then met in the same direction by both, and neither may leave it to
+    the other)."""
     from scipy.spatial import Delaunay
 
     from contourdtm.grid import _footprint_range
@@ -382,6 +385,8 @@ def test_footprint_range_is_exact(seed, hull):
     xy = np.vstack([rng.uniform(0.5, 8.5, (40, 2)) + [0, 0.5], box])
     z = rng.normal(size=len(xy))
     tri = Delaunay(xy).simplices
+    if turned:
+        tri[::3] = tri[::3, ::-1]
     spec = GridSpec(Affine(1.7, 0, 0.3, 0, -1.3, 9.6), (7, 5))
     rows, cols = spec.shape
     lo, hi = _footprint_range(xy, z, tri.astype(np.int64), 0.3, 1.7, 9.6, -1.3, rows, cols)
@@ -401,6 +406,36 @@ def test_footprint_range_is_exact(seed, hull):
             vals = np.concatenate(vals)
             assert lo[i * cols + j] == pytest.approx(vals.min(), abs=1e-9)
             assert hi[i * cols + j] == pytest.approx(vals.max(), abs=1e-9)
+
+
+def test_fan_sums_are_zero_exactly_at_the_closed_fans_oriented_one_way():
+    """:func:`contourdtm.grid._fan_sums` (which sides the footprints may leave to the triangle across):
+    0 at the interior vertices of a triangulation oriented one way, not 0 on its hull; a turned
+    triangle makes its three vertices not 0; the same sums with one part or many."""
+    from scipy.spatial import Delaunay
+
+    from contourdtm.grid import _fan_sums, _fan_sums_kernel
+
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(0, 100, (3000, 2))
+    d = Delaunay(xy)
+    tri = d.simplices.astype(np.int64)
+    a, b, c = (xy[tri[:, k]] for k in range(3))
+    cw = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) < 0
+    tri[cw] = tri[cw, ::-1]  # all counter-clockwise
+    hull = np.zeros(len(xy), bool)
+    hull[d.convex_hull.ravel()] = True
+    s = _fan_sums(tri, len(xy))
+    assert s.dtype == np.uint64
+    np.testing.assert_array_equal(s != 0, hull)
+    np.testing.assert_array_equal(_fan_sums_kernel(tri, len(xy), 5), s)
+    inner = np.flatnonzero(~hull[tri].any(axis=1))[0]
+    turned = tri.copy()
+    turned[inner] = turned[inner, ::-1]
+    s2 = _fan_sums(turned, len(xy))
+    expect = hull.copy()
+    expect[tri[inner]] = True
+    np.testing.assert_array_equal(s2 != 0, expect)
 
 
 # --------------------------------------------------------------------------- the fit to the contours

@@ -121,33 +121,35 @@ class Grid:
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def _row_spans(xy, tri, Y0, ey, rows, lo_pad, hi_pad, r0, r1):
-    """Per triangle, the first and last row its cells can be in: the rows of its centres' span
-    (``lo_pad = hi_pad = 0``), or of its cell edges' span widened by the pads (-1, -1: none)."""
+def _row_spans(xy, tri, Y0, ey, rows, r0, r1):
+    """Per triangle, the first and last row its cells can be in: the rows its cell edges' span, one
+    more each way (-1, -1: none)."""
     for t in numba.prange(len(tri)):
         vmin, vmax = np.inf, -np.inf
         for k in range(3):
             v = (xy[tri[t, k], 1] - Y0) / ey
             vmin, vmax = min(vmin, v), max(vmax, v)
-        if lo_pad == 0 and hi_pad == 0:  # centres: rows i with vmin <= i + 0.5 <= vmax
-            a, b = np.ceil(vmin - 0.5 - 1e-9), np.floor(vmax - 0.5 + 1e-9)
-        else:
-            a, b = np.floor(vmin) - lo_pad, np.floor(vmax) + hi_pad
+        a, b = np.floor(vmin) - 1, np.floor(vmax) + 1
         if not (np.isfinite(a) and np.isfinite(b)) or b < 0 or a > rows - 1 or b < a:
             r0[t], r1[t] = -1, -1
         else:
             r0[t], r1[t] = max(0, int(a)), min(rows - 1, int(b))
 
 
-def _strip_order(r0, r1, rows, long_rows):
-    """The triangles that reach the grid, split: the short ones (at most ``long_rows`` rows) in order
-    of first row (a counting sort: the triangles' own order within a row) with each row's start, and
-    the long ones."""
+def _strips(xy, tri, Y0, ey, rows):
+    """The triangles in strip order, for :func:`_raster_kernel` and :func:`_footprint_kernel` (one
+    order serves both; each finds its own rows of a triangle): the rows of each triangle's cells
+    (:func:`_row_spans`), and of those that reach the grid the short ones (at most ``_LONG`` rows)
+    in order of first row (a counting sort: the triangles' own order within a row) with each row's
+    start, and the long ones. ``xy`` float64 and ``tri`` int64, C-contiguous."""
+    r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
+    _row_spans(xy, tri, Y0, ey, rows, r0, r1)
     reach = r0 >= 0
-    long = reach & (r1 - r0 >= long_rows)
+    long = reach & (r1 - r0 >= _LONG)
     short = np.flatnonzero(reach & ~long)
     o, start = group(r0[short], rows)
-    return short[o], start, np.flatnonzero(long)
+    order = short[o]
+    return dict(r0=r0, r1=r1, order=order, start=start, longs=np.flatnonzero(long), r0o=r0[order], r1o=r1[order])
 
 
 @numba.njit(cache=True, inline="always")
@@ -196,7 +198,7 @@ def _raster_element(xy, z, tri, breaks, t, i0, i1, X0, ax, Y0, ey, cols, out, P)
     if d == 0.0:
         return
     eps = 1e-9
-    va, vb, vc = (y1 - Y0) / ey, (y2 - Y0) / ey, (y3 - Y0) / ey  # the rows of its centres, as _row_spans
+    va, vb, vc = (y1 - Y0) / ey, (y2 - Y0) / ey, (y3 - Y0) / ey  # the rows of its centres
     i0 = max(i0, int(np.ceil(min(va, vb, vc) - 0.5 - eps)))
     i1 = min(i1, int(np.floor(max(va, vb, vc) - 0.5 + eps)))
     j0 = max(0, int(np.ceil((min(x1, x2, x3) - X0) / ax - 0.5 - eps)))
@@ -276,12 +278,16 @@ def rasterize(xy, z, triangles, spec: GridSpec, origin=(0.0, 0.0), out=None, bre
     tri = np.ascontiguousarray(triangles, dtype=np.int64)
     if len(tri) == 0:
         return out
-    br = _breaks_arg(breaks, len(tri))
-    r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
-    _row_spans(xy, tri, Y0, t.e, rows, 0, 0, r0, r1)
-    order, start, longs = _strip_order(r0, r1, rows, _LONG)
-    _raster_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, br, order, start, longs, r0, r1, r0[order],
-                   r1[order], X0, t.a, Y0, t.e, out)
+    return _rasterize(xy, z, tri, _breaks_arg(breaks, len(tri)), X0, t.a, Y0, t.e, out,
+                      _strips(xy, tri, Y0, t.e, rows))
+
+
+def _rasterize(xy, z, tri, br, X0, ax, Y0, ey, out, strips):
+    """:func:`rasterize` in the coordinates of X0, Y0, with the triangles' strip order (:func:`_strips`)."""
+    if len(tri):
+        k = strips
+        _raster_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, br, k["order"], k["start"], k["longs"],
+                       k["r0"], k["r1"], k["r0o"], k["r1o"], X0, ax, Y0, ey, out)
     return out
 
 
@@ -353,12 +359,18 @@ def _sampled(tin, spec, fit_contours=True, drainage=True):
     without the fit and the drainage)."""
     import concurrent.futures
 
-    vals = rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)
+    xy = np.ascontiguousarray(tin.xy, dtype=np.float64)
+    tri = np.ascontiguousarray(tin.triangles, dtype=np.int64)
+    t = spec.transform
+    X0, Y0 = t.c - tin.origin[0], t.f - tin.origin[1]
+    strips = _strips(xy, tri, Y0, t.e, spec.shape[0])  # one order for the rasterizer and the footprints
+    vals = _rasterize(xy, tin.z, tri, _breaks_arg(tin.breaks, len(tri)), X0, t.a, Y0, t.e, np.full(spec.shape, np.nan),
+                      strips)
     with concurrent.futures.ThreadPoolExecutor(1) as ex:
         # the fit's solve (serial, the GIL let go) beside the cell ranges (the kernels let it go too)
         n = tin.n_input
         fit = ex.submit(_fit_changes, vals, spec, tin.xy[:n] + tin.origin, tin.z[:n]) if fit_contours else None
-        ranges = cell_range(tin, spec) if (fit_contours or drainage) else None
+        ranges = cell_range(tin, spec, strips=strips) if (fit_contours or drainage) else None
         if fit is not None:
             vals = _with_changes(vals, *fit.result(), bounds=ranges[:2])
     _burn_spots(vals, spec, tin)
@@ -658,11 +670,12 @@ def _fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
     return used, flat[used] + dz
 
 
-def cell_range(tin, spec: GridSpec):
+def cell_range(tin, spec: GridSpec, strips=None):
     """What a cell may take: the minimum and the maximum of the TIN over the
     cell's square, kept within the levels of the face that holds the cell's
     centre (a cell centred on a contour: its level); and the depression
-    outlets (see :func:`enforce_drainage`).
+    outlets (see :func:`enforce_drainage`). ``strips``: the triangles' strip
+    order, if made already (``_strips``).
 
     Returns
     -------
@@ -680,7 +693,7 @@ def cell_range(tin, spec: GridSpec):
         fmin, fmax = _footprint_range(np.ascontiguousarray(tin.xy, dtype=np.float64),
                                       np.ascontiguousarray(tin.z, dtype=np.float64),
                                       np.ascontiguousarray(tin.triangles, dtype=np.int64), X0, t.a, Y0, t.e, rows,
-                                      cols, breaks=tin.breaks)
+                                      cols, breaks=tin.breaks, strips=strips)
         (blo, bhi, dep), (r, c, level) = faces.result()
     lo, hi = np.fmax(fmin.reshape(rows, cols), blo), np.fmin(fmax.reshape(rows, cols), bhi)
     # a cell centred on a contour lies in both faces: it keeps the contour's level
@@ -878,62 +891,66 @@ def _widen(lo, hi, R0, R1, cols, i, j, v):
 
 
 @numba.njit(cache=True, inline="always")
-def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V):
+def _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, S):
     """Triangle t's extremes, or its four's with breaks, over the cells of rows R0..R1-1: its nodes, its
-    sides' crossings of the cell edges (each side of the triangle once, in two halves with breaks, then
-    the middle one's sides), and the cells' corners inside it (each at the value of the one of the four
-    that holds it). A NaN value widens nothing."""
+    sides' crossings of the cell edges (with breaks, each side in its two halves, then the middle one's
+    sides), and the cells' corners inside it (each at the value of the one of the four that holds it).
+    A side a-b with a > b is left to the triangle across it (where it is b-a) unless vertex a's fan
+    sum ``S`` (:func:`_fan_sums`) is not 0: a TIN's side is met once, or twice where that fan is open
+    or not oriented one way. A NaN value widens nothing."""
     n = _nodes(xy, z, tri, breaks, t, P)
-    for k in range(3 * (n > 1) + 3):
-        U[k] = (P[k, 0] - X0) / ax  # column and row coordinates of the cell edges
-        V[k] = (P[k, 1] - Y0) / ey
+    iax, iey = 1.0 / ax, 1.0 / ey
+    nn = 3 * (n > 1) + 3
+    for k in range(nn):
+        U[k] = (P[k, 0] - X0) * iax  # column and row coordinates of the cell edges
+        V[k] = (P[k, 1] - Y0) * iey
     if max(U[0], U[1], U[2]) < 0 or max(V[0], V[1], V[2]) < 0 or min(U[0], U[1], U[2]) > cols or \
             min(V[0], V[1], V[2]) > rows:
         return
-    for k in range(3 * (n > 1) + 3):
+    for k in range(nn):
         _widen(lo, hi, R0, R1, cols, int(np.floor(V[k])), int(np.floor(U[k])), P[k, 2])
     for k in range(3):
         a, b = k, (k + 1) % 3
-        zm = P[3 + k, 2] if n > 1 else np.nan
-        _footprint_side(R0, R1, cols, lo, hi, U[a], V[a], P[a, 2], U[b], V[b], P[b, 2], zm, n > 1)
+        if tri[t, a] > tri[t, b] and S[tri[t, a]] == 0:
+            continue
+        if n > 1:
+            m = 3 + k
+            _footprint_segment(R0, R1, cols, lo, hi, U[a], V[a], P[a, 2], U[m], V[m], P[m, 2])
+            _footprint_segment(R0, R1, cols, lo, hi, U[m], V[m], P[m, 2], U[b], V[b], P[b, 2])
+        else:
+            _footprint_segment(R0, R1, cols, lo, hi, U[a], V[a], P[a, 2], U[b], V[b], P[b, 2])
     if n > 1:
         for k in range(3):
             a, b = 3 + k, 3 + (k + 1) % 3
-            _footprint_side(R0, R1, cols, lo, hi, U[a], V[a], P[a, 2], U[b], V[b], P[b, 2], 0.0, False)
+            _footprint_segment(R0, R1, cols, lo, hi, U[a], V[a], P[a, 2], U[b], V[b], P[b, 2])
     _footprint_corners(R0, R1, cols, lo, hi, U[0], U[1], U[2], V[0], V[1], V[2], P, n)
 
 
 @numba.njit(cache=True, inline="always")
-def _footprint_side(R0, R1, cols, lo, hi, ua, va, za, ub, vb, zb, zm, bent):
-    """A side's crossings of the cell edges, over the cells of rows R0..R1-1 (see :func:`_footprint_range`):
-    its ends' column and row coordinates u, v (of the cell edges) and elevations z; ``bent``: linear
-    in each half, through ``zm`` at the middle (a side broken at its half height)."""
+def _footprint_segment(R0, R1, cols, lo, hi, ua, va, za, ub, vb, zb):
+    """A straight segment's crossings of the cell edges, over the cells of rows R0..R1-1 (see
+    :func:`_footprint_range`): its ends' column and row coordinates u, v (of the cell edges) and
+    elevations z."""
     if ua != ub:
-        for g in range(max(int(np.ceil(min(ua, ub))), 0), min(int(np.floor(max(ua, ub))), cols) + 1):
-            f = (g - ua) / (ub - ua)
+        g0, g1 = max(int(np.ceil(min(ua, ub))), 0), min(int(np.floor(max(ua, ub))), cols)
+        iu = 1.0 / (ub - ua)
+        for g in range(g0, g1 + 1):
+            f = (g - ua) * iu
             i = int(np.floor(va + f * (vb - va)))
-            if i < R0 - 1 or i > R1:
+            if i < R0 or i >= R1:
                 continue
-            zz = _along(za, zb, zm, bent, f)
+            zz = za + f * (zb - za)
             _widen(lo, hi, R0, R1, cols, i, g - 1, zz)
             _widen(lo, hi, R0, R1, cols, i, g, zz)
     if va != vb:
-        for g in range(max(int(np.ceil(min(va, vb))), R0), min(int(np.floor(max(va, vb))), R1) + 1):
-            f = (g - va) / (vb - va)
+        g0, g1 = max(int(np.ceil(min(va, vb))), R0), min(int(np.floor(max(va, vb))), R1)
+        iv = 1.0 / (vb - va)
+        for g in range(g0, g1 + 1):
+            f = (g - va) * iv
             j = int(np.floor(ua + f * (ub - ua)))
-            zz = _along(za, zb, zm, bent, f)
+            zz = za + f * (zb - za)
             _widen(lo, hi, R0, R1, cols, g - 1, j, zz)
             _widen(lo, hi, R0, R1, cols, g, j, zz)
-
-
-@numba.njit(cache=True, inline="always")
-def _along(za, zb, zm, bent, f):
-    """The value at fraction f of a side from za to zb, bent at ``zm`` in the middle if ``bent``."""
-    if not bent:
-        return za + f * (zb - za)
-    if f <= 0.5:
-        return za + 2.0 * f * (zm - za)
-    return zm + (2.0 * f - 1.0) * (zb - zm)
 
 
 @numba.njit(cache=True, inline="always")
@@ -941,16 +958,16 @@ def _footprint_corners(R0, R1, cols, lo, hi, u0, u1, u2, v0, v1, v2, P, n):
     """The cells' corners inside a triangle of nodes P (``_nodes``; corner coordinates u, v of the cell
     edges), at its values (:func:`_piece_value`), over the cells of rows R0..R1-1 (a NaN value widens
     nothing). The caller has left out a triangle off the grid."""
-    U, V = (u0, u1, u2), (v0, v1, v2)
-    umin, umax = min(U[0], U[1], U[2]), max(U[0], U[1], U[2])
-    vmin, vmax = min(V[0], V[1], V[2]), max(V[0], V[1], V[2])
-    d = (V[1] - V[2]) * (U[0] - U[2]) + (U[2] - U[1]) * (V[0] - V[2])
+    umin, umax = min(u0, u1, u2), max(u0, u1, u2)
+    vmin, vmax = min(v0, v1, v2), max(v0, v1, v2)
+    d = (v1 - v2) * (u0 - u2) + (u2 - u1) * (v0 - v2)
     if d == 0.0:
         return
+    a1, b1, a2, b2 = (v1 - v2) / d, (u2 - u1) / d, (v2 - v0) / d, (u0 - u2) / d
     for gv in range(max(int(np.ceil(vmin)), R0), min(int(np.floor(vmax)), R1) + 1):
         for gu in range(max(int(np.ceil(umin)), 0), min(int(np.floor(umax)), cols) + 1):
-            l1 = ((V[1] - V[2]) * (gu - U[2]) + (U[2] - U[1]) * (gv - V[2])) / d
-            l2 = ((V[2] - V[0]) * (gu - U[2]) + (U[0] - U[2]) * (gv - V[2])) / d
+            l1 = a1 * (gu - u2) + b1 * (gv - v2)
+            l2 = a2 * (gu - u2) + b2 * (gv - v2)
             l3 = 1.0 - l1 - l2
             if l1 >= -1e-12 and l2 >= -1e-12 and l3 >= -1e-12:
                 zz = _piece_value(P, n, l1, l2, l3)
@@ -960,8 +977,42 @@ def _footprint_corners(R0, R1, cols, lo, hi, u0, u1, u2, v0, v1, v2, P, n):
                 _widen(lo, hi, R0, R1, cols, gv, gu, zz)
 
 
+@numba.njit(cache=True, inline="always")
+def _mix(v):
+    """A 64-bit hash of the integer v (splitmix64's finalizer)."""
+    x = np.uint64(v) + np.uint64(0x9E3779B97F4A7C15)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def _fan_sums(tri, n):
+    """Per vertex a, the sum (modulo 2^64) of the hashes of b over the sides a-b that leave it, less
+    those over the sides b-a that reach it. In a fan that closes round a with its triangles oriented
+    one way, each neighbour's side leaves a once and reaches it once: the sum is 0, and each side at
+    a has a triangle across it in the other direction. At a vertex on the TIN's edge, or where the
+    triangles turn both ways, it is not 0 but by chance (odds 2^-64). Parallel over two or more parts
+    of the triangles, each summed apart, then added: the same sums for any number of threads."""
+    return _fan_sums_kernel(tri, n, max(1, min(numba.get_num_threads(), len(tri) // 65536)))
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
-def _footprint_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r1o, X0, ax, Y0, ey, rows, cols, lo, hi):
+def _fan_sums_kernel(tri, n, parts):
+    acc = np.zeros((parts, n), np.uint64)
+    for c in numba.prange(parts):
+        for t in range(c * len(tri) // parts, (c + 1) * len(tri) // parts):
+            for k in range(3):
+                a, b = tri[t, k], tri[t, (k + 1) % 3]
+                acc[c, a] += _mix(b)
+                acc[c, b] -= _mix(a)
+    out = acc[0].copy()
+    for c in range(1, parts):
+        out += acc[c]
+    return out
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def _footprint_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r1o, X0, ax, Y0, ey, rows, cols, lo, hi, S):
     nstrip = (rows + _STRIP - 1) // _STRIP
     for s in numba.prange(nstrip):
         R0 = s * _STRIP
@@ -977,10 +1028,10 @@ def _footprint_kernel(xy, z, tri, breaks, order, start, longs, r0, r1, r1o, X0, 
                 t = longs[ii - a1]
                 if r1[t] < R0 or r0[t] >= R1:
                     continue
-            _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V)
+            _footprint_element(xy, z, tri, breaks, t, R0, R1, X0, ax, Y0, ey, rows, cols, lo, hi, P, U, V, S)
 
 
-def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols, breaks=None):
+def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols, breaks=None, strips=None):
     """Minimum and maximum of the TIN over each cell's square (flat arrays, +inf / -inf where no
     triangle reaches).
 
@@ -990,17 +1041,19 @@ def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols, breaks=None):
     corners inside the triangle. Parallel over strips of rows, as
     :func:`rasterize` (each strip writes only its own rows; the long
     triangles, beyond the map, are visited by every strip they reach).
-    With ``breaks`` (see :func:`rasterize`), of each triangle's four."""
+    With ``breaks`` (see :func:`rasterize`), of each triangle's four.
+    A side two triangles share is visited by one of them
+    (:func:`_fan_sums`): at 1e6 contour vertices (``benchmarks/speed.py``)
+    onto 4000 x 4000, with the crossings found by multiplying by inverses,
+    3.0 -> 2.6 s."""
     xy = np.ascontiguousarray(xy, dtype=np.float64)
     tri = np.ascontiguousarray(tri, dtype=np.int64)
     br = _breaks_arg(breaks, len(tri))
     lo = np.full(rows * cols, np.inf)
     hi = np.full(rows * cols, -np.inf)
-    r0, r1 = np.empty(len(tri), np.int64), np.empty(len(tri), np.int64)
-    _row_spans(xy, tri, Y0, ey, rows, 1, 1, r0, r1)
-    order, start, longs = _strip_order(r0, r1, rows, _LONG)
-    _footprint_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, br, order, start, longs, r0, r1, r1[order],
-                      X0, ax, Y0, ey, rows, cols, lo, hi)
+    k = _strips(xy, tri, Y0, ey, rows) if strips is None else strips
+    _footprint_kernel(xy, np.ascontiguousarray(z, dtype=np.float64), tri, br, k["order"], k["start"], k["longs"],
+                      k["r0"], k["r1"], k["r1o"], X0, ax, Y0, ey, rows, cols, lo, hi, _fan_sums(tri, len(xy)))
     return lo, hi
 
 
