@@ -275,7 +275,7 @@ def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame
         return
     # the edges with a free end: those of the free axis vertices and of the axis vertices with a free
     # pointer (an axis-to-axis edge is one of both ends'; the bound below is a minimum, whatever the order)
-    ra = np.flatnonzero(free[npts:] | free[axis.pointers].any(axis=1))
+    ra = np.flatnonzero(free[npts:] | _any_pointer(free, axis.pointers))
     vid = np.full(len(faces.simplices), -1, dtype=np.int64)
     vid[axis.tri] = np.arange(n)
     nb = faces.neighbors[axis.tri[ra]]
@@ -510,6 +510,12 @@ def _line_sums(ptr, mv, line, wv, n_lines):
     return lsum, lcnt
 
 
+def _any_pointer(mask, pointers, rows=slice(None)):
+    """Whether any of the three pointers of each axis vertex (of ``rows``) is ``mask``-ed: column by
+    column (numpy's ``any(axis=1)`` on (n, 3) rows is several times slower)."""
+    return mask[pointers[rows, 0]] | mask[pointers[rows, 1]] | mask[pointers[rows, 2]]
+
+
 def _local_slope(faces, axis, widths, n_lines, c, fallback):
     """The slope of the band across each contour point ``c`` (indices into
     ``faces.points``): the level difference over the band width of the main
@@ -532,8 +538,8 @@ def _local_slope(faces, axis, widths, n_lines, c, fallback):
     # (in their order, so that the hits and their sums are in the same order as among all)
     on_line = np.zeros(n_lines, bool)
     on_line[lc[has]] = True
-    pl = faces.line[axis.pointers[mv]]
-    sub = np.flatnonzero((on_line[np.maximum(pl, 0)] & (pl >= 0)).any(axis=1))
+    at = (faces.line >= 0) & on_line[np.maximum(faces.line, 0)]  # per contour point
+    sub = np.flatnonzero(_any_pointer(at, axis.pointers, mv))
     mv, wv = mv[sub], wv[sub]
     hits = cKDTree(axis.xy[mv]).query_ball_point(cx, r=3 * sigma[has])
     cnt = np.array([len(h) for h in hits])
