@@ -203,12 +203,13 @@ def _raster_element(xy, z, tri, breaks, t, i0, i1, X0, ax, Y0, ey, cols, out, P)
     i1 = min(i1, int(np.floor(max(va, vb, vc) - 0.5 + eps)))
     j0 = max(0, int(np.ceil((min(x1, x2, x3) - X0) / ax - 0.5 - eps)))
     j1 = min(cols - 1, int(np.floor((max(x1, x2, x3) - X0) / ax - 0.5 + eps)))
+    a1, b1, a2, b2 = (y2 - y3) / d, (x3 - x2) / d, (y3 - y1) / d, (x1 - x3) / d
     for i in range(i0, i1 + 1):
         py = Y0 + ey * (i + 0.5)
         for j in range(j0, j1 + 1):
             px = X0 + ax * (j + 0.5)
-            l1 = ((y2 - y3) * (px - x3) + (x3 - x2) * (py - y3)) / d
-            l2 = ((y3 - y1) * (px - x3) + (x1 - x3) * (py - y3)) / d
+            l1 = a1 * (px - x3) + b1 * (py - y3)
+            l2 = a2 * (px - x3) + b2 * (py - y3)
             l3 = 1.0 - l1 - l2
             if l1 >= -eps and l2 >= -eps and l3 >= -eps:
                 out[i, j] = _piece_value(P, n, l1, l2, l3)
@@ -869,12 +870,13 @@ def _locate(xy, tri, X0, ax, Y0, ey, rows, cols):
         j1 = min(int(np.floor(u1 + 1e-9)), cols - 1)
         i0 = max(int(np.ceil(min(va, vb, vc) - 1e-9)), 0)
         i1 = min(int(np.floor(max(va, vb, vc) + 1e-9)), rows - 1)
+        a1, b1, a2, b2 = (y2 - y3) / d, (x3 - x2) / d, (y3 - y1) / d, (x1 - x3) / d
         for i in range(i0, i1 + 1):
             py = Y0 + ey * (i + 0.5)
             for j in range(j0, j1 + 1):
                 px = X0 + ax * (j + 0.5)
-                l1 = ((y2 - y3) * (px - x3) + (x3 - x2) * (py - y3)) / d
-                l2 = ((y3 - y1) * (px - x3) + (x1 - x3) * (py - y3)) / d
+                l1 = a1 * (px - x3) + b1 * (py - y3)
+                l2 = a2 * (px - x3) + b2 * (py - y3)
                 if l1 >= -1e-9 and l2 >= -1e-9 and 1.0 - l1 - l2 >= -1e-9:
                     out[i * cols + j] = t
     return out
