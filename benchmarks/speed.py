@@ -21,7 +21,9 @@ With ``--repeat N`` every method runs N rounds on each case, one method after th
 round (so that a drift of the machine's speed falls on all alike): the tables give each method's
 median wall time and its range, and the ratio is the median of the rounds' ratios.
 
-Every method runs in its own process under a timeout; its peak RSS is the ``ru_maxrss`` that
+Before the runs, contourdtm's modules are byte-compiled where they are installed (as ``pip
+install`` does; an editable install with ``PYTHONDONTWRITEBYTECODE`` set would compile them from
+source in every process). Every method runs in its own process under a timeout; its peak RSS is the ``ru_maxrss`` that
 ``os.wait4`` reports for it (the largest of the process and the children it waited for).
 The ratio column is contourdtm's end-to-end CLI wall time divided by the method's
 (whole-process wall times for all, so the comparison is like for like).
@@ -502,6 +504,21 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
+def byte_compiled():
+    """Byte-compile contourdtm's modules where they are installed, as ``pip install`` does, so that no
+    run compiles them from source: an editable install with ``PYTHONDONTWRITEBYTECODE`` set (this
+    project's development machine) otherwise pays about 0.1 s a process that an installed package
+    does not. Returns notes (none when done, or nothing to do)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("contourdtm")  # (finds the package without importing it)
+    if spec is None or not spec.submodule_search_locations:
+        return ["contourdtm is not importable here: its modules were not byte-compiled"]
+    p = subprocess.run([sys.executable, "-m", "compileall", "-q", *spec.submodule_search_locations],
+                       capture_output=True, text=True)
+    return [] if p.returncode == 0 else [f"byte-compiling contourdtm failed: {(p.stdout + p.stderr)[-300:]}"]
+
+
 def main(argv=None):
     a = parse_args(argv)
     if a.one:
@@ -539,6 +556,7 @@ def main(argv=None):
         notes.append("GRASS (grass-core) is not installed: grass_r.surf.contour is skipped")
         methods.remove("grass_r.surf.contour")
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="contourdtm-speed-"))
+    notes += byte_compiled()
     info = json.loads(subprocess.run([sys.executable, str(HERE), "--info"], capture_output=True, text=True,
                                      check=True).stdout)
     mach, vers = info["machine"], info["versions"]
