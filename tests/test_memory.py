@@ -39,8 +39,22 @@ def test_the_cli_asks_for_it(monkeypatch):
     calls = []
     monkeypatch.setattr(cli_main, "keep_freed_memory", lambda: calls.append("malloc") or True)
     monkeypatch.setattr(cli_main, "fewer_gc_passes", lambda: calls.append("gc"))
+    monkeypatch.setattr(cli_main, "no_collection_at_exit", lambda: calls.append("exit"))
     res = CliRunner().invoke(cli_main.cli, ["check", "/nonexistent/contours.gpkg"])
-    assert res.exit_code == 2 and calls == ["malloc", "gc"]
+    assert res.exit_code == 2 and calls == ["malloc", "gc", "exit"]
+
+
+def test_the_cli_freezes_the_collector_at_exit_once():
+    """The command line registers gc.freeze to run at exit, once however often it runs in one process,
+    and before the handlers registered earlier (one of which sees the objects frozen)."""
+    code = ("import atexit, gc; real = gc.freeze; calls = []; "
+            "gc.freeze = lambda: (calls.append(1), real(), print('freeze', len(calls))); "
+            "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0)); "
+            "from contourdtm.cli.main import cli; from click.testing import CliRunner; "
+            "[CliRunner().invoke(cli, ['check', '/nonexistent/c.gpkg']) for _ in range(3)]; "
+            "print('before', gc.get_freeze_count() == 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["before", "True", "freeze", "1", "frozen", "True"]
 
 
 def test_the_cli_raises_the_collectors_thresholds():

@@ -62,3 +62,25 @@ def fewer_gc_passes() -> None:
     2.99 against 3.07 GB, the grid the same. Only the command line calls
     this (the collector is the whole process's)."""
     gc.set_threshold(*GC_THRESHOLDS)
+
+
+def no_collection_at_exit() -> None:
+    """Freeze Python's collector when the process ends, before the interpreter's teardown.
+
+    The teardown clears some 1600 modules' objects (numba, scipy, GDAL's
+    bindings, pandas when installed) and runs full collections over the whole
+    heap as it goes: measured on ``benchmarks/speed.py``'s 1e4 case, 0.4-0.5 s
+    from the end of the command to the end of the process, against 0.1 s with
+    every object frozen (:func:`gc.freeze`) first. Objects are still freed by
+    their reference counts, files closed and the ``atexit`` handlers registered
+    before this one (logging's flush among them) still run after it; only
+    reference cycles left at exit are not collected, as the interpreter does
+    not promise to anyway. Registered by the command line only (the collector
+    is the whole process's); it runs after the handlers registered later
+    (``atexit`` runs them last in, first out).
+    """
+    import atexit
+
+    atexit.unregister(gc.freeze)  # once, however often the command line runs in one process (tests)
+    atexit.register(gc.freeze)
+

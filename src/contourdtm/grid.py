@@ -993,8 +993,8 @@ def _fan_sums(tri, n):
     those over the sides b-a that reach it. In a fan that closes round a with its triangles oriented
     one way, each neighbour's side leaves a once and reaches it once: the sum is 0, and each side at
     a has a triangle across it in the other direction. At a vertex on the TIN's edge, or where the
-    triangles turn both ways, it is not 0 but by chance (odds 2^-64). Parallel over two or more parts
-    of the triangles, each summed apart, then added: the same sums for any number of threads."""
+    triangles turn both ways, it is not 0 but by chance (odds 2^-64). Parallel over parts of the
+    triangles (one per thread, 65536 triangles at least), each summed apart, then added: the same sums for any number of threads."""
     return _fan_sums_kernel(tri, n, max(1, min(numba.get_num_threads(), len(tri) // 65536)))
 
 
@@ -1046,8 +1046,8 @@ def _footprint_range(xy, z, tri, X0, ax, Y0, ey, rows, cols, breaks=None, strips
     With ``breaks`` (see :func:`rasterize`), of each triangle's four.
     A side two triangles share is visited by one of them
     (:func:`_fan_sums`): at 1e6 contour vertices (``benchmarks/speed.py``)
-    onto 4000 x 4000, with the crossings found by multiplying by inverses,
-    3.0 -> 2.6 s."""
+    onto 4000 x 4000 in one call, with the crossings found by multiplying
+    by inverses, 2.99 -> 2.65 s."""
     xy = np.ascontiguousarray(xy, dtype=np.float64)
     tri = np.ascontiguousarray(tri, dtype=np.int64)
     br = _breaks_arg(breaks, len(tri))

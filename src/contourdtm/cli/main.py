@@ -4,7 +4,7 @@ from __future__ import annotations
 import click
 
 from .. import __version__
-from .._memory import fewer_gc_passes, keep_freed_memory
+from .._memory import fewer_gc_passes, keep_freed_memory, no_collection_at_exit
 from .build import build
 from .check import check
 from .contours import contours
@@ -23,6 +23,7 @@ def cli():
     """
     keep_freed_memory()  # large arrays reused, not faulted in afresh (see contourdtm._memory)
     fewer_gc_passes()  # the collector's thresholds raised (ditto)
+    no_collection_at_exit()  # the interpreter's teardown without its whole-heap collections (ditto)
 
 
 cli.add_command(build)
