@@ -994,7 +994,8 @@ def _fan_sums(tri, n):
     one way, each neighbour's side leaves a once and reaches it once: the sum is 0, and each side at
     a has a triangle across it in the other direction. At a vertex on the TIN's edge, or where the
     triangles turn both ways, it is not 0 but by chance (odds 2^-64). Parallel over parts of the
-    triangles (one per thread, 65536 triangles at least), each summed apart, then added: the same sums for any number of threads."""
+    triangles (one per thread, 65536 triangles at least), each summed apart, then added: the same
+    sums for any number of threads."""
     return _fan_sums_kernel(tri, n, max(1, min(numba.get_num_threads(), len(tri) // 65536)))
 
 
