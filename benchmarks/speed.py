@@ -23,8 +23,9 @@ median wall time and its range, and the ratio is the median of the rounds' ratio
 
 Before the runs, contourdtm's modules are byte-compiled where they are installed (as ``pip
 install`` does; an editable install with ``PYTHONDONTWRITEBYTECODE`` set would compile them from
-source in every process). Every method runs in its own process under a timeout; its peak RSS is the ``ru_maxrss`` that
-``os.wait4`` reports for it (the largest of the process and the children it waited for).
+source in every process). Every method runs in its own process under a timeout; its peak RSS is
+the ``ru_maxrss`` that ``os.wait4`` reports for it (the largest of the process and the children
+it waited for).
 The ratio column is contourdtm's end-to-end CLI wall time divided by the method's
 (whole-process wall times for all, so the comparison is like for like).
 

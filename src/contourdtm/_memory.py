@@ -83,4 +83,3 @@ def no_collection_at_exit() -> None:
 
     atexit.unregister(gc.freeze)  # once, however often the command line runs in one process (tests)
     atexit.register(gc.freeze)
-
