@@ -33,6 +33,7 @@ import numba
 from affine import Affine
 import numpy as np
 
+from ._sorting import extent
 from .grid import GridSpec, _drained, _grid_whole, _sampled
 from .parallel import submit
 
@@ -148,7 +149,7 @@ def window_tin(tin, tri, ftri, seg):
     kinds = np.flatnonzero((tin.axis_kind == DEPRESSION) | (tin.axis_kind == TOP))
     keep = np.zeros(len(kinds), bool)
     if len(used):
-        (x0, x1), (y0, y1) = (xy[:, 0].min(), xy[:, 0].max()), (xy[:, 1].min(), xy[:, 1].max())
+        (x0, y0), (x1, y1) = extent(xy)
         kx, ky = ax.xy[kinds, 0], ax.xy[kinds, 1]
         keep = (tin.axis_kind[kinds] == DEPRESSION) & (kx >= x0) & (kx <= x1) & (ky >= y0) & (ky <= y1)
     _, first = np.unique(ax.face[kinds], return_index=True)
