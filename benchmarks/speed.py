@@ -40,6 +40,7 @@ vertex count) so that the contours have about the target number of vertices.
     python benchmarks/speed.py --sizes 1e4,1e5 --markdown --json speed.json --plot speed.png
     python benchmarks/speed.py --sizes 1e7 --cells 1e8 --timeout 3600
     python benchmarks/speed.py --repeat 3                     # medians of 3 rounds
+    python benchmarks/speed.py --from a.json,b.json --plot speed.png   # earlier runs together
 """
 from __future__ import annotations
 
@@ -470,6 +471,33 @@ def plot(path, cases, records):
     fig.savefig(path, dpi=120)
 
 
+def report_runs(paths, markdown, png):
+    """The tables and the plot of earlier runs together (``--from``): each run's machine, versions and
+    load average are printed; the runs must be of distinct sizes (a size's records are its run's)."""
+    cases, records = [], []
+    for p in paths:
+        try:
+            d = json.loads(Path(p).read_text())
+            targets = {c["target"] for c in d["cases"]}
+            head = (f"{p}: contourdtm {d['versions'].get('contourdtm')}, {d['machine']['cpu']}, "
+                    f"{d['machine']['cores']} cores, load average at end "
+                    f"{', '.join(f'{x:.2f}' for x in d['load_average_end'])}, sizes "
+                    f"{', '.join(f'{t:.0e}' for t in sorted(targets))}")
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            sys.exit(f"--from: {p} is not a --json file of speed.py ({type(e).__name__}: {e})")
+        if targets & {c["target"] for c in cases}:
+            sys.exit(f"--from: {p} repeats a size of an earlier file")
+        print(head)
+        cases += d["cases"]
+        records += d["records"]
+    print()
+    for ln in tables(cases, records, markdown):
+        print(ln)
+    if png:
+        plot(png, cases, records)
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 def default_cells(v):
@@ -499,6 +527,8 @@ def parse_args(argv=None):
     ap.add_argument("--json", default=None, help="write every record, the machine and versions here")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     ap.add_argument("--plot", default=None, metavar="PNG", help="time vs vertices, log-log, per method")
+    ap.add_argument("--from", dest="runs", default=None, metavar="JSON,...",
+                    help="run nothing: the tables (and --plot) of earlier runs' --json files, of distinct sizes")
     ap.add_argument("--one", nargs=4, metavar=("METHOD", "CONTOURS", "TEMPLATE", "OUT"), help=argparse.SUPPRESS)
     ap.add_argument("--make", nargs=4, metavar=("VERTICES", "CELLS", "SEED", "DIR"), help=argparse.SUPPRESS)
     ap.add_argument("--info", action="store_true", help=argparse.SUPPRESS)
@@ -537,6 +567,8 @@ def main(argv=None):
     if a.info:
         print(json.dumps(dict(machine=_machine.machine(), versions=versions())))
         return 0
+    if a.runs:
+        return report_runs(a.runs.split(","), a.markdown, a.plot)
     # This process only starts and times the others, and imports nothing heavy: Linux keeps a
     # process's peak RSS across exec, and a forked child starts with its parent's RSS, so the
     # children's ru_maxrss include this process's RSS (reported as "driver RSS").

@@ -1,0 +1,57 @@
+"""benchmarks/speed.py's report of earlier runs (``--from``): the tables of several ``--json`` files
+together, and a clear refusal where two files hold the same size."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+SPEED = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
+
+
+def _run_file(path, target, walls):
+    """A --json file of one size, one round per wall time of (contourdtm-cli, scipy_linear_tin)."""
+    case = dict(target=target, n_vertices=int(target) + 7, cells=1_000_000)
+    records = [dict(method=m, target=target, n_vertices=case["n_vertices"], cells=case["cells"], status="ok",
+                    wall=w, peak_rss_mib=100.0 + k, round=k)
+               for k, pair in enumerate(walls) for m, w in zip(("contourdtm-cli", "scipy_linear_tin"), pair)]
+    path.write_text(json.dumps(dict(machine=dict(cpu="test CPU", cores=2), versions=dict(contourdtm="0 (git x)"),
+                                    cases=[case], records=records, load_average_end=[0.5, 0.5, 0.5])))
+    return path
+
+
+def _speed(*args):
+    return subprocess.run([sys.executable, str(SPEED), *args], capture_output=True, text=True, timeout=120)
+
+
+def test_from_reports_the_runs_together_with_medians_and_ratios(tmp_path):
+    a = _run_file(tmp_path / "a.json", 1e4, [(2.0, 1.0), (3.0, 1.0), (4.0, 2.0)])
+    b = _run_file(tmp_path / "b.json", 1e7, [(150.0, 300.0)])
+    png = tmp_path / "speed.png"
+    p = _speed("--from", f"{a},{b}", "--markdown", "--plot", str(png))
+    assert p.returncode == 0, p.stderr
+    rows = [ln.split(" | ") for ln in p.stdout.splitlines() if ln.startswith("| 1e+")]
+    got = {(r[0].strip("| "), r[3]): (r[5], r[7].strip(" |")) for r in rows}
+    # medians of the rounds (3.0 s; ratios 2, 3, 2 -> 2.00), the range in brackets
+    assert got[("1e+04", "contourdtm-cli")] == ("3.00 (2.00-4.00)", "1.00")
+    assert got[("1e+04", "scipy_linear_tin")] == ("1.00 (1.00-2.00)", "2.00")
+    assert got[("1e+07", "scipy_linear_tin")] == ("300", "0.50")
+    assert f"{a}: contourdtm 0 (git x)" in p.stdout and "sizes 1e+07" in p.stdout
+    assert png.stat().st_size > 0
+
+
+def test_from_refuses_two_files_of_one_size(tmp_path):
+    a = _run_file(tmp_path / "a.json", 1e6, [(20.0, 22.0)])
+    b = _run_file(tmp_path / "b.json", 1e6, [(19.0, 21.0)])
+    p = _speed("--from", f"{a},{b}")
+    assert p.returncode != 0
+    assert f"{b} repeats a size" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_from_names_a_file_that_is_not_a_run(tmp_path):
+    a = _run_file(tmp_path / "a.json", 1e6, [(20.0, 22.0)])
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    for other in (bad, tmp_path / "missing.json"):
+        p = _speed("--from", f"{a},{other}")
+        assert p.returncode != 0
+        assert f"{other} is not a --json file of speed.py" in p.stderr and "Traceback" not in p.stderr
