@@ -109,6 +109,39 @@ def test_differences_of_a_quadratic():
     np.testing.assert_allclose(d.slope[inner], np.hypot(d.dzdx, d.dzdy)[inner])
 
 
+def _reconstruction_fill(z):
+    """The harness's fill: a grayscale reconstruction by erosion (scikit-image), the grid border and the
+    NaN cells as outlets (the NaN cells at a level below every value)."""
+    from skimage.morphology import reconstruction
+
+    valid = np.isfinite(z)
+    mask = np.where(valid, z, np.nanmin(z) - 1.0)
+    seed = np.full_like(mask, np.nanmax(z) + 1.0)
+    outlet = ~valid
+    outlet[0, :] = outlet[-1, :] = outlet[:, 0] = outlet[:, -1] = True
+    seed[outlet] = mask[outlet]
+    filled = reconstruction(seed, mask, method="erosion", footprint=np.ones((3, 3)))
+    filled[~valid] = np.nan
+    return filled
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_fill_depressions_is_the_reconstruction_by_erosion_value_for_value(seed):
+    """The priority flood fills a grid exactly as the harness's reconstruction does: random grids,
+    rough or smooth, with and without nodata holes (at the border and inside), thin ones included."""
+    rng = np.random.default_rng(seed)
+    rows, cols = [(1, 9), (2, 7), (3, 3), (40, 60), (64, 64), (25, 90)][seed % 6]
+    z = rng.normal(size=(rows, cols))
+    if seed % 4 >= 2:  # smooth hills and pits, with plateaus (rounded) that the flood must keep level
+        z = np.round(np.cumsum(np.cumsum(z, 0), 1), 0)
+    if seed % 2:
+        z[rng.random(z.shape) < 0.08] = np.nan
+    got = qc.fill_depressions(z)
+    want = _reconstruction_fill(z)
+    np.testing.assert_array_equal(got, want)
+    assert np.all((got >= z) | np.isnan(z))
+
+
 def test_injected_pit_is_one_unexplained_depression(plane_dtm):
     cs, tin, g = plane_dtm
     v = g.values.copy()
