@@ -50,6 +50,19 @@ def contour_surface(f, n, L, interval):
     return geoms, np.array(levels, dtype=np.float64), (0.0, 0.0, float(L), float(L))
 
 
+def reconstruction_fill(z, outlet=None):
+    """The harness's depression fill, the reference of the priority floods (contourdtm.grid's drainage,
+    contourdtm.qc.fill_depressions): a grayscale reconstruction by erosion (scikit-image), 8-connected,
+    the border and the ``outlet`` cells draining at their own value (``z`` without NaN)."""
+    from skimage.morphology import reconstruction
+
+    seed = np.full_like(z, np.nanmax(z) + 1.0)
+    out = np.zeros(z.shape, bool) if outlet is None else outlet.copy()
+    out[0, :] = out[-1, :] = out[:, 0] = out[:, -1] = True
+    seed[out] = z[out]
+    return reconstruction(seed, z, method="erosion", footprint=np.ones((3, 3)))
+
+
 def ring(cx, cy, r, n=40, phase=0.1):
     """A closed polygonal circle of ``n`` vertices."""
     t = np.linspace(0, 2 * np.pi, n, endpoint=False) + phase

@@ -180,17 +180,6 @@ def test_grid_tin_ways_to_give_the_grid():
 
 # ---------------------------------------------------------- drainage enforcement
 
-def _filled(z, outlet=None):
-    """Priority-flood fill (8-connected), the border and ``outlet`` cells draining (the harness's rule)."""
-    from skimage.morphology import reconstruction
-
-    seed = np.full_like(z, np.nanmax(z) + 1.0)
-    out = np.zeros(z.shape, bool) if outlet is None else outlet.copy()
-    out[0, :] = out[-1, :] = out[:, 0] = out[:, -1] = True
-    seed[out] = z[out]
-    return reconstruction(seed, z, method="erosion", footprint=np.ones((3, 3)))
-
-
 def _reference_flood(key, seed, guide):
     """The plain priority flood the fast kernels must agree with (every cell through the heap, ordered
     by (filled level, cell index)): the filled surface, and each cell's parent, among its neighbours
@@ -291,18 +280,18 @@ def test_enforce_drainage_removes_sampling_pits_in_a_narrow_valley():
     slopes, so the grid has closed depressions the TIN does not have. Drained, none is left outside the
     face below the lowest contour (the valley's outlet at the frame, a one-level face), the values stay
     between the levels of their faces, and only few cells change, by less than an interval."""
-    from conftest import check_invariants
+    from conftest import check_invariants, reconstruction_fill
 
     geoms, levels, frame = v_valley()
     tin = contourdtm.build_tin(geoms, levels, frame=frame, spacing=1.0)
     g = tin.grid(resolution=4.0, bounds=frame, fit_contours=False, drainage=False)
     v = g.values
     low = v < levels.min()  # the face below the lowest contour: a legitimate outlet
-    assert ((_filled(v, low) - v) > 1e-9).sum() >= 3
+    assert ((reconstruction_fill(v, low) - v) > 1e-9).sum() >= 3
     d, st = contourdtm.grid.enforce_drainage(g, tin, report=True)
     w = d.values
     assert d.spec == g.spec and np.isfinite(w).all()
-    assert not ((_filled(w, low) - w) > 1e-9).any()
+    assert not ((reconstruction_fill(w, low) - w) > 1e-9).any()
     assert st["residual_cells"] == 0 and st["depressions"] >= 1
     changed = w != v
     assert 0 < changed.sum() < 0.01 * v.size
@@ -321,7 +310,7 @@ def test_enforce_drainage_removes_sampling_pits_in_a_narrow_valley():
 def test_enforce_drainage_keeps_a_real_depression():
     """Closed contours with the lower side inside (a hollow in a slope) are a depression of the TIN:
     it stays, as deep as before, and its cells keep their values."""
-    from conftest import check_invariants, contour_surface
+    from conftest import check_invariants, contour_surface, reconstruction_fill
 
     def f(x, y):
         return 0.1 * x + 0.05 * y - 12.0 * np.exp(-((x - 50.0) ** 2 + (y - 50.0) ** 2) / 200.0)
@@ -333,7 +322,7 @@ def test_enforce_drainage_keeps_a_real_depression():
     v = g.values
     d = contourdtm.grid.enforce_drainage(g, tin)
     w = d.values
-    depth0, depth1 = _filled(v) - v, _filled(w) - w
+    depth0, depth1 = reconstruction_fill(v) - v, reconstruction_fill(w) - w
     i, j = np.unravel_index(np.argmax(depth0), v.shape)
     assert depth0[i, j] > 2.0  # the hollow, more than an interval deep
     assert abs(i - 25) <= 3 and abs(j - 25) <= 3

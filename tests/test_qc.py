@@ -15,7 +15,7 @@ import rasterio
 import shapely
 from affine import Affine
 from click.testing import CliRunner
-from conftest import contour_surface
+from conftest import contour_surface, reconstruction_fill
 
 import contourdtm
 from contourdtm import qc
@@ -109,22 +109,6 @@ def test_differences_of_a_quadratic():
     np.testing.assert_allclose(d.slope[inner], np.hypot(d.dzdx, d.dzdy)[inner])
 
 
-def _reconstruction_fill(z):
-    """The harness's fill: a grayscale reconstruction by erosion (scikit-image), the grid border and the
-    NaN cells as outlets (the NaN cells at a level below every value)."""
-    from skimage.morphology import reconstruction
-
-    valid = np.isfinite(z)
-    mask = np.where(valid, z, np.nanmin(z) - 1.0)
-    seed = np.full_like(mask, np.nanmax(z) + 1.0)
-    outlet = ~valid
-    outlet[0, :] = outlet[-1, :] = outlet[:, 0] = outlet[:, -1] = True
-    seed[outlet] = mask[outlet]
-    filled = reconstruction(seed, mask, method="erosion", footprint=np.ones((3, 3)))
-    filled[~valid] = np.nan
-    return filled
-
-
 @pytest.mark.parametrize("seed", range(12))
 def test_fill_depressions_is_the_reconstruction_by_erosion_value_for_value(seed):
     """The priority flood fills a grid exactly as the harness's reconstruction does: random grids,
@@ -137,7 +121,10 @@ def test_fill_depressions_is_the_reconstruction_by_erosion_value_for_value(seed)
     if seed % 2:
         z[rng.random(z.shape) < 0.08] = np.nan
     got = qc.fill_depressions(z)
-    want = _reconstruction_fill(z)
+    # the harness's fill: the NaN cells outlets, at a level below every value
+    valid = np.isfinite(z)
+    want = reconstruction_fill(np.where(valid, z, np.nanmin(z) - 1.0), outlet=~valid)
+    want[~valid] = np.nan
     np.testing.assert_array_equal(got, want)
     assert np.all((got >= z) | np.isnan(z))
 

@@ -38,8 +38,9 @@ import numpy as np
 import shapely
 from scipy import ndimage
 
+from ._sorting import group
 from .contours import ContourSet
-from .grid import GridSpec
+from .grid import GridSpec, _fill, _outlets
 
 __all__ = ["FLAT_SLOPE", "STRICT", "sample_bilinear", "contour_replication", "Replication", "differences",
            "Differences", "fill_depressions", "depressions", "unexplained_depressions", "Depressions", "flats",
@@ -253,18 +254,18 @@ def contour_replication(values, spec: GridSpec, contours: ContourSet, interval) 
     else:
         pxy, plev = np.zeros((0, 2)), np.zeros(0)
     sampled = np.isin(src_levels, lev[use])
-    # each level's source vertices and re-contoured vertices, as ranges of one sort of each (the same
-    # points, in the same order, as a mask per level gives them)
-    src = np.argsort(lev, kind="stable")
-    s_at = np.searchsorted(lev[src], src_levels, side="left"), np.searchsorted(lev[src], src_levels, side="right")
-    rec = np.argsort(plev, kind="stable")
-    r_at = np.searchsorted(plev[rec], src_levels, side="left"), np.searchsorted(plev[rec], src_levels, side="right")
+    # each level's source vertices and re-contoured vertices, grouped by level (a stable counting sort:
+    # the same points, in the same order, as a mask per level gives them; both take their levels from
+    # src_levels)
+    nl = len(src_levels)
+    src, s_at = group(np.searchsorted(src_levels, lev), nl)
+    rec, r_at = group(np.searchsorted(src_levels, plev), nl)
     for k, inside in enumerate(sampled):
-        p = rec[r_at[0][k]:r_at[1][k]]
+        p = rec[r_at[k]:r_at[k + 1]]
         if not len(p):
             missing += int(inside)
             continue
-        a = src[s_at[0][k]:s_at[1][k]]
+        a = src[s_at[k]:s_at[k + 1]]
         s = a[use[a]]
         if len(s):
             dist[s] = cKDTree(pxy[p]).query(xy[s], workers=-1)[0]
@@ -374,8 +375,6 @@ def fill_depressions(values):
     -------
     ndarray: the filled surface, NaN kept.
     """
-    from .grid import _fill, _outlets
-
     z = np.ascontiguousarray(values, dtype=np.float64)
     valid = np.isfinite(z)
     if not valid.any():
