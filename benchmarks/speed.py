@@ -8,7 +8,9 @@ same run, on the same contours and grid template, it times:
   grid, write), in a fresh subprocess (``--one contourdtm``) so that the peak RSS is per run;
   after it, the yardstick of the issue's grid target, one memory-bound pass over the output
   array (``memory_pass``: the grid's float64 values copied to another array in memory), and the
-  grid stage's time over it;
+  grid stage's time over it; and the least that gridding this TIN can take (``bare_raster``: its
+  planar triangles sampled once at the cell centres, the grid stage's first step alone, in one
+  call), and the grid stage's time over that;
 * ``contourdtm-cli``: the whole ``contourdtm build CONTOURS --field ELEV --like TEMPLATE -o OUT``
   call (the shared harness's command);
 * ``scipy_linear_tin``: ``scipy.interpolate.griddata(method="linear")`` on the deduplicated
@@ -253,9 +255,24 @@ def one_contourdtm(contours, template, out):
     io.write_geotiff(out, grid, nodata=CNODATA, overwrite=True)
     st["write"] = time.perf_counter() - t
     return dict(stages=st, import_seconds=t_import, seconds=sum(st.values()), memory_pass=memory_pass(grid.values),
+                bare_raster=bare_raster(tin, spec),
                 n_input_vertices=int(tin.stats["n_input_vertices"]), n_tin_vertices=int(tin.stats["n_vertices"]),
                 n_triangles=int(tin.stats["n_triangles"]), n_faces=int(tin.stats["n_faces"]),
                 nan_cells=int(np.isnan(grid.values).sum()))
+
+
+def bare_raster(tin, spec, repeat=3):
+    """Seconds of the least that gridding this TIN takes: its planar triangles sampled at the cell centres
+    once, in one call of :func:`contourdtm.grid.rasterize` (the grid stage's first step, on all cores;
+    no breaks, footprint range, contour fit nor drainage, one window; the least of ``repeat``)."""
+    import numpy as np
+    from contourdtm.grid import rasterize
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin)
+        best = min(best, time.perf_counter() - t)
+    return best
 
 
 def memory_pass(values, repeat=5):
@@ -406,7 +423,7 @@ def tables(cases, records, markdown):
     lines += _render(head, rows, markdown)
     lines.append("")
     shead = (["vertices", "cells"] + list(STAGES) + ["in-process", "import", "TIN vertices", "triangles",
-                                                    "memory pass ms", "grid / pass"])
+                                                    "memory pass ms", "grid / pass", "bare raster s", "grid / bare"])
     srows = []
     for c in cases:
         rs = [r for r in records if r["target"] == c["target"] and r["method"] == "contourdtm" and r["status"] == "ok"]
@@ -416,7 +433,9 @@ def tables(cases, records, markdown):
         srows.append([f"{c['n_vertices']:,}", f"{c['cells']:,}"] + [fmt_s(r["stages"].get(s)) for s in STAGES]
                      + [fmt_s(r["seconds"]), fmt_s(r["import_seconds"]), f"{r['n_tin_vertices']:,}",
                         f"{r['n_triangles']:,}", f"{1e3 * r['memory_pass']:.2f}" if "memory_pass" in r else "—",
-                        f"{r['stages']['grid'] / r['memory_pass']:.0f}" if r.get("memory_pass") else "—"])
+                        f"{r['stages']['grid'] / r['memory_pass']:.0f}" if r.get("memory_pass") else "—",
+                        fmt_s(r["bare_raster"]) if "bare_raster" in r else "—",
+                        f"{r['stages']['grid'] / r['bare_raster']:.1f}" if r.get("bare_raster") else "—"])
     if srows:
         lines.append("contourdtm per stage, seconds:" if not markdown else "contourdtm per stage, seconds:\n")
         lines += _render(shead, srows, markdown)

@@ -55,3 +55,28 @@ def test_from_names_a_file_that_is_not_a_run(tmp_path):
         p = _speed("--from", f"{a},{other}")
         assert p.returncode != 0
         assert f"{other} is not a --json file of speed.py" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_stage_table_gives_the_grid_stage_over_both_yardsticks(tmp_path):
+    """The grid stage's time over one memory pass and over the bare rasterization, from the run of
+    median time; an older file without the bare rasterization shows a dash there."""
+    a = _run_file(tmp_path / "a.json", 1e6, [(20.0, 22.0)])
+    b = _run_file(tmp_path / "b.json", 1e7, [(160.0, 300.0)])
+    for path, runs in ((a, [(6.0, 0.012, 0.8), (8.0, 0.010, 1.0), (7.0, 0.014, 0.7)]), (b, [(55.0, 0.1, None)])):
+        d = json.loads(path.read_text())
+        c = d["cases"][0]
+        for k, (grid, mem, bare) in enumerate(runs):
+            r = dict(method="contourdtm", target=c["target"], n_vertices=c["n_vertices"], cells=c["cells"],
+                     status="ok", wall=grid + 10, peak_rss_mib=1.0, round=k, seconds=grid + 10, import_seconds=0.5,
+                     stages=dict(grid=grid), n_tin_vertices=10, n_triangles=20, memory_pass=mem)
+            if bare is not None:
+                r["bare_raster"] = bare
+            d["records"].append(r)
+        path.write_text(json.dumps(d))
+    p = _speed("--from", f"{a},{b}", "--markdown")
+    assert p.returncode == 0, p.stderr
+    rows = {ln.split(" | ")[0].strip("| "): [x.strip(" |") for x in ln.split(" | ")]
+            for ln in p.stdout.splitlines() if ln.startswith("| 1,0") or ln.startswith("| 10,0")}
+    # the run of median time (grid 7.0 s): 7.0 / 0.014 = 500 passes, 7.0 / 0.7 = 10.0 bare rasterizations
+    assert rows["1,000,007"][-4:] == ["14.00", "500", "0.70", "10.0"]
+    assert rows["10,000,007"][-4:] == ["100.00", "550", "—", "—"]
