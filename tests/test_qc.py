@@ -408,3 +408,27 @@ def test_qc_on_a_written_pit(tmp_path):
     assert d["depressions"] == 1 and d["unexplained_depressions"] == 1
     x, y = d["items"][0]["x"], d["items"][0]["y"]
     assert cell_of(g.spec, x, y) == (10, 30)
+
+
+def test_figures_draw_lines_simplified_within_a_quarter_of_a_display_cell():
+    """The report's lines are drawn simplified: one per line, ends kept, every vertex within the
+    tolerance of the simplified line (a quarter of the decimated display cell) and back."""
+    from contourdtm.cli.qc import MAX_DISPLAY, _Plot
+
+    rng = np.random.default_rng(5)
+    spec = GridSpec(Affine(2.0, 0, 0, 0, -2.0, 8000.0), (4000, 3000))
+    lines = [np.column_stack([np.linspace(0, 5000, n), 4000 + np.cumsum(rng.normal(0, 1.5, n))])
+             for n in (2, 3, 50, 4000)]
+    ring = np.column_stack([3000 + 0.3 * np.cos(np.linspace(0, 2 * np.pi, 30)),
+                            3000 + 0.3 * np.sin(np.linspace(0, 2 * np.pi, 30))])
+    lines.append(ring)  # a ring smaller than the tolerance
+    cs = contourdtm.from_lines([shapely.LineString(ln) for ln in lines], np.arange(len(lines), dtype=float))
+    P = _Plot(np.zeros(spec.shape), spec, cs)
+    assert P.step == int(np.ceil(4000 / MAX_DISPLAY)) and P.tolerance == P.step * 2.0 / 4
+    got = P.simplified(lines)
+    assert len(got) == len(lines) and len(P.segments) == len(lines)
+    assert len(got[3]) < len(lines[3]) / 2
+    for a, b in zip(lines, got):
+        assert (b[0] == a[0]).all() and (b[-1] == a[-1]).all()
+        assert shapely.hausdorff_distance(shapely.LineString(a), shapely.LineString(b)) <= P.tolerance + 1e-9
+    assert P.simplified([]) == []

@@ -267,9 +267,11 @@ def contour_replication(values, spec: GridSpec, contours: ContourSet, interval) 
             continue
         a = src[s_at[k]:s_at[k + 1]]
         s = a[use[a]]
+        # only the distances are used, which do not depend on the tree's shape: sliding-midpoint trees
+        # without shrunk nodes build in about half the time (at 1e6 vertices, 28 M re-contoured points)
         if len(s):
-            dist[s] = cKDTree(pxy[p]).query(xy[s], workers=-1)[0]
-        rev.append(cKDTree(xy[a]).query(pxy[p], workers=-1)[0])  # (each point's answer, on every core)
+            dist[s] = cKDTree(pxy[p], balanced_tree=False, compact_nodes=False).query(xy[s], workers=-1)[0]
+        rev.append(cKDTree(xy[a], balanced_tree=False, compact_nodes=False).query(pxy[p], workers=-1)[0])
     d = dist[np.isfinite(dist)]
     rv = np.concatenate(rev) if rev else np.zeros(0)
     st.update(cdist_mean_m=_f(d.mean()) if d.size else None,

@@ -142,8 +142,23 @@ class _Plot:
         self.extent = (t.c, t.c + t.a * cols, t.f + t.e * rows, t.f)
         self.bounds = spec.bounds
         self.values = values
-        self.segments = [np.asarray(g.coords)[:, :2] for g in contours.geometries()]
+        # lines are drawn simplified to a quarter of a display cell (the grid's cell times the decimation),
+        # below what the figures show (at 1e6 contour vertices, 7.5 M re-contoured ones: the figures 13.3 -> 10.0 s)
+        self.tolerance = self.step * min(spec.resolution) / 4
+        self.segments = self.simplified([np.asarray(g.coords)[:, :2] for g in contours.geometries()])
         self._hs = None
+
+    def simplified(self, lines):
+        """The lines (arrays of x, y), each simplified (Douglas-Peucker) to ``self.tolerance``."""
+        import shapely
+        np = self.np
+        if not lines:
+            return []
+        n = np.array([len(ln) for ln in lines])
+        g = shapely.simplify(shapely.linestrings(np.concatenate(lines), indices=np.repeat(np.arange(len(n)), n)),
+                             self.tolerance, preserve_topology=False)
+        xy, idx = shapely.get_coordinates(g, return_index=True)
+        return np.split(xy, np.searchsorted(idx, np.arange(1, len(n))))
 
     def d(self, a):
         """Decimated for display."""
@@ -237,7 +252,7 @@ def draw_figures(outdir, values, spec, contours, interval, rep, dif, dep, fl, te
     fig, (ax,) = P.figure()
     P.shade(ax, alpha=0.6)
     P.contours(ax, color="k", lw=0.6)
-    P.contours(ax, color="tab:red", lw=0.5, alpha=0.9, segments=[ln for _, ln in rep.lines])
+    P.contours(ax, color="tab:red", lw=0.5, alpha=0.9, segments=P.simplified([ln for _, ln in rep.lines]))
     err = rep.error
     bad = np.isfinite(err) & (np.abs(err) > 0.035 * ci)
     if bad.any():
