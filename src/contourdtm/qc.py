@@ -268,7 +268,8 @@ def contour_replication(values, spec: GridSpec, contours: ContourSet, interval) 
         a = src[s_at[k]:s_at[k + 1]]
         s = a[use[a]]
         # only the distances are used, which do not depend on the tree's shape: sliding-midpoint trees
-        # without shrunk nodes build in about half the time (at 1e6 vertices, 28 M re-contoured points)
+        # without shrunk nodes build faster (at 1e6 vertices, 28 M re-contoured points: these queries
+        # 18.8-19.6 -> 16.5-18.1 s, alternating, three rounds)
         if len(s):
             dist[s] = cKDTree(pxy[p], balanced_tree=False, compact_nodes=False).query(xy[s], workers=-1)[0]
         rev.append(cKDTree(xy[a], balanced_tree=False, compact_nodes=False).query(pxy[p], workers=-1)[0])

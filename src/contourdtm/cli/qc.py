@@ -143,7 +143,8 @@ class _Plot:
         self.bounds = spec.bounds
         self.values = values
         # lines are drawn simplified to a quarter of a display cell (the grid's cell times the decimation),
-        # below what the figures show (at 1e6 contour vertices, 7.5 M re-contoured ones: the figures 13.3 -> 10.0 s)
+        # below what the figures show (at 1e6 contour vertices, 7.5 M re-contoured ones: the figures 11.6-13.0 ->
+        # 9.9-11.9 s, alternating, four rounds of the command)
         self.tolerance = self.step * min(spec.resolution) / 4
         self.segments = self.simplified([np.asarray(g.coords)[:, :2] for g in contours.geometries()])
         self._hs = None
