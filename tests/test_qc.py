@@ -432,3 +432,16 @@ def test_figures_draw_lines_simplified_within_a_quarter_of_a_display_cell():
         assert (b[0] == a[0]).all() and (b[-1] == a[-1]).all()
         assert shapely.hausdorff_distance(shapely.LineString(a), shapely.LineString(b)) <= P.tolerance + 1e-9
     assert P.simplified([]) == []
+
+
+def test_label_max_is_scipys_labelled_maximum():
+    """qc's per-label maximum equals scipy.ndimage.maximum, value for value, on random labellings
+    (with NaN-free values, as the fill depths are)."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(11)
+    for shape in ((1, 9), (37, 53), (200, 150)):
+        depth = np.where(rng.random(shape) < 0.4, 0.0, rng.gamma(1.0, 2.0, shape))
+        lab, n = ndimage.label(depth > 0, structure=np.ones((3, 3)))
+        want = np.asarray(ndimage.maximum(depth, lab, index=np.arange(1, n + 1)), dtype=np.float64)
+        assert n > 0 and np.array_equal(qc._label_max(depth, lab, n), want)
