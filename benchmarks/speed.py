@@ -8,9 +8,9 @@ same run, on the same contours and grid template, it times:
   grid, write), in a fresh subprocess (``--one contourdtm``) so that the peak RSS is per run;
   after it, the yardstick of the issue's grid target, one memory-bound pass over the output
   array (``memory_pass``: the grid's float64 values copied to another array in memory), and the
-  grid stage's time over it; and the least that gridding this TIN can take (``bare_raster``: its
-  planar triangles sampled once at the cell centres, the grid stage's first step alone, in one
-  call), and the grid stage's time over that;
+  grid stage's time over it; and the bare rasterization of this TIN (``bare_raster``: its planar
+  triangles sampled once at the cell centres, the grid stage's first step alone, in one call), and
+  the grid stage's time over that;
 * ``contourdtm-cli``: the whole ``contourdtm build CONTOURS --field ELEV --like TEMPLATE -o OUT``
   call (the shared harness's command);
 * ``scipy_linear_tin``: ``scipy.interpolate.griddata(method="linear")`` on the deduplicated
@@ -262,9 +262,9 @@ def one_contourdtm(contours, template, out):
 
 
 def bare_raster(tin, spec, repeat=3):
-    """Seconds of the least that gridding this TIN takes: its planar triangles sampled at the cell centres
-    once, in one call of :func:`contourdtm.grid.rasterize` (the grid stage's first step, on all cores;
-    no breaks, footprint range, contour fit nor drainage, one window; the least of ``repeat``)."""
+    """Seconds of the bare rasterization of this TIN: its planar triangles sampled at the cell centres
+    once, in one call of :func:`contourdtm.grid.rasterize` (the grid stage's first step alone, on all
+    cores; no breaks, footprint range, contour fit nor drainage, one window; the least of ``repeat``)."""
     import numpy as np
     from contourdtm.grid import rasterize
     best = np.inf
