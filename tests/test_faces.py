@@ -178,6 +178,88 @@ def test_continuations_do_not_cross():
     assert f.n_faces == 3
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_an_ends_direction_is_that_of_the_lines_last_eight_spacings(seed):
+    """close_beyond_frame's direction at each end on the frame (faces._frame_ends): toward the end from
+    the vertex where the distance along the line from the end first reaches 8 spacings (at least the
+    4th vertex, at most the other end), whether the sums reach that far within their first vertices or
+    only over the whole line (every ``reach``); dangling ends inside the map are left out."""
+    from contourdtm.faces import _frame_ends
+
+    rng = np.random.default_rng(seed)
+    geoms = []
+    for k in range(6):  # wandering lines from the left side to the right; some end in fine vertices
+        n = int(rng.integers(2, 120))
+        x = np.sort(np.r_[0.0, rng.uniform(0, 99.5, n - 2), 100.0])
+        fine = min(n - 2, 50)
+        if fine >= 2 and rng.random() < 0.5:
+            x[-fine:] = np.linspace(99.8, 100.0, fine)  # up to 50 vertices in the last 0.2
+        geoms.append(shapely.LineString(np.column_stack([x, 10 + 15 * k + rng.uniform(-3, 3, n)])))
+    geoms.append(shapely.LineString([(30, 50), (40, 55), (50, 50)]))  # dangles inside the map
+    cs = from_lines(geoms, np.arange(1.0, len(geoms) + 1))
+    fr = local_frame(cs, (0, 0, 100, 100))
+    spacing = float(rng.uniform(0.5, 3))
+    tol = 1e-7 * np.hypot(100, 100)
+    got = _frame_ends(cs, fr, tol, spacing)
+    for reach in (2, 5, 10**4):
+        for a, b in zip(got, _frame_ends(cs, fr, tol, spacing, reach=reach)):
+            np.testing.assert_array_equal(a, b)
+    ends, dirs, norms, lines, vidx = got
+    expect = []
+    for li in range(len(geoms) - 1):
+        c = cs.coords[cs.offsets[li]:cs.offsets[li + 1]]
+        for back in (c[::-1], c):
+            dist = np.r_[0.0, np.cumsum(np.hypot(*np.diff(back, axis=0).T))]
+            j = min(max(int(np.argmax(dist >= 8 * spacing)) if dist[-1] >= 8 * spacing else len(back), 4),
+                    len(back) - 1)
+            d = back[0] - back[j]
+            expect.append((back[0], d / np.hypot(*d), -1.0 if back[0][0] < fr[0] + 1 else 1.0))
+    np.testing.assert_array_equal(lines, np.repeat(np.arange(len(geoms) - 1), 2))
+    np.testing.assert_array_equal(ends, [e for e, _, _ in expect])
+    np.testing.assert_allclose(dirs, [d for _, d, _ in expect], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(norms, [[x, 0.0] for _, _, x in expect])
+    np.testing.assert_array_equal(cs.coords[vidx], ends)
+
+
+def test_continuations_are_sampled_densely_near_the_map_then_ever_more_sparsely():
+    """Each continuation (close_beyond_frame) is one chain of segments from the line's end: its points
+    every spacing out to the local band width (or its knee), then at steps growing 1.25 times, with a
+    point at the knee and one on the box."""
+    t = np.linspace(0, 1, 20)
+    u = np.r_[np.column_stack([3 - 2 * t, 5 * t]), [(5, 6)], np.column_stack([7 + 2 * t, 5 * t])[::-1]]
+    arms = [shapely.LineString(u), shapely.LineString([(0, 8), (10, 8.5)])]
+    cs = from_lines(arms, [1.0, 2.0])
+    s = sample_contours(cs, 0.5)
+    fr = local_frame(cs, (0, 0, 10, 10))
+    s2, box, _, near = close_beyond_frame(cs, s, fr, 0.5)
+    m = len(s.seg)
+    new = s2.seg[m:]
+    # chains: each segment starts where the one before ended, or at a line's end on the frame
+    starts = np.flatnonzero(np.r_[True, new[1:, 0] != new[:-1, 1]])
+    assert set(new[starts, 0].tolist()) <= {int(v) for li in range(2) for v in
+                                             (cs.offsets[li], cs.offsets[li + 1] - 1)}
+    chains = np.split(new, starts[1:])
+    assert len(chains) == 4
+    for c in chains:
+        pts = s2.xy[np.r_[c[0, 0], c[:, 1]]]
+        d = np.diff(pts, axis=0)
+        turn = np.abs(np.cross(d[:-1], d[1:])) > 1e-9 * np.hypot(*d[:-1].T) * np.hypot(*d[1:].T)
+        assert turn.sum() == 1  # straight on, then along the normal from the knee
+        t = np.r_[0.0, np.cumsum(np.hypot(*d.T))]  # the distance along the continuation
+        steps = np.diff(np.delete(t, np.flatnonzero(turn) + 1))  # without the knee
+        growth = steps[1:-1] / steps[:-2]
+        assert steps[0] == pytest.approx(0.5)
+        assert np.isclose(growth, 1.0).any() and np.isclose(growth, 1.25).any()
+        assert (np.isclose(growth, 1.0) | np.isclose(growth, 1.25)).all()
+        assert not (np.isclose(growth[1:], 1.0) & np.isclose(growth[:-1], 1.25)).any()  # even, then growing
+        assert steps[-1] <= 1.25 * steps[-2] + 1e-9  # the last one short, to the box
+    flat = chains[[s2.line[c[0, 0]] for c in chains].index(1)]
+    pts = s2.xy[flat[:, 1]]
+    assert np.isclose(pts[:, 0], box[0]).any() or np.isclose(pts[:, 0], box[2]).any()
+    assert near[m:].any() and not near[m:].all()
+
+
 def test_build_tin_default_spacing_two_vertex_lines():
     geoms = [shapely.LineString([(0, 5), (10, 5)]), shapely.LineString([(0, 8), (10, 8)])]
     tin = contourdtm.build_tin(geoms, [1.0, 2.0], frame=(0, 0, 10, 10))

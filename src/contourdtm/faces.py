@@ -193,40 +193,12 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     xmin, ymin, xmax, ymax = frame
     size = max(xmax - xmin, ymax - ymin)
     tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
-    ends, dirs, lines, norms, vidx = [], [], [], [], []
-    for li in np.flatnonzero(~contours.closed):
-        a, b = contours.offsets[li], contours.offsets[li + 1]
-        c = contours.coords[a:b]
-        for e, back, vi in ((c[-1], c[::-1], b - 1), (c[0], c, a)):
-            outward = np.array([float(e[0] <= xmin + tol) * -1 + float(e[0] >= xmax - tol),
-                                float(e[1] <= ymin + tol) * -1 + float(e[1] >= ymax - tol)])
-            if not outward.any():
-                continue  # a dangling end inside the map
-            nrm = outward / np.hypot(*outward)
-            # the direction over the last stretch of the line, long enough not to
-            # follow digitising noise: 8 spacings, at least 4 input segments. Only
-            # the line near its end counts (not its length: where its other end
-            # is, e.g. on another side of the frame, changes nothing here). The
-            # distances along it are summed over its first vertices, all of them
-            # only if those fall short
-            for k in (64, len(back)):
-                dist = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(back[:k], axis=0).T))))
-                if dist[-1] >= 8 * spacing:
-                    break
-            j = min(max(int(np.searchsorted(dist, 8 * spacing)), 4), len(back) - 1)
-            d = back[0] - back[j] if j > 0 else nrm
-            ln = np.hypot(*d)
-            ends.append(e)
-            dirs.append(d / ln if ln > 0 else nrm)
-            norms.append(nrm)
-            lines.append(li)
-            vidx.append(vi)
+    ends, dirs, norms, lines, vidx = _frame_ends(contours, frame, tol, spacing)
     near_all = np.ones(len(samples.seg), bool)
-    if not ends:
+    if not len(ends):
         m = max(0.1 * size, 10 * spacing)
         return samples, (xmin - m, ymin - m, xmax + m, ymax + m), max(spacing, m / 10), near_all
-    ends, lines, norms, vidx = np.array(ends), np.array(lines), np.array(norms), np.array(vidx)
-    dirs = _outward(np.array(dirs), norms)
+    dirs = _outward(dirs, norms)
     # local band width: the larger gap to the neighbouring ends along the frame
     par = perimeter_param(ends[:, 0], ends[:, 1], frame, tol)
     o = np.argsort(par, kind="stable")
@@ -261,15 +233,18 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     joined = np.full(len(ends), -1)  # partner of a continuation that meets its line's other end
     nr = len(ends)
 
-    def legs(s):
+    def knees(s):
         knee = ends + dirs * s[:, None]
-        t2 = np.where(joined < 0, box_distance(knee, norms), 0)
+        return knee, np.where(joined < 0, box_distance(knee, norms), 0)
+
+    def legs(s):
+        knee, t2 = knees(s)
         first = shapely.linestrings(np.stack([ends, knee], axis=1))
         second = shapely.linestrings(np.stack([knee, knee + norms * t2[:, None]], axis=1))
-        return knee, t2, np.r_[first, second]
+        return np.r_[first, second]
 
     for rnd in range(24):
-        knee, t2, g = legs(s)
+        g = legs(s)
         i, j = shapely.STRtree(g).query(g, predicate="intersects")
         ri, rj = i % nr, j % nr
         keep = (i < j) & (ri != rj)
@@ -314,51 +289,123 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
             s[r] *= 0.5
             if s[r] < spacing:
                 s[r] = 0.0
-    knee, t2, _ = legs(s)
-    # sample: evenly near the frame, then at geometrically growing steps
-    pts, line_of, seg, near = [], [], [], []
-    base = len(samples.xy)
-    tip = {}
-    for r in range(len(ends)):
-        t = list(np.arange(1, int(np.ceil(min(near_len[r], s[r]) / spacing)) + 1) * spacing)
-        t = [x for x in t if x < s[r] - 1e-9 * size]
-        step = spacing
-        last = t[-1] if t else 0.0
-        total = s[r] + t2[r]
-        while total - last > 1e-9 * size:
-            step *= 1.25
-            last = min(last + step, total)
-            if last > s[r] > 1e-9 * size and (not t or t[-1] < s[r] - 1e-9 * size):
-                t.append(s[r])  # the knee
-            t.append(last)
-        t = np.array(sorted(set(t)))
-        # no point within the box's snapping tolerance of the next (decompose snaps a point that near the
-        # box onto it: two points at one place, refused as contours that touch)
-        if len(t) > 1:
-            t = t[np.append(np.diff(t) > snap, True)]
-        meet = joined[r]
-        if meet >= 0 and meet in tip:
-            t = t[:-1]  # the meeting point is the partner's last point
-        p = np.where((t <= s[r])[:, None], ends[r] + dirs[r] * np.minimum(t, s[r])[:, None],
-                     knee[r] + norms[r] * (t - s[r])[:, None])
-        idx = base + np.arange(len(p))
-        prev = np.concatenate(([vidx[r]], idx[:-1]))[:len(idx)]
-        segs = np.column_stack([prev, idx]).reshape(-1, 2)
-        if meet >= 0 and meet in tip:
-            if (idx[-1] if len(idx) else vidx[r]) != tip[meet]:
-                segs = np.vstack([segs, [idx[-1] if len(idx) else vidx[r], tip[meet]]])
-                t = np.r_[t, s[r]]
-        elif meet >= 0:
-            tip[r] = idx[-1] if len(idx) else vidx[r]
-        pts.append(p)
-        line_of.append(np.full(len(p), lines[r]))
-        seg.append(segs)
-        near.append(t <= near_len[r])
-        base += len(p)
-    new_xy = np.vstack(pts) if pts else np.zeros((0, 2))
-    out = Samples(xy=np.vstack([samples.xy, new_xy]), line=np.r_[samples.line, np.concatenate(line_of)],
-                  seg=np.vstack([samples.seg] + seg).astype(np.int64), n_vertices=samples.n_vertices)
-    return out, box, max(spacing, margin / 20), np.r_[near_all, np.concatenate(near)]
+    knee, t2 = knees(s)
+    xy, line, seg, near = _continuations(ends, dirs, norms, knee, s, s + t2, near_len, joined, lines, vidx,
+                                         len(samples.xy), spacing, 1e-9 * size, snap)
+    out = Samples(xy=np.vstack([samples.xy, xy]), line=np.r_[samples.line, line],
+                  seg=np.vstack([samples.seg, seg]).astype(np.int64, copy=False), n_vertices=samples.n_vertices)
+    return out, box, max(spacing, margin / 20), np.r_[near_all, near]
+
+
+def _frame_ends(contours, frame, tol, spacing, reach=64):
+    """The ends of the open lines on the frame, in the order of the lines, each one's last vertex before
+    its first: (ends, directions, outward normals, lines, vertex indices).
+
+    An end's direction is that of the line's last stretch (see :func:`close_beyond_frame`): toward the
+    end from the vertex where the distance along the line from the end (summed from the end, segment by
+    segment) first reaches 8 spacings, the 4th vertex if that comes first, or the line's other end. The
+    sums are taken over the first ``reach`` vertices of all the ends at once, over the whole line for the
+    few that fall short there."""
+    xmin, ymin, xmax, ymax = frame
+    op = np.flatnonzero(~contours.closed)
+    a, b = contours.offsets[op].astype(np.int64), contours.offsets[op + 1].astype(np.int64)
+    vidx = np.column_stack([b - 1, a]).ravel()
+    lines = np.repeat(op, 2)
+    step = np.tile(np.array([-1, 1], np.int64), len(op))  # from the end into the line
+    length = np.repeat(b - a, 2)
+    e = contours.coords[vidx]
+    outward = np.column_stack([-1.0 * (e[:, 0] <= xmin + tol) + (e[:, 0] >= xmax - tol),
+                               -1.0 * (e[:, 1] <= ymin + tol) + (e[:, 1] >= ymax - tol)])
+    on = (outward != 0).any(axis=1)  # the others are dangling ends inside the map
+    e, vidx, lines, step, length, outward = e[on], vidx[on], lines[on], step[on], length[on], outward[on]
+    nrm = outward / np.hypot(outward[:, 0], outward[:, 1])[:, None]
+    span = 8 * spacing
+    k = np.arange(reach)
+    back = contours.coords[vidx[:, None] + step[:, None] * np.minimum(k, length[:, None] - 1)]
+    piece = np.hypot(*np.diff(back, axis=1).transpose(2, 0, 1))
+    piece[k[:-1] >= length[:, None] - 1] = np.inf  # past the line's other end
+    dist = np.concatenate([np.zeros((len(e), 1)), np.cumsum(piece, axis=1)], axis=1)
+    j = (dist < span).sum(axis=1)  # np.searchsorted(dist, span) of each row
+    for r in np.flatnonzero((length > reach) & (dist[:, -1] < span)):  # the few that fall short: the whole line
+        whole = contours.coords[vidx[r] + step[r] * np.arange(length[r])]
+        j[r] = np.searchsorted(np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(whole, axis=0).T)))), span)
+    j = np.minimum(np.maximum(j, 4), length - 1)
+    d = np.where((j > 0)[:, None], e - contours.coords[vidx + step * j], nrm)
+    ln = np.hypot(d[:, 0], d[:, 1])
+    dirs = np.where((ln > 0)[:, None], d / np.where(ln > 0, ln, 1.0)[:, None], nrm)
+    return e, dirs, nrm, lines, vidx
+
+
+def _continuations(ends, dirs, norms, knee, s, total, near_len, joined, lines, vidx, base, spacing, eps, snap):
+    """The sample of the continuations (see :func:`close_beyond_frame`): their points (numbered on from
+    ``base``), the line of each, their segments (the first from the line's end, vertex ``vidx``) and
+    whether each segment is near the map.
+
+    Each continuation runs straight on for ``s`` (to its knee), then along ``norms`` out to ``total``. It
+    is sampled every spacing up to ``near_len`` (short of the knee), then at steps growing by 1.25 times
+    from the spacing, with a point at the knee, no point within ``snap`` of the next. Of two that meet
+    (``joined``), the first keeps its last point and the second ends on it."""
+    n = len(ends)
+    # evenly near the frame: k spacings, k = 1, 2, ..., short of the knee
+    K = np.ceil(np.minimum(near_len, s) / spacing).astype(np.int64)
+    row = np.repeat(np.arange(n), K)
+    tv = (np.arange(K.sum()) - np.repeat(np.cumsum(K) - K, K) + 1) * spacing
+    keep = tv < (s - eps)[row]
+    row, tv = row[keep], tv[keep]
+    count = np.bincount(row, minlength=n)
+    last0 = np.zeros(n)
+    last0[count > 0] = tv[np.cumsum(count)[count > 0] - 1]
+    # then at steps growing geometrically, last = min(last + step, total) while total - last > eps: the
+    # sums taken one after the other, as in a loop
+    steps = [spacing * 1.25]
+    while True:
+        lv = np.minimum(np.cumsum(np.column_stack([last0, np.broadcast_to(np.array(steps), (n, len(steps)))]),
+                                  axis=1)[:, 1:], total[:, None])
+        if not (total - lv[:, -1] > eps).any():
+            break
+        for _ in range(len(steps)):
+            steps.append(steps[-1] * 1.25)
+    prev = np.column_stack([last0, lv[:, :-1]])
+    runs = (total[:, None] - prev) > eps
+    # the knee, before the first of these past it, unless the point before is within eps of it
+    past = runs & (lv > s[:, None])
+    first = np.argmax(past, axis=1)
+    at = np.arange(n)
+    knee_in = past[at, first] & (s > eps) & (((first == 0) & (count == 0)) | (prev[at, first] < s - eps))
+    rr, cc = np.nonzero(runs)
+    row = np.r_[row, rr, at[knee_in]]
+    tv = np.r_[tv, lv[rr, cc], s[knee_in]]
+    # each continuation's points in order, once each, none within snap of the next (decompose snaps a point
+    # that near the box onto it: two points at one place, refused as contours that touch)
+    o = np.lexsort((tv, row))
+    row, tv = row[o], tv[o]
+    new = np.r_[True, (row[1:] != row[:-1]) | (tv[1:] != tv[:-1])]
+    row, tv = row[new], tv[new]
+    last = np.r_[row[1:] != row[:-1], True]
+    keep = last | (np.r_[np.diff(tv), 0.0] > snap)
+    row, tv, last = row[keep], tv[keep], last[keep]
+    # of two continuations that meet, the second (in order) ends on the first one's last point instead
+    tip, drop = np.zeros(n, bool), np.zeros(n, bool)
+    for r in np.flatnonzero(joined >= 0):
+        if tip[joined[r]]:
+            drop[r] = True
+        else:
+            tip[r] = True
+    keep = ~(last & drop[row])
+    row, tv = row[keep], tv[keep]
+    end = np.cumsum(np.bincount(row, minlength=n))
+    xy = np.where((tv <= s[row])[:, None], ends[row] + dirs[row] * np.minimum(tv, s[row])[:, None],
+                  knee[row] + norms[row] * (tv - s[row])[:, None])
+    idx = base + np.arange(len(tv))
+    head = np.r_[True, row[1:] != row[:-1]][:len(row)]
+    seg = np.column_stack([np.where(head, vidx[row], idx - 1), idx])
+    near = tv <= near_len[row]
+    tail = np.where(np.diff(np.r_[0, end]) > 0, base + end - 1, vidx)  # each continuation's last point
+    meet = np.flatnonzero(drop)
+    meet = meet[tail[meet] != tail[joined[meet]]]
+    seg = np.insert(seg, end[meet], np.column_stack([tail[meet], tail[joined[meet]]]), axis=0)
+    near = np.insert(near, end[meet], s[meet] <= near_len[meet])
+    return xy, lines[row], seg, near
 
 
 def _outward(d, nrm, min_sin=0.26):
