@@ -225,10 +225,11 @@ def test_an_ends_direction_is_that_of_the_lines_last_eight_spacings(seed):
 def test_continuations_are_sampled_densely_near_the_map_then_ever_more_sparsely():
     """Each continuation (close_beyond_frame) is one chain of segments from the line's end: its points
     every spacing out to the local band width (or its knee), then at steps growing 1.25 times, with a
-    point at the knee and one on the box."""
+    point at the knee and one on the box. The two continuations of a line that would cross (a U whose
+    arms lean together below the frame) meet where they cross: one ends on the other's last point."""
     t = np.linspace(0, 1, 20)
     u = np.r_[np.column_stack([3 - 2 * t, 5 * t]), [(5, 6)], np.column_stack([7 + 2 * t, 5 * t])[::-1]]
-    arms = [shapely.LineString(u), shapely.LineString([(0, 8), (10, 8.5)])]
+    arms = [shapely.LineString(u), shapely.LineString([(0, 8), (10, 8.5)])]  # the U's arms lean together
     cs = from_lines(arms, [1.0, 2.0])
     s = sample_contours(cs, 0.5)
     fr = local_frame(cs, (0, 0, 10, 10))
@@ -241,12 +242,19 @@ def test_continuations_are_sampled_densely_near_the_map_then_ever_more_sparsely(
                                              (cs.offsets[li], cs.offsets[li + 1] - 1)}
     chains = np.split(new, starts[1:])
     assert len(chains) == 4
+    u = [c for c in chains if s2.line[c[0, 0]] == 0]
+    # the U's two continuations meet: the second ends on the first's last point
+    assert u[1][-1, 1] == u[0][-1, 1]
+    assert {u[0][-1, 1]} == set(u[0][:, 1]) & set(u[1][:, 1])
     for c in chains:
         pts = s2.xy[np.r_[c[0, 0], c[:, 1]]]
         d = np.diff(pts, axis=0)
         turn = np.abs(np.cross(d[:-1], d[1:])) > 1e-9 * np.hypot(*d[:-1].T) * np.hypot(*d[1:].T)
-        assert turn.sum() == 1  # straight on, then along the normal from the knee
         t = np.r_[0.0, np.cumsum(np.hypot(*d.T))]  # the distance along the continuation
+        if s2.line[c[0, 0]] == 0:  # straight on to where the two meet
+            assert not turn.any() and np.allclose(np.diff(t)[:-1], 0.5)
+            continue
+        assert turn.sum() == 1  # straight on, then along the normal from the knee
         steps = np.diff(np.delete(t, np.flatnonzero(turn) + 1))  # without the knee
         growth = steps[1:-1] / steps[:-2]
         assert steps[0] == pytest.approx(0.5)

@@ -248,8 +248,10 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
         i, j = shapely.STRtree(g).query(g, predicate="intersects")
         ri, rj = i % nr, j % nr
         keep = (i < j) & (ri != rj)
-        # legs that only touch at their shared knee or start are fine
-        keep &= ~((joined[ri] == rj) & (i < nr) & (j < nr))
+        # two continuations that meet touch only there: their straight legs end at the meeting point, and
+        # their second legs are that point (of length 0; it may or may not lie exactly on the other's
+        # straight leg, so that the meeting would otherwise be undone by chance)
+        keep &= ~(joined[ri] == rj)
         zero = (s[ri] == 0) & (i < nr) | (s[rj] == 0) & (j < nr)
         keep &= ~zero
         i, j, ri, rj = i[keep], j[keep], ri[keep], rj[keep]
