@@ -305,9 +305,9 @@ def _frame_ends(contours, frame, tol, spacing, reach=64):
 
     An end's direction is that of the line's last stretch (see :func:`close_beyond_frame`): toward the
     end from the vertex where the distance along the line from the end (summed from the end, segment by
-    segment) first reaches 8 spacings, the 4th vertex if that comes first, or the line's other end. The
-    sums are taken over the first ``reach`` vertices of all the ends at once, over the whole line for the
-    few that fall short there."""
+    segment) first reaches 8 spacings, but 4 segments from the end at least and the line's other end at
+    most. The sums are taken over the first ``reach`` vertices of all the ends at once, over the whole
+    line for the few that fall short there."""
     xmin, ymin, xmax, ymax = frame
     op = np.flatnonzero(~contours.closed)
     a, b = contours.offsets[op].astype(np.int64), contours.offsets[op + 1].astype(np.int64)
