@@ -29,7 +29,9 @@ source in every process). Every method runs in its own process under a timeout; 
 the ``ru_maxrss`` that ``os.wait4`` reports for it (the largest of the process and the children
 it waited for).
 The ratio column is contourdtm's end-to-end CLI wall time divided by the method's
-(whole-process wall times for all, so the comparison is like for like).
+(whole-process wall times for all, so the comparison is like for like). Before the runs and after
+them, ``core_probe`` times a CPU-bound loop alone and as one copy per core at once: how much a busy
+host slows the cores apart from the runs.
 
 The terrain recipe is the shared harness's (``../shared/eval/dem_io.py``, ``fractal`` and
 ``synthetic``): spectral synthesis with random phases and amplitude |k|^-1.8 (Hurst 0.8), a
@@ -318,6 +320,42 @@ def one_scipy(contours, template, out):
     return dict(stages=st, seconds=sum(st.values()), n_unique_vertices=int(len(keep)))
 
 
+# --------------------------------------------------------------------------- the machine's state
+
+PROBE = "import time\nt = time.perf_counter()\nx = 0\nfor i in range({n}): x += i\nprint(time.perf_counter() - t)"
+
+
+def core_probe(copies=None, n=10_000_000, rounds=3):
+    """How fast this machine's cores are now, apart from the runs: the seconds of a CPU-bound Python
+    loop run alone, then as ``copies`` processes at once (default: one per core), ``rounds`` times
+    each. On a machine with nothing else to do the copies take as long as the loop alone; on a VM
+    whose host is busy the copies beside the first one get less (on the 2-core VM of the README's
+    tables, in a slow hour: 1.88 s alone, 2.05 and 2.62 s as two copies; an hour later 0.98-0.99 s
+    alone and, in each of three rounds, one copy 0.97-1.14 s and the other 1.47-1.73 s: one core
+    slower than the other), and so does every method that keeps the cores busy, more than one that
+    runs on one core."""
+    copies = copies or os.cpu_count() or 1
+
+    def run(k):
+        ps = [subprocess.Popen([sys.executable, "-c", PROBE.format(n=int(n))], stdout=subprocess.PIPE, text=True)
+              for _ in range(k)]
+        return [round(float(q.communicate()[0]), 3) for q in ps]
+
+    alone, together = [], []
+    for _ in range(rounds):
+        alone += run(1)
+        together += run(copies)
+    return dict(copies=copies, alone_s=alone, together_s=together)
+
+
+def probe_line(when, pr):
+    """One line of a :func:`core_probe` result."""
+    a, t = pr["alone_s"], pr["together_s"]
+    return (f"core probe ({when}): a CPU-bound loop {min(a):.2f}-{max(a):.2f} s alone, {min(t):.2f}-{max(t):.2f} s "
+            f"as {pr['copies']} at once ({len(a)} rounds; the slowest at once {max(t) / min(a):.2f} times the "
+            f"fastest alone)")
+
+
 # --------------------------------------------------------------------------- running and timing processes
 
 def run_timed(cmd, timeout, cwd=None, env=None):
@@ -507,6 +545,8 @@ def report_runs(paths, markdown, png):
         if targets & {c["target"] for c in cases}:
             sys.exit(f"--from: {p} repeats a size of an earlier file")
         print(head)
+        for when, pr in d.get("core_probe", {}).items():  # (runs before the probe have none)
+            print("  " + probe_line(when, pr))
         cases += d["cases"]
         records += d["records"]
     print()
@@ -616,6 +656,8 @@ def main(argv=None):
           f"load average at start {mach['load_average']}")
     print("versions: " + ", ".join(f"{k} {v}" for k, v in vers.items()))
     print(f"work folder: {out}")
+    probes = dict(start=core_probe())
+    print(probe_line("start", probes["start"]))
     sys.stdout.flush()
     cases, records = [], []
     for v, c in zip(sizes, cells):
@@ -639,8 +681,10 @@ def main(argv=None):
                       + (f"  round {k + 1}" if a.repeat > 1 else "")
                       + (f"  (last: {rec['last_stage']})" if rec.get("last_stage") else ""), flush=True)
     driver = peak_rss_mib()
+    probes["end"] = core_probe()
     print(f"\ndriver RSS (included in every peak RSS): {driver:.0f} MiB")
-    print(f"load average at end {', '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print(f"load average at end {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(probe_line("end", probes["end"]) + "\n")
     for ln in tables(cases, records, a.markdown):
         print(ln)
     for n in notes:
@@ -648,7 +692,7 @@ def main(argv=None):
     if a.json:
         Path(a.json).write_text(json.dumps(dict(machine=mach, versions=vers, notes=notes, cases=cases,
                                                 records=records, driver_rss_mib=driver,
-                                                load_average_end=os.getloadavg()), indent=1))
+                                                load_average_end=os.getloadavg(), core_probe=probes), indent=1))
     if a.plot:
         plot(a.plot, cases, records)
     return 0

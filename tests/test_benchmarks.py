@@ -1,5 +1,5 @@
 """benchmarks/speed.py's report of earlier runs (``--from``): the tables of several ``--json`` files
-together, and a clear refusal where two files hold the same size."""
+together, and a clear refusal where two files hold the same size; its probe of the cores."""
 import json
 import subprocess
 import sys
@@ -8,14 +8,15 @@ from pathlib import Path
 SPEED = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
 
 
-def _run_file(path, target, walls):
+def _run_file(path, target, walls, probe=None):
     """A --json file of one size, one round per wall time of (contourdtm-cli, scipy_linear_tin)."""
     case = dict(target=target, n_vertices=int(target) + 7, cells=1_000_000)
     records = [dict(method=m, target=target, n_vertices=case["n_vertices"], cells=case["cells"], status="ok",
                     wall=w, peak_rss_mib=100.0 + k, round=k)
                for k, pair in enumerate(walls) for m, w in zip(("contourdtm-cli", "scipy_linear_tin"), pair)]
     path.write_text(json.dumps(dict(machine=dict(cpu="test CPU", cores=2), versions=dict(contourdtm="0 (git x)"),
-                                    cases=[case], records=records, load_average_end=[0.5, 0.5, 0.5])))
+                                    cases=[case], records=records, load_average_end=[0.5, 0.5, 0.5],
+                                    **({} if probe is None else dict(core_probe=probe)))))
     return path
 
 
@@ -24,7 +25,8 @@ def _speed(*args):
 
 
 def test_from_reports_the_runs_together_with_medians_and_ratios(tmp_path):
-    a = _run_file(tmp_path / "a.json", 1e4, [(2.0, 1.0), (3.0, 1.0), (4.0, 2.0)])
+    probe = dict(start=dict(copies=2, alone_s=[1.0, 1.2], together_s=[1.0, 1.5, 1.1, 2.0]))
+    a = _run_file(tmp_path / "a.json", 1e4, [(2.0, 1.0), (3.0, 1.0), (4.0, 2.0)], probe=probe)
     b = _run_file(tmp_path / "b.json", 1e7, [(150.0, 300.0)])
     png = tmp_path / "speed.png"
     p = _speed("--from", f"{a},{b}", "--markdown", "--plot", str(png))
@@ -36,6 +38,11 @@ def test_from_reports_the_runs_together_with_medians_and_ratios(tmp_path):
     assert got[("1e+04", "scipy_linear_tin")] == ("1.00 (1.00-2.00)", "2.00")
     assert got[("1e+07", "scipy_linear_tin")] == ("300", "0.50")
     assert f"{a}: contourdtm 0 (git x)" in p.stdout and "sizes 1e+07" in p.stdout
+    # a's probe of the cores (the slowest copy at once 2.0 s, the fastest alone 1.0 s), b without one
+    # (a run from before the probe)
+    assert ("core probe (start): a CPU-bound loop 1.00-1.20 s alone, 1.00-2.00 s as 2 at once (2 rounds; "
+            "the slowest at once 2.00 times the fastest alone)") in p.stdout
+    assert p.stdout.count("core probe") == 1
     assert png.stat().st_size > 0
 
 
@@ -80,3 +87,13 @@ def test_stage_table_gives_the_grid_stage_over_both_yardsticks(tmp_path):
     # the run of median time (grid 7.0 s): 7.0 / 0.014 = 500 passes, 7.0 / 0.7 = 10.0 bare rasterizations
     assert rows["1,000,007"][-4:] == ["14.00", "500", "0.70", "10.0"]
     assert rows["10,000,007"][-4:] == ["100.00", "550", "—", "—"]
+
+
+def test_core_probe_times_a_loop_alone_and_as_one_copy_per_core(monkeypatch):
+    monkeypatch.syspath_prepend(str(SPEED.parent))
+    import speed
+
+    pr = speed.core_probe(copies=2, n=20_000, rounds=2)
+    assert pr["copies"] == 2 and len(pr["alone_s"]) == 2 and len(pr["together_s"]) == 4
+    assert all(0 < t < 60 for t in pr["alone_s"] + pr["together_s"])
+    assert speed.probe_line("end", pr).startswith("core probe (end): a CPU-bound loop ")
