@@ -330,10 +330,9 @@ def core_probe(copies=None, n=10_000_000, rounds=3):
     loop run alone, then as ``copies`` processes at once (default: one per core), ``rounds`` times
     each. On a machine with nothing else to do the copies take as long as the loop alone; on a VM
     whose host is busy the copies beside the first one get less (on the 2-core VM of the README's
-    tables, in a slow hour: 1.88 s alone, 2.05 and 2.62 s as two copies; an hour later 0.98-0.99 s
-    alone and, in each of three rounds, one copy 0.97-1.14 s and the other 1.47-1.73 s: one core
-    slower than the other), and so does every method that keeps the cores busy, more than one that
-    runs on one core."""
+    tables, in a slow hour: 0.98-0.99 s alone and, in each of three rounds, one copy 0.97-1.14 s
+    and the other 1.47-1.73 s: one core slower than the other), and so does every method that keeps
+    the cores busy, more than one that runs on one core."""
     copies = copies or os.cpu_count() or 1
 
     def run(k):
