@@ -31,7 +31,8 @@ it waited for).
 The ratio column is contourdtm's end-to-end CLI wall time divided by the method's
 (whole-process wall times for all, so the comparison is like for like). Before the runs and after
 them, ``core_probe`` times a CPU-bound loop alone and as one copy per core at once: how much a busy
-host slows the cores apart from the runs.
+host slows the cores apart from the runs (``probe_line`` calls them steady, or uneven above
+:data:`UNEVEN`).
 
 The terrain recipe is the shared harness's (``../shared/eval/dem_io.py``, ``fractal`` and
 ``synthetic``): spectral synthesis with random phases and amplitude |k|^-1.8 (Hurst 0.8), a
@@ -347,12 +348,23 @@ def core_probe(copies=None, n=10_000_000, rounds=3):
     return dict(copies=copies, alone_s=alone, together_s=together)
 
 
+#: A probe whose slowest loop, alone or at once, took more than this many times its fastest: the cores
+#: did not run at one speed. (An assumption: on an idle machine the copies at once take what the loop
+#: alone takes, within the few per cent of turbo clocks; every probe on the README's VM gave 1.4-2.1.)
+UNEVEN = 1.25
+
+
 def probe_line(when, pr):
-    """One line of a :func:`core_probe` result."""
+    """One line of a :func:`core_probe` result, with its verdict: steady, or uneven (:data:`UNEVEN`), when
+    the wall times of the runs beside it tell as much of the host's hour as of the methods."""
     a, t = pr["alone_s"], pr["together_s"]
+    spread = max(a + t) / min(a + t)
+    verdict = ("steady" if spread <= UNEVEN else
+               f"uneven (the slowest loop {spread:.2f} times the fastest, above {UNEVEN}): the cores did not "
+               f"run at one speed, and the wall times beside it are the host's as much as the methods'")
     return (f"core probe ({when}): a CPU-bound loop {min(a):.2f}-{max(a):.2f} s alone, {min(t):.2f}-{max(t):.2f} s "
             f"as {pr['copies']} at once ({len(a)} rounds; the slowest at once {max(t) / min(a):.2f} times the "
-            f"fastest alone)")
+            f"fastest alone); {verdict}")
 
 
 # --------------------------------------------------------------------------- running and timing processes

@@ -41,7 +41,8 @@ def test_from_reports_the_runs_together_with_medians_and_ratios(tmp_path):
     # a's probe of the cores (the slowest copy at once 2.0 s, the fastest alone 1.0 s), b without one
     # (a run from before the probe)
     assert ("core probe (start): a CPU-bound loop 1.00-1.20 s alone, 1.00-2.00 s as 2 at once (2 rounds; "
-            "the slowest at once 2.00 times the fastest alone)") in p.stdout
+            "the slowest at once 2.00 times the fastest alone); uneven (the slowest loop 2.00 times the fastest, "
+            "above 1.25)") in p.stdout
     assert p.stdout.count("core probe") == 1
     assert png.stat().st_size > 0
 
@@ -97,3 +98,17 @@ def test_core_probe_times_a_loop_alone_and_as_one_copy_per_core(monkeypatch):
     assert pr["copies"] == 2 and len(pr["alone_s"]) == 2 and len(pr["together_s"]) == 4
     assert all(0 < t < 60 for t in pr["alone_s"] + pr["together_s"])
     assert speed.probe_line("end", pr).startswith("core probe (end): a CPU-bound loop ")
+
+
+def test_probe_line_calls_the_cores_steady_or_uneven(monkeypatch):
+    monkeypatch.syspath_prepend(str(SPEED.parent))
+    import speed
+
+    steady = dict(copies=2, alone_s=[1.0, 1.1], together_s=[1.05, 1.2, 1.0, 1.25])  # 1.25 / 1.0: at the limit
+    assert speed.probe_line("start", steady).endswith("fastest alone); steady")
+    # a slow loop alone counts too (the cores' speed drifted between rounds), and so does a copy at once
+    # faster than any loop alone (0.8: the machine was slowed while the loop ran alone)
+    drift = dict(copies=2, alone_s=[1.0, 1.3], together_s=[1.0, 1.1, 1.0, 1.1])
+    assert "; uneven (the slowest loop 1.30 times the fastest, above 1.25)" in speed.probe_line("end", drift)
+    quick = dict(copies=2, alone_s=[1.0, 1.1], together_s=[0.8, 1.1, 0.9, 1.0])
+    assert "; uneven (the slowest loop 1.38 times the fastest, above 1.25)" in speed.probe_line("end", quick)
