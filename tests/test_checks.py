@@ -148,7 +148,7 @@ def test_intersecting_lines_by_pieces_equal_whole_lines(seed, n):
     """The piece-by-piece search finds exactly the pairs a tree of whole lines finds (crossings,
     touches at a vertex or mid-segment, overlaps, shared end points), for lines of one piece of
     PIECE segments and of several."""
-    from contourdtm.checks import PIECE, _intersecting_lines
+    from contourdtm.checks import PIECE, intersecting_lines
 
     rng = np.random.default_rng(seed)
     lines = []
@@ -159,5 +159,5 @@ def test_intersecting_lines_by_pieces_equal_whole_lines(seed, n):
     g = np.array(lines, dtype=object)
     i, j = shapely.STRtree(g).query(g, predicate="intersects")
     want = sorted(set(zip(i[i < j].tolist(), j[i < j].tolist())))
-    a, b = _intersecting_lines(g)
+    a, b = intersecting_lines(g)
     assert list(zip(a.tolist(), b.tolist())) == want

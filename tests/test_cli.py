@@ -369,7 +369,9 @@ def test_build_snaps_small_gaps(runner, tmp_path):
     p = write_lines(tmp_path / "gap.gpkg", geoms, {"ELEV": f[0]})
     res = run(runner, "build", p, "-o", tmp_path / "a.tif", "--resolution", 10, "--snap-tolerance", 30)
     assert res.exit_code == 0, res.output
-    assert "repaired: gaps between line ends of one level snapped shut (<= 30): 1" in res.output
+    # the summary counts the repairs by class (issue 31), each repair is one located warning
+    assert "repaired: gap: 1" in res.output
+    assert "snapped a gap of 21.7607 between the ends of feature 15 (level 175) at (" in res.output
     assert "dangle" not in res.output
     res = run(runner, "build", p, "-o", tmp_path / "b.tif", "--resolution", 10)  # default: one cell, 10 m
     assert res.exit_code == 0, res.output
@@ -476,3 +478,31 @@ def test_sigterm_stops_the_build_and_leaves_no_file(tmp_path):
         p.kill()
     assert "Traceback" not in rest
     assert not out.exists() and sorted(x.name for x in tmp_path.iterdir()) == []
+
+
+def test_out_of_memory_is_a_clean_error_naming_the_stage(runner, tmp_path, monkeypatch):
+    """Out of memory: one line, exit 2, no output file (also when some tiles were written already);
+    the contour fit names itself and its unknowns, another stage gives numpy's words."""
+    import scipy.sparse.linalg
+    from contourdtm import grid
+
+    spsolve, calls = scipy.sparse.linalg.spsolve, []
+
+    def second_fails(*a, **k):  # the first tile's fit passes, the second runs out
+        calls.append(1)
+        if len(calls) > 1:
+            raise MemoryError()
+        return spsolve(*a, **k)
+    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", second_fails)
+    out = tmp_path / "dtm.tif"
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--tile-size", 16)
+    assert len(calls) == 2
+    assert_clean_error(res, "out of memory in the contour fit (", "unknowns)", "--tile-size", "--no-contour-fit",
+                       outputs=[out])
+    assert not list(tmp_path.iterdir())
+
+    def drainage_fails(*a, **k):
+        raise MemoryError("Unable to allocate 1.00 GiB for an array with shape (134217728,) and data type float64")
+    monkeypatch.setattr(grid, "enforce_drainage", drainage_fails)
+    res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--no-contour-fit")
+    assert_clean_error(res, "out of memory (Unable to allocate 1.00 GiB", outputs=[out])

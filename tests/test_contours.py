@@ -156,15 +156,27 @@ def test_3d_line_with_varying_z_or_2d_line_without_levels_is_refused():
         from_lines([shapely.LineString([(0, 0), (1, 0)])])
 
 
-def test_empty_and_degenerate_lines_are_skipped_and_reported(pkg_log):
+def test_empty_lines_are_skipped_and_a_line_of_one_point_is_kept_as_a_vertex(pkg_log):
+    # issue 31 (f): nothing the user gave is dropped: a line or ring too small to triangulate is a vertex
+    # at its level (the pipeline makes it a spot height)
     geoms = [None, shapely.LineString(), shapely.LineString([(0, 0), (1, 0)]), shapely.LineString([(3, 3), (3, 3)])]
     cs = from_lines(geoms, [1.0, 2.0, 3.0, 4.0])
     assert cs.n_lines == 1
     np.testing.assert_array_equal(cs.fids, [2])
     np.testing.assert_array_equal(cs.levels, [3.0])
-    assert cs.repairs == {"empty geometries skipped": 2, "degenerate lines skipped": 1}
+    assert cs.repairs == {"empty geometries skipped": 2, "rings kept as a line or a vertex at their level": 1}
+    (r,) = cs.log
+    assert (r.kind, r.fid, r.x, r.y, r.level) == ("ring", 3, 3.0, 3.0, 4.0)
     warned = [r.getMessage() for r in pkg_log.records if r.levelno == logging.WARNING]
-    assert any("fewer than two distinct vertices" in m and "3" in m for m in warned), warned
+    assert any("kept as a vertex or a segment" in m and "3" in m for m in warned), warned
+
+
+def test_a_ring_collapsed_to_a_segment_is_kept_as_that_line():
+    sliver = shapely.LineString([(0, 0), (0, 50), (1e-9, 50), (1e-9, 0), (0, 0)])
+    cs = from_lines([sliver, shapely.LineString([(-10, -10), (10, -10)])], [5.0, 0.0])
+    assert cs.n_lines == 2 and not cs.closed.any()
+    assert [r.kind for r in cs.log] == ["ring"]
+    assert np.ptp(cs.coords[cs.offsets[0]:cs.offsets[1], 1]) == 50
 
 
 # ----------------------------------------------------------- detect_interval

@@ -27,7 +27,7 @@ import shapely
 
 from .contours import ContourSet, detect_interval
 
-__all__ = ["Problem", "check_contours", "check_faces", "KINDS", "FATAL"]
+__all__ = ["Problem", "check_contours", "check_faces", "intersecting_lines", "KINDS", "FATAL"]
 
 KINDS = ("cross", "self", "overlap", "touch", "gap", "dangle", "off-interval", "jump")
 
@@ -74,7 +74,7 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
     levels = contours.levels
     fids = contours.fids
     out = []
-    i, j = _intersecting_lines(geoms)
+    i, j = intersecting_lines(geoms)
     for a, b in zip(i, j):
         inter = shapely.intersection(geoms[a], geoms[b])
         # two parts of one MultiLineString (one level) that overlap or touch: a problem of that feature
@@ -131,11 +131,11 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
     return out
 
 
-#: Segments of a piece of line in :func:`_intersecting_lines`' tree.
+#: Segments of a piece of line in :func:`intersecting_lines`' tree.
 PIECE = 8
 
 
-def _intersecting_lines(geoms):
+def intersecting_lines(geoms):
     """The pairs (i < j, sorted) of lines that intersect, found piece by piece: pieces of
     :data:`PIECE` segments of the lines in an STRtree (nested contours have nested bounding boxes,
     so a tree of whole lines tests nearly every pair; on benchmarks/speed.py's 1e6-vertex contours:

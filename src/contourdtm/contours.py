@@ -26,14 +26,54 @@ from numpy.typing import ArrayLike
 from ._sorting import extent, group
 from .errors import InputError
 
-__all__ = ["ContourSet", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
+__all__ = ["ContourSet", "Repair", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
            "extend_to_frame", "separate_touches", "snap_gaps"]
 
 log = logging.getLogger(__name__)
 
+#: The end of the message of a ring kept as a vertex at its level (:func:`from_lines`).
+KEPT_AS_VERTEX = "kept as a vertex at its level"
+
 #: Consecutive vertices of a line closer than this fraction of the map's
 #: diagonal are merged (and the merge is reported).
 MERGE_TOL = 1e-7
+
+
+@dataclass(frozen=True)
+class Repair:
+    """One repair of a contour map, located (map coordinates).
+
+    Attributes
+    ----------
+    kind : str
+        The class of the repair (:data:`contourdtm.repair.CLASSES`): ``self``,
+        ``touch``, ``overlap``, ``join``, ``cross``, ``gap``, ``frame``,
+        ``ring`` or ``vertex``.
+    fid, other : int, int or None
+        The feature repaired, and the other one involved.
+    x, y : float
+        Where.
+    level : float
+        The level of ``fid``.
+    message : str
+        What was wrong and what changed, with by how much.
+    change : float
+        How far the map moved there, in map units (the largest distance of a
+        removed or moved piece of line from the repaired line; 0 for a join).
+    """
+
+    kind: str
+    fid: int
+    other: int | None
+    x: float
+    y: float
+    level: float
+    message: str
+    change: float = 0.0
+
+    def __str__(self):
+        return f"{self.kind}: {self.message}, feature {self.fid}" + (
+            f" and {self.other}" if self.other is not None else "") + f", at ({self.x:.3f}, {self.y:.3f})"
 
 
 @dataclass(frozen=True)
@@ -59,6 +99,8 @@ class ContourSet:
         Whatever the reader found (a pyproj CRS or None).
     repairs : dict
         What was repaired or skipped while building the set, by kind.
+    log : tuple of Repair
+        The repairs made so far, one record each, in order.
     """
 
     coords: np.ndarray
@@ -69,6 +111,7 @@ class ContourSet:
     origin: np.ndarray
     crs: object = None
     repairs: dict = field(default_factory=dict)
+    log: tuple = ()
 
     @property
     def n_lines(self) -> int:
@@ -247,6 +290,7 @@ def from_lines(geoms: Any, levels: ArrayLike | None = None, fids: ArrayLike | No
     first = np.r_[0, np.flatnonzero(cidx[1:] != cidx[:-1]) + 1] if len(cidx) else np.zeros(0, int)
     last = np.r_[first[1:] - 1, len(cidx) - 1] if len(cidx) else np.zeros(0, int)
     closed = (np.hypot(*(local[first] - local[last]).T) <= tol) & (last > first)
+    part_xy = local[first]  # where a part is, should cleaning leave nothing of it
     drop = np.zeros(len(local), bool)
     drop[last[closed]] = True
     local, cidx = local[~drop], cidx[~drop]
@@ -257,14 +301,29 @@ def from_lines(geoms: Any, levels: ArrayLike | None = None, fids: ArrayLike | No
         if len(at):
             _report(what, fids[src[at[:, 0].astype(np.int64)]], at[:, 1:] + origin)
     nv = np.bincount(cidx, minlength=npart)
-    short = nv < np.where(closed, 3, 2)
+    # a ring of two distinct vertices is a slit at its level: kept as a line of its two vertices
+    slit = closed & (nv == 2)
+    closed = closed & ~slit
+    records = []
+    for p in np.flatnonzero(slit):
+        a = local[cidx == p]
+        records.append(Repair("ring", int(fids[src[p]]), None, *(a[0] + origin), float(part_level[p]),
+                              f"a ring of level {part_level[p]:g} collapsed to a segment of "
+                              f"{float(np.hypot(*(a[1] - a[0]))):g}: kept as that line"))
+    # a line of one distinct vertex (a ring around one cell that is at the level): a top or a pit of the
+    # data, kept as a vertex at its level (the pipeline makes it a spot height)
+    short = nv < 2
+    for p in np.flatnonzero(short):
+        records.append(Repair("ring", int(fids[src[p]]), None, *(part_xy[p] + origin), float(part_level[p]),
+                              f"a {'ring' if closed[p] else 'line'} of level {part_level[p]:g} smaller than "
+                              f"{tol:g}: {KEPT_AS_VERTEX}"))
+    _count(repairs, "rings kept as a line or a vertex at their level", len(records))
+    if records:
+        log.warning("contours: %d rings or lines too small to triangulate kept as a vertex or a segment at their "
+                    "level (features %s%s; e.g. at (%.3f, %.3f))", len(records),
+                    ", ".join(str(r.fid) for r in records[:10]), ", ..." if len(records) > 10 else "",
+                    records[0].x, records[0].y)
     if short.any():
-        bad = [str(fids[src[p]]) for p in np.flatnonzero(short)]
-        log.warning("skipped %d lines with fewer than two distinct vertices (features %s%s)", len(bad),
-                    ", ".join(bad[:10]), ", ..." if len(bad) > 10 else "")
-        if len(bad) > 10:
-            log.info("skipped lines with fewer than two distinct vertices: features %s", ", ".join(bad))
-        _count(repairs, "degenerate lines skipped", short.sum())
         keepv = ~short[cidx]
         local, cidx = local[keepv], cidx[keepv]
         nv = nv[~short]
@@ -273,7 +332,8 @@ def from_lines(geoms: Any, levels: ArrayLike | None = None, fids: ArrayLike | No
         raise InputError("no usable line features in the input")
     offsets = np.r_[0, np.cumsum(nv)].astype(np.int64)
     cs = ContourSet(coords=np.ascontiguousarray(local), offsets=offsets, levels=part_level.astype(np.float64),
-                    fids=np.asarray(fids)[src], closed=closed, origin=origin, crs=crs, repairs=repairs)
+                    fids=np.asarray(fids)[src], closed=closed, origin=origin, crs=crs, repairs=repairs,
+                    log=tuple(records))
     if join:
         cs = _join_end_to_end(cs)
     for k, v in cs.repairs.items():
@@ -348,7 +408,15 @@ def _join_end_to_end(cs: ContourSet) -> ContourSet:
         return cs
     out, n_parts = _merge_per_level(cs, involved, report="lines of one level that meet end to end joined")
     _count(out.repairs, "lines of one level that meet end to end joined", max(len(involved) - n_parts, 0))
-    return out
+    first = np.unique(inv[shared], return_index=True)[1]
+    at = np.flatnonzero(shared)[first]
+    records = []
+    for k in at:  # one per meeting point (its two lines: the two ends there)
+        two = np.flatnonzero(shared & (inv == inv[k]))
+        a, b = sorted(int(cs.fids[owner[e]]) for e in two)
+        records.append(Repair("join", a, b if b != a else None, *(ends[k] + cs.origin), float(cs.levels[owner[k]]),
+                              f"pieces of a contour of level {cs.levels[owner[k]]:g} met end to end: joined"))
+    return replace(out, log=out.log + tuple(records))
 
 
 def _merge_per_level(cs: ContourSet, involved, extra=(), extra_levels=(), report=None):
@@ -407,7 +475,7 @@ def _merge_per_level(cs: ContourSet, involved, extra=(), extra_levels=(), report
     rep = dict(cs.repairs)
     for k, v in out.repairs.items():
         rep[k] = rep.get(k, 0) + v
-    return replace(out, repairs=rep), len(new_g) - int(keep.sum())
+    return replace(out, repairs=rep, log=cs.log + out.log), len(new_g) - int(keep.sum())
 
 
 def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | None = None) -> ContourSet:
@@ -475,6 +543,7 @@ def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | N
     used = np.zeros(len(ends), bool)
     segs: list = []
     seg_levels: list = []
+    records: list = []
     for k in np.lexsort((b, a, d)):
         i, j = a[k], b[k]
         if used[i] or used[j]:
@@ -492,12 +561,15 @@ def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | N
         fa, fb = cs.fids[owner[i]], cs.fids[owner[j]]
         who = f"features {min(fa, fb)} and {max(fa, fb)}" if owner[i] != owner[j] else f"the ends of feature {fa}"
         p = 0.5 * (ends[i] + ends[j])
-        log.info("contours: snapped a gap of %g between %s (level %g) at (%.3f, %.3f)", d[k], who, lv[i], *p)
+        log.warning("contours: snapped a gap of %g between %s (level %g) at (%.3f, %.3f)", d[k], who, lv[i], *p)
+        records.append(Repair("gap", int(min(fa, fb)), int(max(fa, fb)) if owner[i] != owner[j] else None, *p,
+                              float(lv[i]), f"a gap of {d[k]:g} between line ends of level {lv[i]:g} snapped shut",
+                              float(d[k])))
     if not segs:
         return cs
     out, _ = _merge_per_level(cs, np.unique(owner[used]), segs, seg_levels)
     _count(out.repairs, f"gaps between line ends of one level snapped shut (<= {tolerance:g})", len(segs))
-    return out
+    return replace(out, log=out.log + tuple(records))
 
 
 #: How far :func:`separate_touches` moves a vertex: this fraction of the shorter of its two segments.
@@ -560,7 +632,11 @@ def separate_touches(contours: ContourSet, points: ArrayLike) -> ContourSet:
             moved.append(k)
     if not moved:
         return cs
-    out = replace(cs, coords=new, repairs=dict(cs.repairs))
+    records = tuple(Repair("touch", int(cs.fids[line[k]]), None, *c[k], float(cs.levels[line[k]]),
+                           f"contours of level {cs.levels[line[k]]:g} touched at a vertex: moved apart by "
+                           f"{float(np.hypot(*(new[k] - cs.coords[k]))):.3g}", float(np.hypot(*(new[k] - cs.coords[k]))))
+                    for k in moved)
+    out = replace(cs, coords=new, repairs=dict(cs.repairs), log=cs.log + records)
     what = "vertices where contours of one level touched moved apart"
     _report(f"{what} (by {TOUCH_SHIFT:g} of a segment)", cs.fids[line[moved]], c[moved])
     _count(out.repairs, what, len(moved))
@@ -642,13 +718,20 @@ def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[floa
         who.append(owner[k])
     if not segs:
         return cs
-    ext = [str(f) for f in cs.fids[who]]
-    log.info("contours: %d line ends within %g of the frame extended to it (features %s%s; e.g. at (%.3f, %.3f))",
-             len(segs), tolerance, ", ".join(ext[:20]), ", ..." if len(ext) > 20 else "",
-             *shapely.get_coordinates(segs[0])[0])
+    records = []
+    for seg, ln in zip(segs, who):
+        (ax, ay), (bx, by) = shapely.get_coordinates(seg)
+        d = float(np.hypot(bx - ax, by - ay))
+        log.info("contours: a line end of feature %s (level %g) %g short of the frame extended to it at (%.3f, %.3f)",
+                 cs.fids[ln], cs.levels[ln], d, ax, ay)
+        records.append(Repair("frame", int(cs.fids[ln]), None, ax, ay, float(cs.levels[ln]),
+                              f"a line end {d:g} short of the frame extended to it", d))
+    log.warning("contours: %d line ends within %g of the frame extended to it (features %s%s; e.g. at (%.3f, %.3f))",
+                len(records), tolerance, ", ".join(str(r.fid) for r in records[:20]),
+                ", ..." if len(records) > 20 else "", records[0].x, records[0].y)
     out, _ = _merge_per_level(cs, np.unique(who), segs, seg_levels)
     _count(out.repairs, f"line ends within {tolerance:g} of the frame extended to it", len(segs))
-    return out
+    return replace(out, log=out.log + tuple(records))
 
 
 def _clean(local, cidx, closed, tol, max_rounds=10):
@@ -1077,4 +1160,5 @@ def clip_contours(contours: ContourSet, bounds: Sequence[float]) -> ContourSet:
     rep = dict(contours.repairs)
     rep["vertices outside the frame clipped"] = n_out
     rep["lines wholly outside the frame dropped"] = int((~keep).sum())
-    return ContourSet(out.coords, out.offsets, out.levels, out.fids, out.closed, out.origin, out.crs, rep)
+    return ContourSet(out.coords, out.offsets, out.levels, out.fids, out.closed, out.origin, out.crs, rep,
+                      contours.log + out.log)

@@ -11,18 +11,20 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .axis import medial_axis
-from .contours import (ContourSet, clip_contours, detect_interval, extend_to_frame, from_lines, refine_samples,
-                       sample_contours, separate_touches, snap_gaps)
+from .contours import (KEPT_AS_VERTEX, MERGE_TOL, ContourSet, clip_contours, detect_interval, extend_to_frame,
+                       from_lines, refine_samples, sample_contours, separate_touches, snap_gaps)
 from .faces import Faces, close_beyond_frame, decompose
 from .errors import InputError
 from .grid import Grid, GridSpec
 from .heights import TOP_CAP, axis_heights
+from .repair import rebuild_levels, thin, untangle
 from .smooth import half_height_breaks
 from .spots import SpotHeights, contradictions
 from .spots import prepare as prepare_spots
 from .tin import TIN, assemble
 
-__all__ = ["build", "build_tin", "default_spacing", "map_faces", "prepare_contours"]
+__all__ = ["build", "build_tin", "default_spacing", "map_faces", "prepare_contours", "ring_spots", "STRICT",
+           "THIN_CELLS"]
 
 #: A map frame or grid extent: (xmin, ymin, xmax, ymax) in map coordinates.
 Bounds = Sequence[float]
@@ -231,22 +233,55 @@ def _report_spots(st):
                      s["reason"])
 
 
+#: The repair classes that ``strict=True`` (``--strict``) refuses: those that change the map's lines
+#: (not the merge of vertices within floating-point noise, nor the snapping within ``snap_tolerance``,
+#: which has its own switch, nor a ring kept as a vertex).
+STRICT = ("self", "overlap", "touch", "cross")
+
+#: The default thinning tolerance, as a fraction of the cell: "far below the cell" (issue 31). Thinning moves
+#: the TIN's contours by up to it, which the grid sees through the slope: on the harness's jacksboro 20 m
+#: contours (74 m cells) a twentieth of the cell raised the RMSE by 5 %, a hundredth by about 1 %, while a
+#: hundredth still halves twice-Chaikin-smoothed lines.
+THIN_CELLS = 1 / 100
+
+
 def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: float,
-                     interval: float | None = None) -> ContourSet:
+                     interval: float | None = None, repair_tolerance: float | None = None,
+                     thin_tolerance: float = 0.0, refuse: Sequence[str] = ()) -> ContourSet:
     """What ``contourdtm build`` does to the contours before the method.
 
     The paper's preprocessing assumes the contours "distinct and without
     gaps" (section "The Contour-to-Grid Proposed Solution", *Preprocessing of
-    contours*): gaps between line ends of one level at most
-    ``snap_tolerance`` apart are closed (:func:`contourdtm.contours.snap_gaps`),
-    line ends at most ``snap_tolerance`` short of the frame are extended to it
-    (:func:`contourdtm.contours.extend_to_frame`); then the checks of
-    ``contourdtm check`` (:func:`contourdtm.checks.check_contours`) run.
-    Contours of one level that touch at a vertex (a saddle at the level) are
-    moved apart by a hair there (:func:`contourdtm.contours.separate_touches`)
-    and checked again. Contours that cross, still touch, overlap or cross
-    themselves raise :class:`InputError` with the first one's location, the
+    contours*). The maps people have are mended here (:mod:`contourdtm.repair`,
+    each repair a located record in the result's ``log``, logged as a
+    warning): lines of one level that cross or touch themselves or each other,
+    overlap or meet end to end are rebuilt
+    (:func:`contourdtm.repair.rebuild_levels`); contours of different levels
+    that cross are untangled (:func:`contourdtm.repair.untangle`); gaps between
+    line ends of one level at most ``snap_tolerance`` apart are closed
+    (:func:`contourdtm.contours.snap_gaps`), line ends at most
+    ``snap_tolerance`` short of the frame are extended to it
+    (:func:`contourdtm.contours.extend_to_frame`); the lines are thinned within
+    ``thin_tolerance`` (:func:`contourdtm.repair.thin`). Then the checks of
+    ``contourdtm check`` (:func:`contourdtm.checks.check_contours`) run;
+    contours of one level that still touch at a vertex are moved apart by a
+    hair there (:func:`contourdtm.contours.separate_touches`) and checked
+    again. What is still wrong (contours that cross, touch, overlap or cross
+    themselves) raises :class:`InputError` with the first one's location; the
     other problems are logged as warnings.
+
+    Parameters
+    ----------
+    repair_tolerance : float, optional
+        Map units (default: ``snap_tolerance``, the cell in ``build``): a loop
+        that a line makes of itself smaller than this is dropped; a moved
+        stretch stays :data:`contourdtm.repair.SEPARATION` of it from the line
+        it crossed.
+    thin_tolerance : float
+        Map units; 0: no thinning.
+    refuse : sequence of str
+        Repair classes (:data:`contourdtm.repair.CLASSES`) to refuse instead:
+        the first such repair raises :class:`InputError`, located.
 
     Returns
     -------
@@ -255,7 +290,14 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
     """
     from .checks import FATAL, check_contours
 
-    cs = extend_to_frame(snap_gaps(contours, snap_tolerance, frame=frame), snap_tolerance, frame)
+    rtol = snap_tolerance if repair_tolerance is None else repair_tolerance
+    if not rtol > 0:
+        x0, y0, x1, y1 = frame
+        rtol = MERGE_TOL * float(np.hypot(x1 - x0, y1 - y0))
+    n0 = len(contours.log)
+    cs = untangle(rebuild_levels(contours, rtol), rtol)
+    cs = extend_to_frame(snap_gaps(cs, snap_tolerance, frame=frame), snap_tolerance, frame)
+    cs = thin(cs, thin_tolerance)
     problems = check_contours(cs, frame=frame, interval=interval)
     for _ in range(4):  # a touch is reported at one point per pair of lines: a pair may touch again
         touches = [(p.x, p.y) for p in problems if p.kind == "touch"]
@@ -264,6 +306,10 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
             break
         cs = moved
         problems = check_contours(cs, frame=frame, interval=interval)
+    refused = [r for r in contours.log + cs.log[n0:] if r.kind in set(refuse)]
+    if refused:
+        more = f" (and {len(refused) - 1} more; contourdtm check lists them)" if len(refused) > 1 else ""
+        raise InputError(f"{refused[0]} [refused: {refused[0].kind}]{more}")
     fatal = [p for p in problems if p.kind in FATAL]
     if fatal:
         more = f" (and {len(fatal) - 1} more; contourdtm check lists them)" if len(fatal) > 1 else ""
@@ -276,12 +322,29 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
     return cs
 
 
+def ring_spots(contours: ContourSet, spots: SpotHeights | None = None) -> SpotHeights | None:
+    """``spots`` and the rings too small to triangulate, each a vertex at its level (issue 31 (f): a small
+    ring is a top or a pit of the data and stays; :func:`contourdtm.contours.from_lines` records them).
+    Their feature ids are the contours' (negated minus one, so that they do not collide with the spot
+    heights' own)."""
+    rings = [r for r in contours.log if r.kind == "ring" and r.message.endswith(KEPT_AS_VERTEX)]
+    if not rings:
+        return spots
+    xy = np.array([(r.x, r.y) for r in rings])
+    z = np.array([r.level for r in rings])
+    f = -1 - np.array([r.fid for r in rings], dtype=np.int64)
+    if spots is None or not len(spots):
+        return SpotHeights(xy, z, f, contours.crs)
+    return SpotHeights(np.vstack([spots.xy, xy]), np.r_[spots.z, z], np.r_[spots.fids, f], spots.crs)
+
+
 def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None = None,
           resolution: float | None = None, bounds: Bounds | None = None, like: Any = None,
           spots: SpotHeights | None = None, snap_tolerance: float | None = None, interval: float | None = None,
           spacing: float | None = None, surface: str = "smooth", axis_heights_mode: str = "linear",
           fit_contours: bool = True, drainage: bool = True, strict: bool = False, jobs: int | None = None,
-          executor: Any = None) -> Grid:
+          executor: Any = None, repair_tolerance: float | None = None, thin_tolerance: float | None = None,
+          refuse: Sequence[str] | None = None) -> Grid:
     """Contours in, gridded DTM out, in one call: the DTM ``contourdtm build``
     writes, as a :class:`~contourdtm.grid.Grid`.
 
@@ -311,10 +374,21 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
     snap_tolerance : float, optional
         Gaps and ends short of the frame closed up to this distance
         (default: the cell size; 0: never).
-    interval, spacing, surface, axis_heights_mode, strict, jobs, executor
+    interval, spacing, surface, axis_heights_mode, jobs, executor
         As for :func:`build_tin` (``spacing`` default: the median input
         segment, at least the cell size; the contours are densified to
         ``spacing`` only when it is given).
+    strict : bool
+        Refuse the repairs of :data:`STRICT` (and, as for :func:`build_tin`,
+        a spot height that contradicts its face) instead of making them.
+    repair_tolerance : float, optional
+        As for :func:`prepare_contours` (default: the cell size).
+    thin_tolerance : float, optional
+        Vertices are thinned along each line within this (default:
+        :data:`THIN_CELLS` of the cell; 0: none).
+    refuse : sequence of str, optional
+        Repair classes to refuse (default: :data:`STRICT` when ``strict``,
+        else none).
     fit_contours, drainage : bool
         As for :func:`contourdtm.grid.grid_tin`.
 
@@ -353,10 +427,12 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
         raise TypeError("give the grid: like= (a GridSpec or a raster), or resolution= (and bounds=)")
     res = min(spec.resolution)
     cs = prepare_contours(cs, spec.bounds, snap_tolerance=res if snap_tolerance is None else snap_tolerance,
-                          interval=interval)
+                          interval=interval, repair_tolerance=res if repair_tolerance is None else repair_tolerance,
+                          thin_tolerance=THIN_CELLS * res if thin_tolerance is None else thin_tolerance,
+                          refuse=(STRICT if strict else ()) if refuse is None else refuse)
     tin = build_tin(cs, frame=spec.bounds, spacing=spacing or default_spacing(cs, res), densify=spacing or 0.0,
-                    interval=interval, axis_heights_mode=axis_heights_mode, jobs=jobs, spots=spots, strict=strict,
-                    surface=surface, executor=executor)
+                    interval=interval, axis_heights_mode=axis_heights_mode, jobs=jobs, spots=ring_spots(cs, spots),
+                    strict=strict, surface=surface, executor=executor)
     return grid_tin(tin, like=spec, fit_contours=fit_contours, drainage=drainage)
 
 

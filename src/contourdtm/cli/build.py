@@ -19,7 +19,8 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
               tin_path=None, axis_path=None, jobs=None, overwrite=False, interval=None, spacing=None,
               axis_heights="linear", nodata=None, progress=True, spots_path=None, spot_field=None, spot_layer=None,
               strict=False, snap_tolerance=None, surface="smooth", fit_contours=True, drainage=True,
-              memory_limit=None, cog=False, executor=None, tile=None, offsets_path=None, offset_step=None):
+              memory_limit=None, cog=False, executor=None, tile=None, offsets_path=None, offset_step=None,
+              repair_tolerance=None, thin_tolerance=None, refuse=None):
     """The build command's work, callable from Python (used by the demo).
 
     ``executor``: where the per-face and per-tile tasks run (a
@@ -38,7 +39,8 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     from ..checks import check_faces
     from ..grid import NODATA, Grid, spec_from_bounds
     from ..pipeline import _like_spec as like_spec
-    from ..pipeline import build_tin, default_spacing, prepare_contours
+    from ..pipeline import STRICT, THIN_CELLS, build_tin, default_spacing, prepare_contours, ring_spots
+    from ..repair import classes_of
     from ..tiles import TILE, grid_tiles, tile_windows
 
     outs = [p for p in (output, tin_path, axis_path, offsets_path) if p is not None]
@@ -75,7 +77,14 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
         spec = spec_from_bounds(bounds, resolution, cs.crs)
     res = min(spec.resolution)
     tol = res if snap_tolerance is None else snap_tolerance
-    cs = prepare_contours(cs, spec.bounds, snap_tolerance=tol, interval=interval)
+    for name, v in (("--repair-tolerance", repair_tolerance), ("--thin-tolerance", thin_tolerance)):
+        if v is not None and not v >= 0:
+            raise InputError(f"{name} must be 0 or more, not {v:g}")
+    cs = prepare_contours(cs, spec.bounds, snap_tolerance=tol, interval=interval,
+                          repair_tolerance=res if repair_tolerance is None else repair_tolerance,
+                          thin_tolerance=THIN_CELLS * res if thin_tolerance is None else thin_tolerance,
+                          refuse=tuple(refuse or ()) + (STRICT if strict else ()))
+    spots = ring_spots(cs, spots)
     bar = None
     lines = progress and os.environ.get("CONTOURDTM_PROGRESS") == "lines"
     bars = progress and sys.stderr.isatty() and not log.isEnabledFor(logging.DEBUG)
@@ -128,6 +137,8 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
         io.write_offsets(offsets_path, face_offsets(tin, offset_step), tin.crs, overwrite=overwrite)
         written.append(offsets_path)
     for k, v in tin.stats.get("repairs", {}).items():
+        log.info("repaired: %s: %d", k, v)
+    for k, v in classes_of(cs.log).items():
         log.warning("repaired: %s: %d", k, v)
     log.info("timings: %s", ", ".join(f"{k} {v:.2f}s" for k, v in tin.stats["timings"].items()))
     return tin, grid, written
@@ -242,8 +253,18 @@ def _fmt_bytes(n):
               help="Spot heights (points, any OGR format): each is a TIN vertex with its value.")
 @click.option("--spot-field", default=None, help="Elevation field of the spot heights (default: detected, or Z).")
 @click.option("--spot-layer", default=None, help="Layer of the spot heights (default: the only point layer).")
-@click.option("--strict", is_flag=True, help="Stop at a spot height that contradicts its face (default: skip it "
-              "with a warning).")
+@click.option("--strict", is_flag=True, help="Refuse (exit 2, located) the contours' repairs that change their lines "
+              "(self, overlap, touch, cross) and a spot height that contradicts its face, instead of repairing or "
+              "skipping them with a warning.")
+@click.option("--refuse", "refuse", multiple=True, metavar="CLASS",
+              type=click.Choice(["self", "overlap", "touch", "join", "cross", "gap", "frame", "ring"]),
+              help="Refuse this class of repair (repeatable): see docs/repairs.md.")
+@click.option("--repair-tolerance", type=float, default=None, metavar="D",
+              help="Map units (default: the cell size): a loop a line makes of itself smaller than this is dropped; "
+              "a stretch moved off a contour it crossed stays a hundredth of it away.")
+@click.option("--thin-tolerance", type=float, default=None, metavar="D",
+              help="Thin the vertices along each contour within this (default: a hundredth of the cell; 0: keep "
+              "every vertex). Each vertex dropped lies within it of a TIN edge at its level.")
 @click.option("--snap-tolerance", type=float, default=None,
               help="Join line ends of one level closer than this, and extend ends this close to the frame to it "
               "(default: the cell size; 0: never).")
@@ -267,7 +288,7 @@ def _fmt_bytes(n):
 def build(contours, output, field, layer, like, resolution, extent, tin_path, axis_path, interval, spacing,
           axis_heights, surface, fit_contours, drainage, nodata, spots_path, spot_field, spot_layer, strict,
           snap_tolerance, jobs, memory_limit, tile, cog, dask_local, scheduler, offsets_path, offset_step, overwrite,
-          verbose, quiet):
+          verbose, quiet, refuse, repair_tolerance, thin_tolerance):
     """Build a DTM (and optionally its TIN and medial axis) from CONTOURS."""
     setup_logging(verbose, quiet)
     if like is not None and (resolution is not None or extent):
@@ -288,4 +309,5 @@ def build(contours, output, field, layer, like, resolution, extent, tin_path, ax
                   surface=surface, fit_contours=fit_contours, drainage=drainage,
                   spots_path=spots_path, spot_field=spot_field, spot_layer=spot_layer, strict=strict,
                   snap_tolerance=snap_tolerance, memory_limit=limit, cog=cog, executor=executor, tile=tile,
-                  offsets_path=offsets_path, offset_step=offset_step)
+                  offsets_path=offsets_path, offset_step=offset_step, refuse=refuse,
+                  repair_tolerance=repair_tolerance, thin_tolerance=thin_tolerance)
