@@ -306,3 +306,23 @@ def saddle_lines(gap, s=1e-3, half=500.0, n=101):
                 geoms.append(g)
                 levels.append(lv)
     return geoms, levels
+
+
+# The quick loop: `pytest -m "not slow"` (at most a minute on 2 cores); `pytest` runs everything, as
+# CI does. Whole modules are slow here, and single tests of modules that other work edits often (the
+# rest carry @pytest.mark.slow where they are defined).
+SLOW_MODULES = {"test_fuzz.py", "test_real_data.py", "test_qgis_plugin.py"}
+SLOW_TESTS = {
+    "test_cli.py": {"test_build_tile_by_tile_is_byte_identical_across_jobs", "test_build_memory_limit",
+                    "test_demo"},
+    "test_grid.py": {"test_enforce_drainage_removes_sampling_pits_in_a_narrow_valley"},
+    "test_pipeline.py": {"test_clipped_frame_equals_full_run_away_from_the_new_frame"},
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ``slow`` the tests of ``SLOW_MODULES`` and those named in ``SLOW_TESTS``."""
+    for item in items:
+        name = item.path.name
+        if name in SLOW_MODULES or getattr(item, "originalname", item.name) in SLOW_TESTS.get(name, ()):
+            item.add_marker(pytest.mark.slow)

@@ -419,6 +419,7 @@ def test_refined_face_is_its_constrained_delaunay_triangulation(monkeypatch, cas
     _check_refined(seen)
 
 
+@pytest.mark.slow
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1))
 def test_refined_faces_of_random_maps_are_constrained_delaunay(monkeypatch, seed):

@@ -33,6 +33,7 @@ def reference(tmp_path_factory):
     return out.read_bytes()
 
 
+@pytest.mark.slow
 def test_scheduler_gives_the_single_machine_file(cluster, reference, tmp_path):
     out = tmp_path / "dask.tif"
     res = CliRunner().invoke(cli, ["build", str(CONE), "-o", str(out), "--scheduler", cluster.scheduler_address]
@@ -41,6 +42,7 @@ def test_scheduler_gives_the_single_machine_file(cluster, reference, tmp_path):
     assert out.read_bytes() == reference
 
 
+@pytest.mark.slow
 def test_local_dask_gives_the_single_machine_file(reference, tmp_path):
     out = tmp_path / "dask.tif"
     res = CliRunner().invoke(cli, ["build", str(CONE), "-o", str(out), "--dask", "-j", "2"] + ARGS,
@@ -79,6 +81,7 @@ class Wrapped:
         return self.client.submit(self.wrap(fn), arg, **kw)
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_mid_run_is_replaced(cluster, reference, tmp_path):
     """The scheduler reruns the lost task on another worker (the nanny restarts the dead one):
     the run finishes with the same file."""

@@ -281,6 +281,7 @@ def write_truth(src, dst, shift=0.0, transform=None, crs=None):
     return dst
 
 
+@pytest.mark.slow
 def test_qc_end_to_end(built, tmp_path):
     truth = write_truth(built / "dtm.tif", tmp_path / "truth.tif", shift=0.1)
     rdir = tmp_path / "report"

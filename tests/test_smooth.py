@@ -224,6 +224,7 @@ def test_breaks_grid_as_the_four_triangles_made(hill):
         contourdtm.rasterize(lazy.xy, lazy.z, lazy.triangles, spec, breaks=lazy.breaks[:-1])
 
 
+@pytest.mark.slow
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 2 ** 31 - 1))
 def test_random_surfaces_keep_the_invariants(seed):

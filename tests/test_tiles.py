@@ -91,6 +91,7 @@ def test_a_grid_of_one_tile_is_the_whole_grid(case):
     assert np.array_equal(v, contourdtm.grid_tin(tin, like=spec).values, equal_nan=True)
 
 
+@pytest.mark.slow
 def test_tiles_do_not_depend_on_the_executor(case):
     """Here one tile at a time, here with each tile's drainage beside the next tile (the default), or in
     a process pool: the same values, bit for bit."""
@@ -104,6 +105,7 @@ def test_tiles_do_not_depend_on_the_executor(case):
     assert np.array_equal(serial, pooled, equal_nan=True)
 
 
+@pytest.mark.slow
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2 ** 16), tile=st.integers(20, 90))
 def test_tiles_equal_the_whole_grid_on_random_surfaces(seed, tile):

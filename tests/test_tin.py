@@ -341,6 +341,7 @@ def drop_repeated_points(line):
     return shapely.LineString(c[keep])
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(tilt=st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)),
        bumps=st.lists(gaussian, min_size=2, max_size=4), n_intervals=st.integers(3, 8))
