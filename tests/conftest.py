@@ -317,6 +317,7 @@ SLOW_TESTS = {
                     "test_demo"},
     "test_grid.py": {"test_enforce_drainage_removes_sampling_pits_in_a_narrow_valley"},
     "test_pipeline.py": {"test_clipped_frame_equals_full_run_away_from_the_new_frame"},
+    "test_realworld.py": {"test_a_run_end_to_end_on_a_small_synthetic_case"},
 }
 
 
