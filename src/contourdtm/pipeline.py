@@ -295,7 +295,8 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
         x0, y0, x1, y1 = frame
         rtol = MERGE_TOL * float(np.hypot(x1 - x0, y1 - y0))
     n0 = len(contours.log)
-    cs = untangle(rebuild_levels(contours, rtol), rtol)
+    # one level, then different levels; a stretch moved may come to touch a line of its own level
+    cs = rebuild_levels(untangle(rebuild_levels(contours, rtol), rtol), rtol)
     cs = extend_to_frame(snap_gaps(cs, snap_tolerance, frame=frame), snap_tolerance, frame)
     cs = thin(cs, thin_tolerance)
     problems = check_contours(cs, frame=frame, interval=interval)

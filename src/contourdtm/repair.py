@@ -70,8 +70,9 @@ SEPARATION = 0.01
 #: point (fraction of the repair tolerance), so that it does not touch the line that goes on there.
 PULL_BACK = 0.01
 
-#: Rounds of :func:`untangle` (a stretch moved may meet a third line, mended in the next round).
-ROUNDS = 6
+#: Rounds of :func:`untangle` (a stretch moved may meet a third line, a line cut is looked at again: both
+#: are mended in the next round).
+ROUNDS = 40
 
 
 def classes_of(records) -> dict:
@@ -238,6 +239,17 @@ def _pair_records(cs, geoms, i, j):
     return out
 
 
+def _node(lines, eps):
+    """The lines noded (split where they meet, a shared stretch once): GEOS's floating-point noding, or,
+    where that does not converge (lines that meet many times at tiny angles), its snap-rounding noding
+    on a grid of ``eps``, which always does."""
+    try:
+        return shapely.node(shapely.multilinestrings(lines))
+    except shapely.errors.GEOSException:
+        log.info("contours: noding on a grid of %g (floating-point noding did not converge)", eps)
+        return shapely.unary_union(lines, grid_size=eps)
+
+
 def rebuild_levels(contours: ContourSet, tolerance: float) -> ContourSet:
     """Mend the lines of one level that cross or touch themselves or each other, overlap, or meet end to
     end (classes ``self``, ``touch``, ``overlap`` and ``join`` of the module).
@@ -278,7 +290,7 @@ def rebuild_levels(contours: ContourSet, tolerance: float) -> ContourSet:
     new_g, new_l, new_f = [], [], []
     for lv in np.unique(cs.levels[bad]):
         sel = bad[cs.levels[bad] == lv]
-        edges = list(shapely.get_parts(shapely.node(shapely.multilinestrings(geoms[sel]))))
+        edges = list(shapely.get_parts(_node(geoms[sel], eps)))
         ec = [shapely.get_coordinates(e) for e in edges]
         # which of the lines each edge lies on (several where they overlap)
         mids = shapely.line_interpolate_point(np.array(edges, dtype=object), 0.5, normalized=True)
@@ -349,7 +361,7 @@ def rebuild_levels(contours: ContourSet, tolerance: float) -> ContourSet:
             new_f.append(min(int(cs.fids[s]) for s in src))
     for k in np.flatnonzero(~simple):
         g = geoms[k]
-        parts = shapely.get_parts(shapely.node(g))
+        parts = shapely.get_parts(_node([g], eps))
         pts = shapely.get_coordinates(np.concatenate([shapely.get_point(parts, 0), shapely.get_point(parts, -1)]))
         u, cnt = np.unique(pts, axis=0, return_counts=True)
         for p in u[cnt > 2]:
@@ -423,55 +435,55 @@ def _excursions(m, m_closed, g, g_closed, pts):
     length = hi - lo
     plus, minus = length[side > 0].sum(), length[side < 0].sum()
     right = 1 if plus >= minus else -1
-    exc = [(float(a), float(b)) for a, b, sd in zip(lo, hi, side) if sd == -right]
+    eps = MERGE_TOL * max(1.0, L)
+    exc = [(float(a), float(b)) for a, b, sd in zip(lo, hi, side) if sd == -right and b - a > eps]
     return exc, right, mline, L
 
 
 def _moved(m, m_closed, g, g_closed, exc, right, L, delta):
     """``m`` with each excursion replaced by the stretch of ``g`` between its crossings, ``delta`` to the
-    side ``right`` of ``g``; an excursion at an open line's end is cut off (a dangle there). Returns
-    (new vertices, the largest distance moved)."""
+    side ``right`` of ``g``; an excursion at an open line's end is cut off, ``delta`` before the
+    crossing (a dangle there). Returns (new vertices, the largest distance moved), or (None, 0)."""
     mm = np.vstack([m, m[:1]]) if m_closed else m
     gg = np.vstack([g, g[:1]]) if g_closed else g
     gline = shapely.LineString(gg)
     Lg = float(shapely.length(gline))
     if m_closed:  # start the ring in a stretch on the right side, so that the excursions do not wrap
-        bounds = sorted(exc)
-        start = bounds[-1][1] % L if bounds else 0.0
-        cum = _cum(mm)
+        start = sorted(exc)[-1][1] % L
         mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
         exc = [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
-    cum = _cum(mm)
-    out, pos, change = [], 0.0, 0.0
+    end = float(_cum(mm)[-1])
+    tiny = 1e-9 * end  # shapely's lengths and ours differ in the last bits
+    out, pos, skip, change = [], 0.0, 0, 0.0
     for a, b in sorted(exc):
-        if a > pos:  # without the crossings at its ends: the new line must not touch g there
-            out.append(_cut(mm, pos, a)[(1 if out else 0):-1])
         old = _cut(mm, a, b)
-        if not m_closed and (a <= 0 or b >= cum[-1]):  # an end on the wrong side: cut off
-            change = max(change, float(np.hypot(*(old - old[0 if b >= cum[-1] else -1]).T).max()))
-            if a <= 0:
-                out = []
-            pos = b
-            if b >= cum[-1]:
-                pos = cum[-1] + 1
+        if not m_closed and a <= tiny:  # the line's start is on the wrong side: cut off
+            change = max(change, float(np.hypot(*(old - old[-1]).T).max()))
+            pos, skip = min(b + delta, end), 0
             continue
+        if not m_closed and b >= end - tiny:  # its end is: cut off
+            change = max(change, float(np.hypot(*(old - old[0]).T).max()))
+            if a - delta > pos:
+                out.append(_cut(mm, pos, a - delta)[skip:])
+            pos = end
+            break
+        if a > pos:  # without the crossings at its ends: the new line must not touch g there
+            out.append(_cut(mm, pos, a)[skip:-1])
         p, q = old[0], old[-1]
         tp, tq = (float(shapely.line_locate_point(gline, shapely.Point(x))) for x in (p, q))
         lo, hi = min(tp, tq), max(tp, tq)
-        path = _cut(gg, lo, hi)
         if g_closed and hi - lo > Lg / 2:  # the shorter way round the ring
-            path = np.vstack([_cut(gg, hi, Lg), _cut(gg, 0, lo)[1:]])[::-1]
+            path = np.vstack([_cut(gg, hi, Lg), _cut(gg, 0, lo)[1:]])
+            path = path if tp > tq else path[::-1]
+        else:
+            path = _cut(gg, lo, hi)
             path = path[::-1] if tp > tq else path
-        elif tp > tq:
-            path = path[::-1]
         best = None
         for d in (delta, -delta):
-            off = shapely.offset_curve(shapely.LineString(path), d, quad_segs=2)
-            parts = shapely.get_parts(off)
+            parts = shapely.get_parts(shapely.offset_curve(shapely.LineString(path), d, quad_segs=2))
             if not len(parts):
                 continue
-            part = parts[np.argmax(shapely.length(parts))]
-            oc = shapely.get_coordinates(part)
+            oc = shapely.get_coordinates(parts[np.argmax(shapely.length(parts))])
             if len(oc) < 2:
                 continue
             if np.hypot(*(oc[0] - p)) > np.hypot(*(oc[-1] - p)):
@@ -483,15 +495,59 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta):
             return None, 0.0
         change = max(change, float(shapely.hausdorff_distance(shapely.LineString(old), shapely.LineString(best))))
         out.append(best)
-        pos = b
-    if pos < cum[-1]:
-        out.append(_cut(mm, pos, cum[-1])[(1 if out else 0):])
+        pos, skip = b, 1
+    if pos < end:
+        out.append(_cut(mm, pos, end)[skip:])
+    out = [c for c in out if len(c)]
     if not out:
         return None, 0.0
     c = np.vstack(out)
-    if m_closed:
-        c = c[:-1] if len(c) > 1 and (c[0] == c[-1]).all() else c
+    if m_closed and len(c) > 1 and (c[0] == c[-1]).all():
+        c = c[:-1]
     return c, change
+
+
+def _cut_out(m, m_closed, exc, L, delta):
+    """The pieces of ``m`` left when each excursion, and ``delta`` more at either end, is cut out
+    (open lines, each of two vertices at least)."""
+    mm = np.vstack([m, m[:1]]) if m_closed else m
+    if m_closed:  # start in a stretch on the right side
+        start = sorted(exc)[-1][1] % L
+        mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
+        exc = [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
+    end = float(_cum(mm)[-1])
+    keep, pos = [], 0.0
+    for a, b in sorted(exc):
+        if a - delta > pos:
+            keep.append((pos, a - delta))
+        pos = max(pos, b + delta)
+    if pos < end:
+        keep.append((pos, end))
+    return [c for c in (_cut(mm, s, t) for s, t in keep) if len(c) >= 2 and _extent(c) > 0]
+
+
+def _nudged(m, m_closed, g, g_closed, right, delta, eps):
+    """``m`` with its vertices that lie on ``g`` (within ``eps``) moved ``delta`` off it, to the side
+    ``right``: lines of different levels that touch, or run along each other, without crossing."""
+    pts = shapely.points(m)
+    gline = shapely.LineString(np.vstack([g, g[:1]]) if g_closed else g)
+    on = np.flatnonzero(shapely.distance(gline, pts) <= eps)
+    if not len(on):
+        return None
+    d = shapely.line_locate_point(gline, pts[on])
+    h = 1e-6 * float(shapely.length(gline))
+    a = shapely.get_coordinates(shapely.line_interpolate_point(gline, np.maximum(d - h, 0)))
+    b = shapely.get_coordinates(shapely.line_interpolate_point(gline, np.minimum(d + h, shapely.length(gline))))
+    t = b - a
+    n = np.column_stack([-t[:, 1], t[:, 0]]) / np.maximum(np.hypot(*t.T), 1e-300)[:, None]
+    new = m.copy()
+    for k, v, nv in zip(on, m[on], n):
+        for sgn in (1, -1):
+            cand = v + sgn * delta * nv
+            if _side(g, g_closed, cand)[0] == right:
+                new[k] = cand
+                break
+    return new
 
 
 def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
@@ -522,39 +578,73 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
         o = cs.offsets
         coords = {k: cs.coords[o[k]:o[k + 1]] + cs.origin for k in np.union1d(i, j)}
         changed: dict = {}
+        pieces: dict = {}
         records = []
         delta = SEPARATION * tolerance
+        eps = MERGE_TOL * max(1.0, _diag(cs))
         for a, b in zip(i, j):
             a, b = int(a), int(b)
-            if a in changed or b in changed:  # next round, with the new geometry
-                continue
             ga, gb = (shapely.LineString(np.vstack([coords[k], coords[k][:1]]) if cs.closed[k] else coords[k])
                       for k in (a, b))
             pts = shapely.get_coordinates(shapely.intersection(ga, gb))
             if not len(pts):
                 continue
-            plans = []
+            plans, sides = [], {}
             for m, g in ((a, b), (b, a)):
                 exc, right, _, L = _excursions(coords[m], cs.closed[m], coords[g], cs.closed[g], pts)
+                sides[m] = right
                 if exc:
                     plans.append((sum(t - s for s, t in exc), m, g, exc, right, L))
+            if not plans:  # they touch or run along each other without crossing: move apart by a hair
+                for m, g in ((a, b), (b, a)):
+                    new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps)
+                    if new is not None:
+                        changed[m] = coords[m] = new
+                        records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *pts[0],
+                                              float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
+                                              f"{cs.levels[g]:g} touched: moved apart by {delta:.3g}", delta))
+                continue
+            if a in pieces or b in pieces:  # cut this round: the next one sees its pieces
+                continue
+            done = False
             for cost, m, g, exc, right, L in sorted(plans):
                 new, change = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], exc, right, L, delta)
                 if new is None or len(new) < (3 if cs.closed[m] else 2):
                     continue
-                changed[m] = new
-                p = _at(np.vstack([coords[m], coords[m][:1]]) if cs.closed[m] else coords[m],
-                        _cum(np.vstack([coords[m], coords[m][:1]]) if cs.closed[m] else coords[m]), exc[0][0])
+                line = shapely.linestrings(np.vstack([new, new[:1]]) if cs.closed[m] else new)
+                if not shapely.is_simple(line) or shapely.intersects(line, gb if m == a else ga):
+                    continue
+                old = coords[m]
+                changed[m] = coords[m] = new
+                ring = np.vstack([old, old[:1]]) if cs.closed[m] else old
+                p = _at(ring, _cum(ring), exc[0][0])
                 records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *p, float(cs.levels[m]),
                                       f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed over "
                                       f"{cost:.3g} of line: that stretch moved to the side of feature "
                                       f"{cs.fids[g]} its level demands, by {change:.3g} at most", change))
+                done = True
                 break
+            if not done:  # no move that is simple and clear of the other line: cut the stretches out
+                cost, m, g, exc, right, L = sorted(plans)[0]
+                pieces[m] = _cut_out(coords[m], cs.closed[m], exc, L, delta)
+                changed[m] = None
+                ring = np.vstack([coords[m], coords[m][:1]]) if cs.closed[m] else coords[m]
+                p = _at(ring, _cum(ring), exc[0][0])
+                records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *p, float(cs.levels[m]),
+                                      f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed over "
+                                      f"{cost:.3g} of line: that stretch cut out of feature {cs.fids[m]}, an open "
+                                      f"gap of {cost + 2 * delta:.3g} in it", cost))
         if not changed:
             return cs
         _say(records)
-        new_g = [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c) for k, c in changed.items()]
-        cs = _rebuilt(cs, list(changed), new_g, cs.levels[list(changed)], cs.fids[list(changed)], records)
+        new_g, new_l, new_f = [], [], []
+        for k, c in changed.items():
+            lines = [shapely.linestrings(p) for p in pieces[k]] if k in pieces else \
+                [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c)]
+            new_g += lines
+            new_l += [cs.levels[k]] * len(lines)
+            new_f += [cs.fids[k]] * len(lines)
+        cs = _rebuilt(cs, list(changed), new_g, new_l, new_f, records)
     return cs
 
 
@@ -565,8 +655,8 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     what its information costs).
 
     Douglas–Peucker (``shapely.simplify`` without topology preservation: each vertex dropped lies
-    within ``tolerance`` of the segment that replaces it), line by line; a line that the thinning makes
-    cross or touch another line, or itself, where it did not before keeps all its vertices. A ring that
+    within ``tolerance`` of the segment that replaces it), line by line; a line that crosses or touches
+    another line after the thinning, or itself where it did not before, keeps all its vertices. A ring that
     would lose its area keeps its vertices too. Not a repair (nothing was wrong): counted in
     ``repairs["vertices thinned"]``, not logged per vertex.
 
@@ -586,12 +676,12 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     thinned = np.where(ok, thinned, geoms)
     if not (shapely.get_num_coordinates(thinned) < nv0).any():
         return cs
-    before = {tuple(p) for p in np.column_stack(intersecting_lines(geoms))}
     was_simple = shapely.is_simple(geoms)
     for _ in range(4):
+        # a line that meets another keeps its vertices: where they touch (to be moved apart by a hair) the
+        # touching vertex must stay a vertex of both
         i, j = intersecting_lines(thinned)
-        new = [k for a, b in zip(i, j) if (a, b) not in before for k in (a, b)]
-        new += list(np.flatnonzero(was_simple & ~shapely.is_simple(thinned)))
+        new = list(i) + list(j) + list(np.flatnonzero(was_simple & ~shapely.is_simple(thinned)))
         back = np.unique(np.array(new, dtype=np.int64))
         back = back[shapely.get_num_coordinates(thinned[back]) < nv0[back]]
         if not len(back):
