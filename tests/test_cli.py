@@ -481,14 +481,14 @@ def test_sigterm_stops_the_build_and_leaves_no_file(tmp_path):
 
 
 def test_out_of_memory_is_a_clean_error_naming_the_stage(runner, tmp_path, monkeypatch):
-    """Out of memory: one line, exit 2, no output file (also when some tiles were written already);
+    """Out of memory: one line, exit 2, no output file (also when it comes after the first tile);
     the contour fit names itself and its unknowns, another stage gives numpy's words."""
     import scipy.sparse.linalg
     from contourdtm import grid
 
     spsolve, calls = scipy.sparse.linalg.spsolve, []
 
-    def second_fails(*a, **k):  # the first tile's fit passes, the second runs out
+    def second_fails(*a, **k):  # the first tile's fit passes, the second one's runs out
         calls.append(1)
         if len(calls) > 1:
             raise MemoryError()
@@ -506,3 +506,20 @@ def test_out_of_memory_is_a_clean_error_naming_the_stage(runner, tmp_path, monke
     monkeypatch.setattr(grid, "enforce_drainage", drainage_fails)
     res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--no-contour-fit")
     assert_clean_error(res, "out of memory (Unable to allocate 1.00 GiB", outputs=[out])
+
+
+def test_build_repairs_a_self_crossing_line_and_strict_refuses_it(runner, tmp_path):
+    """Issue 31: a figure-eight at a saddle is split into two rings by default, with one located
+    warning and the count in the summary; --strict refuses it, exit 2, located, and writes nothing."""
+    f8 = shapely.linestrings([(500030, 5200050), (500040, 5200060), (500050, 5200050), (500060, 5200040),
+                              (500070, 5200050), (500060, 5200060), (500050, 5200050), (500040, 5200040),
+                              (500030, 5200050)])
+    outer = shapely.Point(500050, 5200050).buffer(40).exterior
+    p = write_lines(tmp_path / "f8.gpkg", [outer, f8], {"ELEV": np.array([10.0, 20.0])})
+    res = run(runner, "build", p, "-o", tmp_path / "a.tif", "--resolution", 2)
+    assert res.exit_code == 0, res.output
+    assert "repaired self: the contour of level 20 touched or crossed itself" in res.output
+    assert "at (500050.000, 5200050.000)" in res.output and "repaired: self: 1" in res.output
+    out = tmp_path / "b.tif"
+    res = run(runner, "build", p, "-o", out, "--resolution", 2, "--strict")
+    assert_clean_error(res, "self", "[refused: self]", "at (500050.000, 5200050.000)", outputs=[out])

@@ -55,7 +55,7 @@ import shapely
 from .checks import intersecting_lines
 from .contours import MERGE_TOL, ContourSet, Repair, from_lines
 
-__all__ = ["CLASSES", "SEPARATION", "rebuild_levels", "untangle", "thin", "classes_of"]
+__all__ = ["CLASSES", "SEPARATION", "LOCAL", "rebuild_levels", "untangle", "thin", "classes_of"]
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +69,11 @@ SEPARATION = 0.01
 #: How far an end left over where three or more pieces of one level meet is pulled back from the meeting
 #: point (fraction of the repair tolerance), so that it does not touch the line that goes on there.
 PULL_BACK = 0.01
+
+#: A crossing is mended only where it is local: the stretches of a line on the wrong side of the other
+#: are at most this fraction of it. Two lines that cross in an X, each half on either side of the other,
+#: contradict each other, and are refused.
+LOCAL = 1 / 3
 
 #: Rounds of :func:`untangle` (a stretch moved may meet a third line, a line cut is looked at again: both
 #: are mended in the next round).
@@ -589,12 +594,16 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
             pts = shapely.get_coordinates(shapely.intersection(ga, gb))
             if not len(pts):
                 continue
-            plans, sides = [], {}
+            plans, sides, wrong = [], {}, False
             for m, g in ((a, b), (b, a)):
                 exc, right, _, L = _excursions(coords[m], cs.closed[m], coords[g], cs.closed[g], pts)
                 sides[m] = right
-                if exc:
-                    plans.append((sum(t - s for s, t in exc), m, g, exc, right, L))
+                cost = sum(t - s for s, t in exc)
+                wrong |= bool(exc)
+                if exc and cost <= LOCAL * L:
+                    plans.append((cost, m, g, exc, right, L))
+            if wrong and not plans:  # no local change mends them: left for the checks to refuse, located
+                continue
             if not plans:  # they touch or run along each other without crossing: move apart by a hair
                 for m, g in ((a, b), (b, a)):
                     new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps)

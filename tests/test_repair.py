@@ -1,0 +1,188 @@
+"""The repairs of real contour maps (issue 31): one fixture per class, the repair and its location
+asserted; the repaired map passes the checks and builds; ``strict`` refuses, located."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import contourdtm
+from contourdtm.checks import FATAL, check_contours
+from contourdtm.contours import from_lines
+from contourdtm.errors import InputError
+from contourdtm.pipeline import prepare_contours
+from contourdtm.repair import LOCAL, classes_of, rebuild_levels, thin, untangle
+
+FRAME = (0.0, 0.0, 100.0, 100.0)
+
+
+def ring(cx, cy, r, n=64, wobble=None):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    rr = r + (wobble(t) if wobble is not None else 0)
+    c = np.column_stack([cx + rr * np.cos(t), cy + rr * np.sin(t)])
+    return shapely.LineString(np.vstack([c, c[:1]]))
+
+
+def figure_eight():
+    return shapely.LineString([(30, 50), (40, 60), (50, 50), (60, 40), (70, 50), (60, 60), (50, 50), (40, 40), (30, 50)])
+
+
+def prepared(geoms, levels, tol=4.0):
+    cs = prepare_contours(from_lines(geoms, levels), FRAME, snap_tolerance=1.0, repair_tolerance=tol)
+    assert not [p for p in check_contours(cs, frame=FRAME) if p.kind in FATAL]
+    return cs
+
+
+def test_a_figure_eight_is_split_into_two_rings_at_its_crossing():
+    cs = prepared([ring(50, 50, 40), figure_eight()], [10.0, 20.0])
+    assert cs.n_lines == 3 and cs.closed.all()
+    (r,) = [r for r in cs.log if r.kind == "self"]
+    assert (r.fid, r.x, r.y, r.level) == (1, 50.0, 50.0, 20.0)
+    # each lobe is a ring of its own, with its vertices
+    lobes = sorted(shapely.Polygon(shapely.get_coordinates(g)).area for g in cs.geometries()[cs.levels == 20])
+    assert lobes == pytest.approx([200.0, 200.0], rel=1e-3)  # less the hair the touch is moved apart by
+
+
+def test_a_noise_loop_smaller_than_the_tolerance_is_dropped_and_reported():
+    c = shapely.get_coordinates(ring(50, 50, 30))[:-1]
+    c = np.vstack([c[:10], [c[10] + [1.5, 0.3]], [c[10] + [1.0, -0.8]], [c[9] + [-0.2, 0.6]], c[11:], c[:1]])
+    cs = prepared([ring(50, 50, 40), shapely.LineString(c)], [10.0, 20.0], tol=4.0)
+    dropped = [r for r in cs.log if r.kind == "self" and "dropped" in r.message]
+    assert len(dropped) >= 1 and all(0 < r.change < 4.0 for r in dropped)
+    assert (cs.levels == 20).sum() == 1  # the line goes on, a simple ring
+
+
+def test_lines_of_one_level_that_touch_inside_segments_are_re_paired_and_moved_apart():
+    cs = prepared([ring(50, 50, 45), ring(35, 50, 10, n=4), ring(55, 50, 10, n=4)], [10.0, 20.0, 20.0])
+    touch = [r for r in cs.log if r.kind == "touch"]
+    assert touch[0].x == pytest.approx(45.0) and touch[0].y == pytest.approx(50.0)
+    assert {touch[0].fid, touch[0].other} == {1, 2}
+    assert (cs.levels == 20).sum() == 2
+
+
+def test_a_stretch_shared_by_two_lines_of_one_level_is_kept_once():
+    sq1 = shapely.LineString([(30, 30), (50, 30), (50, 70), (30, 70), (30, 30)])
+    sq2 = shapely.LineString([(50, 40), (70, 40), (70, 60), (50, 60), (50, 40)])
+    cs = prepared([ring(50, 50, 45), sq1, sq2], [10.0, 20.0, 20.0])
+    (r,) = [r for r in cs.log if r.kind == "overlap"]
+    assert "for 20:" in r.message and r.x == 50.0 and 40 <= r.y <= 60
+    # the stretch is there once: the lines' length is the two rectangles' (120 and 80) less the shared 20,
+    # less the two ends pulled back where three pieces met
+    assert shapely.length(cs.geometries()[cs.levels == 20]).sum() == pytest.approx(120 + 80 - 20, abs=0.1)
+
+
+@pytest.mark.parametrize("order", [[0, 1, 2, 3], [3, 1, 0, 2]])
+def test_pieces_of_one_contour_in_any_order_and_direction_are_joined(order):
+    r = shapely.get_coordinates(ring(50, 50, 30, n=40))
+    pieces = [r[0:11], r[10:21][::-1], r[20:31], r[30:41][::-1]]
+    cs = prepared([ring(50, 50, 45)] + [shapely.LineString(pieces[k]) for k in order], [10.0] + [20.0] * 4)
+    assert cs.n_lines == 2 and cs.closed.all()
+    assert len([r for r in cs.log if r.kind == "join"]) == 4  # four meeting points close the ring
+
+
+def test_three_ends_at_one_point_join_the_straightest_pair_and_leave_one_open():
+    a = shapely.LineString([(10, 50), (50, 50)])
+    b = shapely.LineString([(50, 50), (90, 50)])
+    c = shapely.LineString([(50, 50), (50, 90)])
+    cs = prepare_contours(from_lines([a, b, c], [20.0] * 3), FRAME, snap_tolerance=0.0, repair_tolerance=4.0)
+    lines = cs.geometries()
+    assert cs.n_lines == 2
+    assert max(shapely.length(lines)) == pytest.approx(80.0)  # a and b, straight through
+    short = lines[np.argmin(shapely.length(lines))]
+    assert 0 < shapely.distance(short, shapely.Point(50, 50)) <= 0.05  # pulled back, not touching
+
+
+def bulge(t):
+    return 8 * np.exp(-((t - 1) / 0.15) ** 2)
+
+
+def test_contours_of_different_levels_that_cross_are_untangled_locally():
+    inner = ring(50, 50, 25, n=128, wobble=bulge)
+    cs = prepared([ring(50, 50, 30), inner], [10.0, 20.0])
+    cross = [r for r in cs.log if r.kind == "cross"]
+    assert cross and cross[0].level in (10.0, 20.0) and cross[0].change < 4
+    g = cs.geometries()
+    outer, inn = (g[cs.levels == lv][0] for lv in (10.0, 20.0))
+    assert shapely.contains(shapely.Polygon(outer), shapely.Polygon(inn))  # the order their levels demand
+    # the change is local: away from the bulge both lines are as they were
+    far = shapely.Point(50, 20).buffer(10)
+    assert shapely.equals_exact(shapely.intersection(outer, far), shapely.intersection(ring(50, 50, 30), far), 1e-9)
+
+
+def test_an_x_of_two_levels_is_no_local_crossing_and_is_refused():
+    a = shapely.LineString([(0, 0), (100, 100)])
+    b = shapely.LineString([(0, 100), (100, 0)])
+    cs = from_lines([a, b], [10.0, 20.0])
+    assert untangle(cs, 4.0) is cs  # each half of each line is on either side: no change of at most LOCAL
+    assert LOCAL < 0.5
+    with pytest.raises(InputError, match="cross"):
+        prepare_contours(cs, FRAME, snap_tolerance=1.0)
+
+
+@pytest.mark.parametrize("geoms, levels, kind", [
+    ([figure_eight()], [20.0], "self"),
+    ([ring(50, 50, 30), ring(50, 50, 25, n=128, wobble=bulge)], [10.0, 20.0], "cross"),
+])
+def test_strict_refuses_each_class_located(geoms, levels, kind):
+    with pytest.raises(InputError, match=rf"^{kind}: .*feature .*at \(") as e:
+        prepare_contours(from_lines(geoms, levels), FRAME, snap_tolerance=1.0, refuse=(kind,))
+    assert f"[refused: {kind}]" in str(e.value)
+
+
+def test_thinning_keeps_every_dropped_vertex_within_the_tolerance_of_its_line():
+    dense = shapely.segmentize(ring(50, 50, 30, n=32), 0.25)
+    cs = from_lines([dense, ring(50, 50, 40)], [20.0, 10.0])
+    out = thin(cs, 0.05)
+    assert out.n_vertices < cs.n_vertices / 4
+    thinned = out.geometries()[out.levels == 20][0]
+    assert shapely.distance(thinned, shapely.points(shapely.get_coordinates(dense))).max() <= 0.05 + 1e-9
+
+
+def test_dense_input_gives_a_tin_near_the_clean_maps_size():
+    rings = [ring(50, 50, r, n=48) for r in (10, 20, 30, 40)]
+    levels = [40.0, 30.0, 20.0, 10.0]
+    clean = contourdtm.build_tin(prepare_contours(from_lines(rings, levels), FRAME, snap_tolerance=1.0,
+                                                  thin_tolerance=0.01), frame=FRAME, spacing=1.0)
+    dense = [shapely.segmentize(r, 0.1) for r in rings]
+    cs = prepare_contours(from_lines(dense, levels), FRAME, snap_tolerance=1.0, thin_tolerance=0.01)
+    assert cs.n_vertices <= 1.5 * 4 * 48  # of 6400
+    tin = contourdtm.build_tin(cs, frame=FRAME, spacing=1.0)
+    assert len(tin.triangles) <= 1.1 * len(clean.triangles)
+
+
+def test_classes_are_counted_in_order():
+    cs = rebuild_levels(from_lines([figure_eight()], [20.0]), 4.0)
+    assert classes_of(cs.log) == {"self": 1}
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10 ** 6), sigma=st.floats(0.05, 1.5))
+def test_random_defects_are_mended_and_every_repair_is_logged(seed, sigma):
+    """Rings of a random bump surface, jittered (self-crossings, crossings of neighbours) and cut in
+    pieces in random order and direction: prepare_contours mends them or refuses with a location,
+    never crashes, and what it mends passes the checks."""
+    rng = np.random.default_rng(seed)
+    geoms, levels = [], []
+    for k, r in enumerate((8, 16, 24, 32, 40)):
+        c = shapely.get_coordinates(ring(50, 50, r, n=int(6 * r), wobble=lambda t: rng.normal(0, 0.3) * np.sin(3 * t)))
+        c = c + rng.normal(0, sigma, c.shape)
+        c[-1] = c[0]
+        cut = np.sort(rng.choice(np.arange(1, len(c) - 1), size=2, replace=False))
+        for p in np.split(np.arange(len(c)), cut):
+            piece = c[max(p[0] - 1, 0):p[-1] + 1]
+            if len(piece) >= 2:
+                geoms.append(shapely.LineString(piece[::-1] if rng.random() < 0.5 else piece))
+                levels.append(100.0 - 10 * k)
+    order = rng.permutation(len(geoms))
+    cs = from_lines([geoms[i] for i in order], [levels[i] for i in order])
+    try:
+        out = prepare_contours(cs, FRAME, snap_tolerance=1.0, repair_tolerance=1.0, thin_tolerance=0.01)
+    except InputError as e:  # refused: one line, located
+        assert " at (" in str(e) and "\n" not in str(e)
+        return
+    assert not [p for p in check_contours(out, frame=FRAME) if p.kind in FATAL]
+    assert all(r.kind in ("vertex", "ring", "self", "overlap", "touch", "join", "cross", "gap", "frame")
+               and np.isfinite([r.x, r.y]).all() for r in out.log)
+    assert out.n_lines >= 5
