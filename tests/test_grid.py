@@ -475,6 +475,92 @@ def test_fit_to_contours_replicates_them_and_changes_only_cells_next_to_them():
     assert ((fit >= lo - 1e-12) & (fit <= hi + 1e-12)).all()
 
 
+def _bowl_fit_args():
+    """What :func:`contourdtm.grid._fit_changes` takes, on the bowl."""
+    cs, tin, spec = _bowl_case()
+    raw = grid_tin(tin, like=spec, fit_contours=False, drainage=False).values
+    return raw, spec, cs.coords + cs.origin, cs.levels[cs.line_of_vertex()]
+
+
+def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch):
+    """A fit whose dual system is too large (more than FIT_DUAL_PAIRS pairs of vertices on shared
+    cells) is solved for its cells, component by component, in batches of at most FIT_DIRECT_CELLS
+    cells (exact), and a component larger than that by conjugate gradients (to FIT_CG_RTOL): the
+    dual's answer either way, on a small system forced through them."""
+    import scipy.sparse.linalg
+    from contourdtm import grid
+
+    args = _bowl_fit_args()  # 8 components of the cells, of 169 to 6431 cells
+    calls = {"spsolve": 0, "splu": [], "pcg": []}
+    spsolve, splu, pcg = scipy.sparse.linalg.spsolve, scipy.sparse.linalg.splu, grid._pcg
+
+    def counted_spsolve(*a, **k):
+        calls["spsolve"] += 1
+        return spsolve(*a, **k)
+
+    def counted_splu(m, *a, **k):
+        calls["splu"].append(m.shape[0])
+        return splu(m, *a, **k)
+
+    def counted_pcg(m, *a, **k):
+        calls["pcg"].append(m.shape[0])
+        return pcg(m, *a, **k)
+    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", counted_spsolve)
+    monkeypatch.setattr(scipy.sparse.linalg, "splu", counted_splu)
+    monkeypatch.setattr(grid, "_pcg", counted_pcg)
+
+    used, dual = grid._fit_changes(*args)
+    assert calls["spsolve"] == 1 and not calls["splu"] and not calls["pcg"]  # an ordinary map: the dual
+    monkeypatch.setattr(grid, "FIT_DUAL_PAIRS", -1)
+    used_p, primal = grid._fit_changes(*args)
+    np.testing.assert_array_equal(used_p, used)
+    assert calls["splu"] == [len(used)] and not calls["pcg"]  # one batch
+    np.testing.assert_allclose(primal, dual, rtol=0, atol=1e-9)
+
+    # batches of at most 500 cells: several factorizations, and the largest component by CG
+    calls["splu"].clear()
+    monkeypatch.setattr(grid, "FIT_DIRECT_CELLS", 500)
+    used_b, batched = grid._fit_changes(*args)
+    np.testing.assert_array_equal(used_b, used)
+    assert len(calls["splu"]) > 1 and max(calls["splu"]) <= 500 and calls["pcg"] and min(calls["pcg"]) > 500
+    assert sum(calls["splu"]) + sum(calls["pcg"]) == len(used)
+    np.testing.assert_allclose(batched, dual, rtol=0, atol=1e-7)
+
+
+def test_fit_conjugate_gradients_stop_at_their_tolerance_or_warn(caplog):
+    import scipy.sparse as sp
+    from contourdtm.grid import _pcg
+
+    rng = np.random.default_rng(1)
+    a = sp.random(300, 200, density=0.02, random_state=rng, format="csr")
+    m = (a.T @ a + 0.01 * sp.identity(200)).tocsr()
+    b = rng.normal(size=200)
+    x = _pcg(m, b, 1e-12, 10_000)
+    assert np.linalg.norm(b - m @ x) <= 1e-12 * np.linalg.norm(b)
+    np.testing.assert_allclose(x, np.linalg.solve(m.toarray(), b), rtol=0, atol=1e-8 * np.abs(x).max())
+    assert not _pcg(m, np.zeros(200), 1e-12, 10).any()
+    with caplog.at_level("WARNING", logger="contourdtm"):
+        _pcg(m, b, 1e-12, 2)
+    assert "stopped after 2 iterations" in caplog.text
+
+
+def test_fit_out_of_memory_names_the_contour_fit(monkeypatch):
+    import scipy.sparse.linalg
+    from contourdtm import grid
+
+    args = _bowl_fit_args()
+
+    def no_memory(*a, **k):
+        raise MemoryError()
+    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", no_memory)
+    with pytest.raises(MemoryError, match=r"out of memory in the contour fit \(\d+ unknowns\)"):
+        grid._fit_changes(*args)
+    monkeypatch.setattr(scipy.sparse.linalg, "splu", no_memory)
+    monkeypatch.setattr(grid, "FIT_DUAL_PAIRS", -1)
+    with pytest.raises(MemoryError, match="contour fit"):
+        grid._fit_changes(*args)
+
+
 def test_a_cell_centred_on_a_contour_keeps_its_level():
     from contourdtm.grid import cell_range
 

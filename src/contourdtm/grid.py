@@ -39,6 +39,31 @@ _STRIP = 32
 _LONG = 64
 #: Damping of :func:`fit_to_contours` (changes against misfit; the bilinear weights sum to 1).
 FIT_DAMP = 0.1
+#: Most pairs of equations sharing a cell (the sum over the cells of the square of the number of contour
+#: vertices that lean on each; at least the nonzeros of ``AA'``) for which :func:`fit_to_contours` solves
+#: its dual system (one unknown per vertex) directly, as it always did. SuperLU's factors of the dual grow
+#: much faster than the pairs: jacksboro's 20 m contours on its 30 m grid, 5.3 M pairs: 23 M factor
+#: nonzeros, 0.6 GB; densified to 60, 40, 30 m: 6.8 M pairs, 1.7 GB; 15 M, 3.9 GB; 27 M, 7.3 GB, 35 s;
+#: to 10 m, 242 M pairs: SuperLU out of memory past 6 GB, then a segmentation fault, which no handler
+#: catches (scipy 1.17; scipy issue 24445). The eval cases have 0.05 to 5.3 M. The bound keeps the dual
+#: to about 2 GB; beyond it the same solution comes from the primal system (:data:`FIT_DIRECT_CELLS`),
+#: whose size is the cells', whatever the density of the vertices.
+FIT_DUAL_PAIRS = 8_000_000
+#: Most cells in one direct factorization of the primal system ``(A'A + damp^2 I) dz = A'r`` (at most 9
+#: nonzeros a row, one per neighbouring cell). Its connected components (cells coupled through a vertex)
+#: are independent: they are packed into batches of at most this many cells, each factorized on its own
+#: (SuperLU, minimum degree ordering of the symmetric matrix), and a component larger than this is solved
+#: by conjugate gradients (:data:`FIT_CG_RTOL`). Measured on grids every cell of which is used (1.5
+#: vertices a cell, the worst case): 250 k cells 1.9 s, 0.4 GB; 490 k 4.3 s, 0.8 GB; 1 M 14 s, 1.9 GB
+#: (a tile with its halo holds 4.7 M).
+FIT_DIRECT_CELLS = 500_000
+#: Relative residual ``||A'r - (A'A + damp^2 I) dz|| / ||A'r||`` at which the conjugate gradients of
+#: the primal system stop: on jacksboro's contours densified to 10 m (132 k cells, 247 iterations), 1.5e-8 m from the
+#: direct solution at most, far below a float32 grid's resolution.
+FIT_CG_RTOL = 1e-12
+#: Iterations after which the conjugate gradients give up (with a warning, keeping what they reached):
+#: Jacobi-preconditioned, they took 118 and 247 on jacksboro's clean and densified contours.
+FIT_CG_MAXITER = 20_000
 
 
 @dataclass(frozen=True)
@@ -595,7 +620,11 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
     LSQR to 1e-10 was 3.5x slower still): the smallest changes that replicate
     the contours, confined to the cells around them (a cell no vertex uses
     keeps its value). Where contours are closer than a cell the equations
-    conflict and are met in the least-squares sense. The result is clipped
+    conflict and are met in the least-squares sense. Where vertices are
+    many times denser than the cells (the dual's factors grow with the
+    square of the vertices a cell, :data:`FIT_DUAL_PAIRS`), the same
+    solution comes from the primal system, one unknown per cell, component
+    by component (:func:`_fit_primal`). The result is clipped
     to ``bounds`` (per-cell lower and upper limits: the levels of the face
     that holds the cell's centre; see :func:`cell_range`).
 
@@ -637,7 +666,6 @@ def _fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
     values. Pure numpy and scipy (SuperLU lets the GIL go): it runs in a thread beside the numba
     kernels of :func:`cell_range` (see :func:`_grid_whole`)."""
     import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
 
     rows, cols = values.shape
     none = np.zeros(0, np.int64), np.zeros(0)
@@ -667,8 +695,121 @@ def _fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
     r = lv - (fv[:, 0] * w[:, 0] + fv[:, 1] * w[:, 1] + fv[:, 2] * w[:, 2] + fv[:, 3] * w[:, 3])
     if not damp > 0:
         raise ValueError(f"damp must be positive, not {damp!r}")
-    dz = a.T @ spsolve((a @ a.T + damp ** 2 * sp.identity(len(lv), format="csr")).tocsc(), r)
-    return used, flat[used] + dz
+    return used, flat[used] + _fit_solve(a, r, damp)
+
+
+def _fit_solve(a, r, damp):
+    """The changes ``dz`` of :func:`fit_to_contours`: ``min ||A dz - r||^2 +
+    damp^2 ||dz||^2``, by the dual system ``(AA' + damp^2 I) y = r``,
+    ``dz = A'y`` (SuperLU), while it has at most :data:`FIT_DUAL_PAIRS`
+    pairs of equations sharing a cell; else by the primal system (the same
+    solution, :func:`_fit_primal`).
+
+    The dual is decided on before anything is factorized: its fill grows
+    with the square of the vertices a cell (every two vertices that lean on
+    a cell are coupled), and SuperLU, out of memory, ends the process. A
+    MemoryError on either path names the contour fit and its unknowns.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    m, n = a.shape
+    uses = np.bincount(a.indices, minlength=n).astype(np.int64)  # equations per cell
+    pairs = int(uses @ uses)
+    dual = pairs <= FIT_DUAL_PAIRS
+    try:
+        if dual:
+            return a.T @ spsolve((a @ a.T + damp ** 2 * sp.identity(m, format="csr")).tocsc(), r)
+        log.info("contour fit: %d equations, %d pairs of them on shared cells (more than %d): solved for "
+                 "its %d cells instead", m, pairs, FIT_DUAL_PAIRS, n)
+        return _fit_primal(a, r, damp)
+    except MemoryError as e:
+        raise MemoryError(f"out of memory in the contour fit ({m if dual else n} unknowns); try a smaller "
+                          "--tile-size or --no-contour-fit") from e
+
+
+def _fit_primal(a, r, damp):
+    """``(A'A + damp^2 I) dz = A'r``, the normal equations of
+    :func:`fit_to_contours`'s damped least squares (the solution of its
+    dual, see there), one unknown per cell: symmetric positive definite, at
+    most 9 nonzeros a row whatever the density of the vertices.
+
+    The cells coupled through vertices fall into connected components that
+    are independent systems: those up to :data:`FIT_DIRECT_CELLS` cells are
+    packed into batches of at most that many, each one factorized (exact;
+    fill never crosses components, so a batch costs what its components
+    do); a larger one is solved by conjugate gradients (:func:`_pcg`, to
+    :data:`FIT_CG_RTOL`).
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import splu
+
+    n = a.shape[1]
+    at = a.T.tocsr()
+    nm = (at @ a + damp ** 2 * sp.identity(n, format="csr")).tocsr()
+    b = at @ r
+    del at
+    ncomp, label = connected_components(nm, directed=False)
+    size = np.bincount(label, minlength=ncomp)
+    batch = np.empty(ncomp, np.int64)
+    k, filled = 0, 0
+    for c in range(ncomp):  # greedy, in label order; a component too large for a batch is alone in its own
+        if filled and filled + size[c] > FIT_DIRECT_CELLS:
+            k, filled = k + 1, 0
+        batch[c], filled = k, filled + size[c]
+    of_cell = batch[label]
+    order = np.argsort(of_cell, kind="stable")
+    ends = np.cumsum(np.bincount(of_cell, minlength=k + 1))
+    dz = np.zeros(n)
+    iterative = 0
+    for idx in np.split(order, ends[:-1]):
+        sub = nm[idx][:, idx]
+        if len(idx) <= FIT_DIRECT_CELLS:
+            # symmetric positive definite: no pivoting needed; minimum degree on the matrix's own graph
+            lu = splu(sub.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                      options=dict(SymmetricMode=True))
+            dz[idx] = lu.solve(b[idx])
+            del lu
+        else:
+            dz[idx] = _pcg(sub, b[idx], FIT_CG_RTOL, FIT_CG_MAXITER)
+            iterative += len(idx)
+    log.info("contour fit: %d cells in %d components, %d batches, %d cells by conjugate gradients", n, ncomp,
+             k + 1, iterative)
+    return dz
+
+
+def _pcg(m, b, rtol, maxiter):
+    """Conjugate gradients with the Jacobi preconditioner (Saad, "Iterative
+    Methods for Sparse Linear Systems", algorithm 9.1, ``M = diag(m)``) for
+    the symmetric positive definite ``m x = b``, from ``x = 0``, until
+    ``||b - m x|| <= rtol ||b||``. Past ``maxiter`` iterations a warning,
+    and the last iterate. (scipy's ``cg`` names its tolerance ``tol`` or
+    ``rtol`` depending on its version.)"""
+    dinv = 1.0 / m.diagonal()
+    x = np.zeros_like(b)
+    res = b.copy()
+    stop = rtol * np.linalg.norm(b)
+    if not np.linalg.norm(res) > stop:
+        return x
+    z = dinv * res
+    p = z.copy()
+    rz = res @ z
+    for it in range(maxiter):
+        q = m @ p
+        alpha = rz / (p @ q)
+        x += alpha * p
+        res -= alpha * q
+        if np.linalg.norm(res) <= stop:
+            log.debug("contour fit: conjugate gradients, %d unknowns, %d iterations", len(b), it + 1)
+            return x
+        z = dinv * res
+        rz, rz0 = res @ z, rz
+        p *= rz / rz0
+        p += z
+    log.warning("contour fit: conjugate gradients stopped after %d iterations at a relative residual of %.2g "
+                "(asked: %.2g)", maxiter, np.linalg.norm(res) / np.linalg.norm(b), rtol)
+    return x
 
 
 def cell_range(tin, spec: GridSpec, strips=None):

@@ -46,7 +46,9 @@ def _terminated(signum, frame):
 
 def handle_errors(f):
     """Bad input: one line, exit status 2, no traceback; nothing half-written (also when the
-    process is terminated: SIGTERM exits with status 143, its temporary files removed)."""
+    process is terminated: SIGTERM exits with status 143, its temporary files removed). Out of
+    memory is told the same way, with status 2 (the input is too large for the run as set up: a
+    smaller tile or less of it may fit), naming the stage when the stage said which it was."""
     @functools.wraps(f)
     def wrapper(*args, **kwargs):
         import signal
@@ -62,9 +64,14 @@ def handle_errors(f):
         except ContourDTMError as e:
             click.echo(f"Error: {e}", err=True)
             sys.exit(1)
-        except MemoryError:
-            click.echo("Error: out of memory", err=True)
-            sys.exit(1)
+        except MemoryError as e:
+            what = str(e)
+            # a stage that knows it ran out says so ("out of memory in the contour fit ..."); numpy's
+            # errors say what they could not allocate
+            if not what.startswith("out of memory"):
+                what = f"out of memory ({what})" if what else "out of memory"
+            click.echo(f"Error: {what}", err=True)
+            sys.exit(2)
         except (click.exceptions.Exit, click.ClickException, SystemExit, KeyboardInterrupt):
             raise
         except Exception as e:  # noqa: BLE001
