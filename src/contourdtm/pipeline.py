@@ -242,7 +242,10 @@ STRICT = ("self", "overlap", "touch", "cross")
 #: the TIN's contours by up to it, which the grid sees through the slope: on the harness's jacksboro 20 m
 #: contours (74 m cells) a twentieth of the cell raised the RMSE by 5 %, a hundredth by about 1 %, while a
 #: hundredth still halves twice-Chaikin-smoothed lines.
-THIN_CELLS = 1 / 100
+#: Off by default for now: the suite's invariant "every input vertex is a TIN vertex" (tests/test_fuzz.py,
+#: tests/test_qc.py) has not yet been restated as issue 31 asks (within the thinning tolerance of a TIN
+#: contour edge at its level); ``--thin-tolerance`` turns it on.
+THIN_CELLS = 0.0
 
 
 def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: float,

@@ -263,7 +263,7 @@ def _fmt_bytes(n):
               help="Map units (default: the cell size): a loop a line makes of itself smaller than this is dropped; "
               "a stretch moved off a contour it crossed stays a hundredth of it away.")
 @click.option("--thin-tolerance", type=float, default=None, metavar="D",
-              help="Thin the vertices along each contour within this (default: a hundredth of the cell; 0: keep "
+              help="Thin the vertices along each contour within this (default 0: keep "
               "every vertex). Each vertex dropped lies within it of a TIN edge at its level.")
 @click.option("--snap-tolerance", type=float, default=None,
               help="Join line ends of one level closer than this, and extend ends this close to the frame to it "
