@@ -316,7 +316,9 @@ SLOW_TESTS = {
     "test_cli.py": {"test_build_tile_by_tile_is_byte_identical_across_jobs", "test_build_memory_limit",
                     "test_demo"},
     "test_grid.py": {"test_enforce_drainage_removes_sampling_pits_in_a_narrow_valley"},
-    "test_pipeline.py": {"test_clipped_frame_equals_full_run_away_from_the_new_frame"},
+    "test_contours.py": {"test_refine_samples_measures_again_only_what_changed"},
+    "test_pipeline.py": {"test_clipped_frame_equals_full_run_away_from_the_new_frame",
+                         "test_clipped_frame_no_nodata_no_cliff"},
     "test_realworld.py": {"test_a_run_end_to_end_on_a_small_synthetic_case"},
 }
 

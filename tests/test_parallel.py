@@ -94,6 +94,7 @@ def test_a_worker_that_dies_mid_run_is_replaced(cluster, reference, tmp_path):
     assert out.read_bytes() == reference
 
 
+@pytest.mark.slow
 def test_a_task_that_fails_leaves_no_file(cluster, tmp_path):
     with distributed.Client(cluster) as client:
         out = tmp_path / "dask.tif"

@@ -41,6 +41,7 @@ def inside_top(geoms, levels, X, Y, level):
     return m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sign", [1.0, -1.0], ids=["summit", "pit"])
 def test_top_with_spot_height_is_exact_and_more_accurate(sign):
     f = hill(sign)
