@@ -85,8 +85,8 @@ from scipy.spatial import cKDTree
 from contourdtm import io
 from contourdtm.checks import FATAL
 from contourdtm.cli.main import cli
-from contourdtm.contours import MERGE_TOL, clip_contours, detect_interval
-from contourdtm.pipeline import prepare_contours
+from contourdtm.contours import MERGE_TOL, clip_contours, detect_interval, from_lines
+from contourdtm.pipeline import THIN_CELLS, prepare_contours
 from contourdtm.qc import tin_checks
 
 PROFILE = os.environ.get("CONTOURDTM_FUZZ", "ci")
@@ -595,9 +595,11 @@ def check_outputs(scene, src, d, text):
     frame = spec.bounds
     res = min(spec.resolution)
     cs0 = io.read_contours(src)
-    # the contours as build sees them: gaps snapped, ends extended to the frame, touches of one level moved
-    # apart, clipped to it
-    cs = clip_contours(prepare_contours(cs0, frame, snap_tolerance=res), frame)
+    # the contours as build sees them (its defaults, from the cell): repaired, gaps snapped, ends extended
+    # to the frame, thinned, touches of one level moved apart, clipped to it
+    thin_tol = THIN_CELLS * res
+    cs = clip_contours(prepare_contours(cs0, frame, snap_tolerance=res, repair_tolerance=res,
+                                        thin_tolerance=thin_tol), frame)
     tri, _ = io.read_tin(d / "tin.gpkg")
     txyz = np.unique(tri.reshape(-1, 3), axis=0)
     size = max(frame[2] - frame[0], frame[3] - frame[1])
@@ -615,16 +617,26 @@ def check_outputs(scene, src, d, text):
         others = cKDTree(xy).query_ball_point(xy[bad], tol)
         assert all(len(set(lev[o])) > 1 for o in others), f"contour vertex {xy[bad[0]]} has z {txyz[j[bad[0]], 2]}"
 
-    # no silent drop: every input vertex in the frame is in the TIN (within the merge tolerance), or its
-    # feature is named in the log
+    # no silent drop (issue 31): every input vertex in the frame is in the TIN (within the merge tolerance),
+    # or within the thinning tolerance of a TIN contour edge at its level (the lines of cs, whose vertices
+    # are TIN vertices and whose segments TIN edges, (a) below), or its feature is named in the log
     _, fids, wkb, _ = pyogrio.raw.read(src, return_fids=True, columns=[])
+    row_level = np.asarray(scene.levels, dtype=np.float64)  # the features are in the scene's order
     with np.errstate(invalid="ignore"):
         g = shapely.from_wkb(wkb)
     c, k = shapely.get_coordinates(g, return_index=True)
     inside = ((c[:, 0] > frame[0]) & (c[:, 0] < frame[2]) & (c[:, 1] > frame[1]) & (c[:, 1] < frame[3]))
     near, _ = tree.query(c[inside]) if inside.any() else (np.zeros(0), None)
     mtol = MERGE_TOL * max(1.0, float(np.hypot(*np.ptp(cs0.coords, axis=0)))) + tol
-    lost = {int(f) for f in fids[k[inside][near > mtol]]}
+    far = np.flatnonzero(inside)[near > mtol]
+    lines = cs.geometries()
+    for lv in np.unique(row_level[k[far]]) if len(far) else []:
+        mine = far[row_level[k[far]] == lv]
+        own = lines[cs.levels == lv]
+        d = (shapely.distance(shapely.multilinestrings(own), shapely.points(c[mine])) if len(own)
+             else np.full(len(mine), np.inf))
+        far = far[~np.isin(far, mine[d <= thin_tol + mtol])]
+    lost = {int(f) for f in fids[k[far]]}
     assert lost <= named_features(text), f"features {sorted(lost - named_features(text))} lost vertices silently"
     assert scene.named <= named_features(text), (sorted(scene.named - named_features(text)), text[-2000:])
 
@@ -690,43 +702,44 @@ def _square(x0, y0, h):
     return [(x0, y0), (x0 + h, y0), (x0 + h, y0 + h), (x0, y0 + h), (x0, y0)]
 
 
-@pytest.mark.xfail(reason="issue 31 (b) merges the stretch that lines of one level share and reports it as an "
-                   "'overlap' repair instead of refusing; this regression is to be restated as: one copy kept, "
-                   "both features reported", strict=False)
+def _one_copy(geoms, levels, level, coords):
+    """The contours as build prepares them hold the line ``coords`` of ``level`` once, whole."""
+    cs = prepare_contours(from_lines(geoms, levels), (0.0, 0.0, 10.0, 10.0), snap_tolerance=1.0)
+    own = cs.geometries()[cs.levels == level]
+    assert len(own) == 1 and shapely.equals(own[0], shapely.LineString(coords)), own
+    assert [r.kind for r in cs.log if r.kind in ("overlap", "join", "touch")]
+
+
 @pytest.mark.parametrize("reverse", [False, True])
-def test_a_duplicated_line_is_refused_not_merged_away(tmp_path, reverse):
+def test_a_duplicated_line_is_kept_once_and_reported(tmp_path, reverse):
     """A line given twice met itself end to end: the two were joined into one line that went out and
-    back, whose spikes the cleaning then removed: both features gone, the build 'succeeded'."""
+    back, whose spikes the cleaning then removed: both features gone, the build 'succeeded'. Then it
+    was refused; now (issue 31 (b)) the shared stretch is kept once, and both features are named."""
     a = [(0.0, 2.0), (5.0, 3.0), (10.0, 2.0)]
-    s = _scene([a, _square(2, 5, 3), a[::-1] if reverse else a], [1, 2, 1])
-    outcome, line = check_outcome(s, tmp_path)
-    assert outcome == "error" and "overlap" in line and _features(line) == {1, 3}
+    geoms = [a, _square(2, 5, 3), a[::-1] if reverse else a]
+    s = _scene(geoms, [1, 2, 1], named={1, 3})
+    assert check_outcome(s, tmp_path)[0] == "ok"
+    _one_copy(s.geoms, s.levels, 1.0, a)
 
 
-@pytest.mark.xfail(reason="issue 31 (b) merges the stretch that lines of one level share and reports it as an "
-                   "'overlap' repair instead of refusing; this regression is to be restated as: one copy kept, "
-                   "both features reported", strict=False)
-def test_a_line_drawn_back_along_another_is_refused(tmp_path):
+def test_a_line_drawn_back_along_another_is_kept_once(tmp_path):
     """Two lines of one level meeting at one end and running back along each other (a copy, reversed,
     with a near-duplicate vertex merged at the other end): joined, they made a spike, removed with
-    the rest of both lines."""
+    the rest of both lines. Now the stretch is kept once, both features named."""
     x = 9900208.333333334
     a = [(x, 9900000.0), (x + 3.3e-8, 9900000.0), (x, 9905000.0)]
-    s = _scene([a, [(x + 800, 9900000.0), (x + 800, 9905000.0)], a[::-1]], [100, 100, 100], cell=416.0, size=5000.0)
-    outcome, line = check_outcome(s, tmp_path)
-    assert outcome == "error" and line.startswith("Error: touch") and _features(line) == {1, 3}
+    s = _scene([a, [(x + 800, 9900000.0), (x + 800, 9905000.0)], a[::-1]], [100, 100, 100], cell=416.0, size=5000.0,
+               named={1, 3})
+    assert check_outcome(s, tmp_path)[0] == "ok"
 
 
-@pytest.mark.xfail(reason="issue 31 (b) merges the stretch that lines of one level share and reports it as an "
-                   "'overlap' repair instead of refusing; this regression is to be restated as: one copy kept, "
-                   "both features reported", strict=False)
-def test_parts_of_one_feature_that_overlap_are_reported(tmp_path):
+def test_parts_of_one_feature_that_overlap_are_kept_once_and_reported(tmp_path):
     """Parts of one MultiLineString were never compared: a part given twice reached the
-    triangulation (an error located beyond the frame)."""
+    triangulation (an error located beyond the frame). Now it is kept once, the feature named."""
     a = shapely.LineString([(0.0, 2.0), (5.0, 3.0), (10.0, 2.0)])
-    s = _scene([shapely.MultiLineString([a, a]), _square(2, 5, 3)], [1, 2])
-    outcome, line = check_outcome(s, tmp_path)
-    assert outcome == "error" and "overlap" in line and "two parts of one feature" in line
+    s = _scene([shapely.MultiLineString([a, a]), _square(2, 5, 3)], [1, 2], named={1})
+    assert check_outcome(s, tmp_path)[0] == "ok"
+    _one_copy(s.geoms, s.levels, 1.0, shapely.get_coordinates(a))
 
 
 def test_an_extent_without_contours_is_a_clear_error(tmp_path):

@@ -116,7 +116,7 @@ def test_an_x_of_two_levels_is_no_local_crossing_and_is_refused():
     b = shapely.LineString([(0, 100), (100, 0)])
     cs = from_lines([a, b], [10.0, 20.0])
     assert untangle(cs, 4.0) is cs  # each half of each line is on either side: no change of at most LOCAL
-    assert LOCAL < 0.5
+    assert LOCAL < 0.5  # each line is half on either side
     with pytest.raises(InputError, match="cross"):
         prepare_contours(cs, FRAME, snap_tolerance=1.0)
 

@@ -55,7 +55,7 @@ import shapely
 from .checks import intersecting_lines
 from .contours import MERGE_TOL, ContourSet, Repair, from_lines
 
-__all__ = ["CLASSES", "SEPARATION", "LOCAL", "rebuild_levels", "untangle", "thin", "classes_of"]
+__all__ = ["CLASSES", "SEPARATION", "LOCAL", "LOCAL_TOLERANCES", "rebuild_levels", "untangle", "move_apart", "thin", "classes_of"]
 
 log = logging.getLogger(__name__)
 
@@ -70,10 +70,17 @@ SEPARATION = 0.01
 #: point (fraction of the repair tolerance), so that it does not touch the line that goes on there.
 PULL_BACK = 0.01
 
-#: A crossing is mended only where it is local: the stretches of a line on the wrong side of the other
-#: are at most this fraction of it. Two lines that cross in an X, each half on either side of the other,
-#: contradict each other, and are refused.
-LOCAL = 1 / 3
+#: A crossing is mended where one of the two lines has a side: its stretches on the wrong side of the
+#: other are at most this fraction of it (the issue's "a line whose every vertex is in conflict" is
+#: refused; a line has a wrong side only where less of it lies), or at most :data:`LOCAL_TOLERANCES`
+#: repair tolerances (cells) long. Two long lines that cross in an X, each half on either side of the
+#: other, have no side: they contradict each other, and are refused.
+LOCAL = 0.45
+LOCAL_TOLERANCES = 4.0
+
+#: The half-width of the gap :func:`untangle` cuts around a crossing that its rounds left, as a fraction
+#: of the repair tolerance.
+CUT = 0.05
 
 #: Rounds of :func:`untangle` (a stretch moved may meet a third line, a line cut is looked at again: both
 #: are mended in the next round).
@@ -402,7 +409,7 @@ def _at(c, cum, s):
 
 def _side(g_coords, g_closed, pts):
     """+1 / -1: which side of the line ``g`` each point is on (inside / outside of a ring; left / right
-    of an open line, at the nearest point of it), 0 on it."""
+    of an open line, at the nearest point of it, the line continued straight beyond its ends), 0 on it."""
     pts = np.atleast_2d(pts)
     if g_closed:
         poly = shapely.Polygon(g_coords)
@@ -410,7 +417,12 @@ def _side(g_coords, g_closed, pts):
         inside = shapely.contains_properly(poly, p)
         on = shapely.dwithin(shapely.LinearRing(g_coords), p, 0.0)
         return np.where(on, 0, np.where(inside, 1, -1))
-    line = shapely.LineString(g_coords)
+    # beyond its ends, an open line goes on straight (else a point past an end has no side)
+    c = np.asarray(g_coords, dtype=np.float64)
+    far = 2.0 * (float(np.ptp(np.vstack([c, pts]), axis=0).max()) + 1.0)
+    t0, t1 = c[0] - c[1], c[-1] - c[-2]
+    t0, t1 = t0 / max(float(np.hypot(*t0)), 1e-300), t1 / max(float(np.hypot(*t1)), 1e-300)
+    line = shapely.LineString(np.vstack([c[0] + far * t0, c, c[-1] + far * t1]))
     d = shapely.line_locate_point(line, shapely.points(pts))
     h = 1e-6 * max(shapely.length(line), 1e-12)
     a = shapely.get_coordinates(shapely.line_interpolate_point(line, np.maximum(d - h, 0)))
@@ -600,7 +612,7 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
                 sides[m] = right
                 cost = sum(t - s for s, t in exc)
                 wrong |= bool(exc)
-                if exc and cost <= LOCAL * L:
+                if exc and (cost <= LOCAL * L or cost <= LOCAL_TOLERANCES * tolerance):
                     plans.append((cost, m, g, exc, right, L))
             if wrong and not plans:  # no local change mends them: left for the checks to refuse, located
                 continue
@@ -644,7 +656,7 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
                                       f"{cost:.3g} of line: that stretch cut out of feature {cs.fids[m]}, an open "
                                       f"gap of {cost + 2 * delta:.3g} in it", cost))
         if not changed:
-            return cs
+            break
         _say(records)
         new_g, new_l, new_f = [], [], []
         for k, c in changed.items():
@@ -654,6 +666,112 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
             new_l += [cs.levels[k]] * len(lines)
             new_f += [cs.fids[k]] * len(lines)
         cs = _rebuilt(cs, list(changed), new_g, new_l, new_f, records)
+    return _cut_crossings(cs, tolerance)
+
+
+def move_apart(contours: ContourSet, points, tolerance: float) -> ContourSet:
+    """Move apart lines that still touch at ``points`` (map coordinates, as the checks report them)
+    where :func:`contourdtm.contours.separate_touches` cannot: the touch is not at a vertex of both,
+    or the lines meet again after its hair. Of each pair of lines through a point, the vertices of
+    one within :data:`SEPARATION` of ``tolerance`` of the other are moved that far off it, to the
+    side where the rest of the line lies, and the other's likewise (class ``touch`` for one level,
+    ``cross`` for two).
+
+    Returns
+    -------
+    ContourSet
+        ``contours`` itself when nothing moved; else a new set with one record per line moved.
+    """
+    cs = contours
+    pts = np.unique(np.asarray(points, dtype=np.float64).reshape(-1, 2), axis=0)
+    if not len(pts) or not cs.n_lines:
+        return cs
+    geoms = cs.geometries()
+    delta = SEPARATION * tolerance
+    eps = MERGE_TOL * max(1.0, _diag(cs))
+    o = cs.offsets
+    coords: dict = {}
+    records = []
+    tree = shapely.STRtree(geoms)
+    for p in pts:
+        near = np.sort(tree.query(shapely.Point(p), predicate="dwithin", distance=max(eps, delta)))
+        for x in range(len(near)):
+            for y in range(x + 1, len(near)):
+                for m, g in ((int(near[x]), int(near[y])), (int(near[y]), int(near[x]))):
+                    cm = coords.get(m, cs.coords[o[m]:o[m + 1]] + cs.origin)
+                    cg = coords.get(g, cs.coords[o[g]:o[g + 1]] + cs.origin)
+                    side = _side(cg, cs.closed[g], cm)
+                    right = 1 if (side > 0).sum() >= (side < 0).sum() else -1
+                    new = _nudged(cm, cs.closed[m], cg, cs.closed[g], right, delta, delta)
+                    if new is None:
+                        continue
+                    coords[m] = new
+                    same = cs.levels[m] == cs.levels[g]
+                    records.append(Repair("touch" if same else "cross", int(cs.fids[m]), int(cs.fids[g]), *p,
+                                          float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
+                                          f"{cs.levels[g]:g} touched: vertices within {delta:.3g} of the other "
+                                          f"moved {delta:.3g} off it", delta))
+    if not coords:
+        return cs
+    _say(records)
+    new_g = [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c) for k, c in coords.items()]
+    return _rebuilt(cs, list(coords), new_g, cs.levels[list(coords)], cs.fids[list(coords)], records)
+
+
+def _has_side(cs, a, b, pts, tolerance) -> bool:
+    """Whether one of the lines ``a`` and ``b``, crossing at ``pts``, has a side of the other (its
+    stretches on the wrong side local, :data:`LOCAL`), or neither has a wrong side at all (they touch)."""
+    o = cs.offsets
+    wrong = False
+    for m, g in ((a, b), (b, a)):
+        cm, cg = (cs.coords[o[k]:o[k + 1]] + cs.origin for k in (m, g))
+        exc, _, _, L = _excursions(cm, cs.closed[m], cg, cs.closed[g], pts)
+        cost = sum(t - s for s, t in exc)
+        if exc and (cost <= LOCAL * L or cost <= LOCAL_TOLERANCES * tolerance):
+            return True
+        wrong |= bool(exc)
+    return not wrong
+
+
+def _cut_crossings(cs: ContourSet, tolerance: float) -> ContourSet:
+    """What :func:`untangle`'s rounds leave crossing where one line has a side (:func:`_has_side`): the
+    shorter line is cut around each crossing point (a gap of ``2 * CUT`` of the tolerance, widened
+    twice if the cut pieces still cross)."""
+    for r in (CUT, 4 * CUT, 16 * CUT):
+        geoms = cs.geometries()
+        i, j = intersecting_lines(geoms)
+        diff = cs.levels[i] != cs.levels[j]
+        i, j = i[diff], j[diff]
+        if not len(i):
+            return cs
+        cut: dict = {}
+        records = []
+        for a, b in zip(i, j):
+            la, lb = float(shapely.length(geoms[a])), float(shapely.length(geoms[b]))
+            m, g = (int(a), int(b)) if la <= lb else (int(b), int(a))
+            if m in cut or g in cut:
+                continue
+            inter = shapely.intersection(geoms[m], geoms[g])
+            pts = shapely.get_coordinates(inter)
+            if not len(pts):
+                continue
+            if not _has_side(cs, m, g, pts, tolerance):
+                continue  # an X: left to refuse
+            hole = shapely.union_all(shapely.buffer(shapely.points(pts), r * tolerance))
+            rest = shapely.get_parts(shapely.difference(geoms[m], hole))
+            rest = [p for p in rest if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 0]
+            cut[m] = rest
+            records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *pts[0], float(cs.levels[m]),
+                                  f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed at "
+                                  f"{len(pts)} points: feature {cs.fids[m]} cut there (gaps of "
+                                  f"{2 * r * tolerance:.3g})", r * tolerance))
+        if not cut:
+            return cs
+        _say(records)
+        new_g = [p for k in cut for p in cut[k]]
+        new_l = [cs.levels[k] for k in cut for _ in cut[k]]
+        new_f = [cs.fids[k] for k in cut for _ in cut[k]]
+        cs = _rebuilt(cs, list(cut), new_g, new_l, new_f, records)
     return cs
 
 

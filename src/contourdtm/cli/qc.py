@@ -533,13 +533,16 @@ def default_report_dir(dtm):
 
 
 def run_qc(dtm, contours_path, *, field=None, layer=None, tin_path=None, truth_path=None, report_dir=None,
-           interval=None, overwrite=False):
-    """The qc command's work, callable from Python: returns (report dict, report directory)."""
+           interval=None, overwrite=False, thin_tolerance=None):
+    """The qc command's work, callable from Python: returns (report dict, report directory).
+    ``thin_tolerance``: the one the TIN was built with (default: build's, a fraction
+    :data:`contourdtm.pipeline.THIN_CELLS` of the DTM's cell)."""
     import datetime
 
     import numpy as np
 
     from .. import __version__, io, qc
+    from ..pipeline import THIN_CELLS, prepare_contours
     from ..contours import clip_contours, detect_interval
     from ..errors import InputError
 
@@ -604,8 +607,16 @@ def run_qc(dtm, contours_path, *, field=None, layer=None, tin_path=None, truth_p
         X0, Y0, X1, Y1 = spec.bounds
         if x1 < X0 or x0 > X1 or y1 < Y0 or y0 > Y1:
             raise InputError(f"{contours_path}: no contour reaches into the DTM's extent")
-        clipped = clip_contours(cs, spec.bounds)
-        tinc = qc.tin_checks(tri, clipped)
+        # the TIN's rules hold for the contours as build prepared them (repaired, thinned): the same
+        # preparation, with build's defaults from the DTM's cell; a map build would refuse is checked as given
+        res = min(spec.resolution)
+        thin = THIN_CELLS * res if thin_tolerance is None else thin_tolerance
+        try:
+            prepared = prepare_contours(cs, spec.bounds, snap_tolerance=res, repair_tolerance=res,
+                                        thin_tolerance=thin, interval=interval)
+        except InputError:
+            prepared = cs
+        tinc = qc.tin_checks(tri, clip_contours(prepared, spec.bounds))
         lap("tin checks")
 
     dx, dy = spec.resolution
@@ -682,11 +693,15 @@ def summary_lines(report, report_dir):
               help="Reference DTM on the same grid: error statistics and an error map.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
               help="Report directory to write (default: <DTM without extension>-qc beside the DTM).")
+@click.option("--thin-tolerance", type=float, default=None, metavar="D",
+              help="The --thin-tolerance the TIN was built with (default: build's, a hundredth of the DTM's cell): "
+              "its contour edges lie within it of the input lines.")
 @interval_opt
 @overwrite_opt
 @verbosity
 @handle_errors
-def qc(dtm, contours, field, layer, tin_path, truth_path, report_dir, interval, overwrite, verbose, quiet):
+def qc(dtm, contours, field, layer, tin_path, truth_path, report_dir, thin_tolerance, interval, overwrite, verbose,
+       quiet):
     """Quality control of DTM against its source CONTOURS (Christensen's QC):
     replication of the contours, grids of first and second differences,
     unnatural features (depressions, flats, terraces); with --truth the
@@ -697,6 +712,7 @@ def qc(dtm, contours, field, layer, tin_path, truth_path, report_dir, interval, 
     """
     setup_logging(verbose, quiet)
     report, rdir = run_qc(dtm, contours, field=field, layer=layer, tin_path=tin_path, truth_path=truth_path,
-                          report_dir=report_dir, interval=interval, overwrite=overwrite)
+                          report_dir=report_dir, interval=interval, overwrite=overwrite,
+                          thin_tolerance=thin_tolerance)
     for line in summary_lines(report, rdir):
         click.echo(line)
