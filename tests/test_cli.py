@@ -523,3 +523,165 @@ def test_build_repairs_a_self_crossing_line_and_strict_refuses_it(runner, tmp_pa
     out = tmp_path / "b.tif"
     res = run(runner, "build", p, "-o", out, "--resolution", 2, "--strict")
     assert_clean_error(res, "self", "[refused: self]", "at (500050.000, 5200050.000)", outputs=[out])
+
+
+# --------------------------------------------------------------------------- check --fix (issue 31, point 2)
+
+def defects(path):
+    """A figure-eight at a saddle (level 20, inside a 10 ring) and, beside them, a 40 ring with one
+    vertex pushed out across the 30 ring around it; the level in a field named HEIGHT."""
+    f8 = shapely.linestrings([(500030, 5200050), (500040, 5200060), (500050, 5200050), (500060, 5200040),
+                              (500070, 5200050), (500060, 5200060), (500050, 5200050), (500040, 5200040),
+                              (500030, 5200050)])
+    outer = shapely.Point(500050, 5200050).buffer(40).exterior
+    r30 = shapely.Point(500200, 5200050).buffer(40, quad_segs=16).exterior
+    c = np.asarray(shapely.Point(500200, 5200050).buffer(25, quad_segs=16).exterior.coords)
+    c[0] = c[-1] = (500245, 5200050)  # 5 beyond the 30 ring
+    return write_lines(path, [outer, f8, r30, shapely.LineString(c)], {"HEIGHT": np.array([10.0, 20.0, 30.0, 40.0])})
+
+
+def test_check_fix_writes_the_repaired_contours_and_their_log_in_one_geopackage(runner, tmp_path):
+    from contourdtm import io
+    from contourdtm.checks import FATAL, check_contours
+    from contourdtm.grid import spec_from_bounds
+    from contourdtm.pipeline import prepare_contours, repair_tolerances
+
+    p, out = defects(tmp_path / "m.gpkg"), tmp_path / "fixed.gpkg"
+    res = run(runner, "check", p, "--fix", out, "--resolution", 2)
+    assert res.exit_code == 0, res.output
+    assert "cell 2 (--resolution): snap tolerance 2, repair tolerance 2" in res.output
+    assert "repaired: self: 1" in res.output and "repaired: cross: 1" in res.output
+    assert [list(x) for x in pyogrio.list_layers(out)] == [["fixed", "LineString"], ["repairs", "Point"]]
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["fixed.gpkg", "m.gpkg"]  # one file, no temporary left
+    # the lines: the input's level field and the feature ids kept; nothing fatal is left
+    info = pyogrio.read_info(out, layer="fixed")
+    assert list(info["fields"]) == ["HEIGHT", "source_fid"] and info["crs"] == "EPSG:32633"
+    _, _, g, (lv, src) = pyogrio.raw.read(out, layer="fixed", columns=["HEIGHT", "source_fid"])
+    fixed = io.read_contours(out, layer="fixed")
+    assert not [q for q in check_contours(fixed) if q.kind in FATAL]
+    assert set(src) == {1, 2, 3, 4} and sorted(set(lv)) == [10, 20, 30, 40]
+    assert (src[lv == 20] == 2).all() and (lv == 20).sum() >= 2  # the figure-eight: two rings of feature 2
+    # exactly build's repairs (the same tolerances from the cell), one point each, where it was made
+    cs = io.read_contours(p)
+    want = prepare_contours(cs, spec_from_bounds(cs.bounds(), 2, cs.crs).bounds, **repair_tolerances(2.0)).log
+    _, _, pts, f = pyogrio.raw.read(out, layer="repairs",
+                                    columns=["kind", "feature", "other_feature", "level", "change", "message"])
+    xy = shapely.get_coordinates(shapely.from_wkb(pts))
+    assert len(xy) == len(want) and list(f[0]) == [r.kind for r in want]
+    np.testing.assert_allclose(xy, [(r.x, r.y) for r in want])
+    assert list(f[2]) == [-1 if r.other is None else r.other for r in want] and list(f[5]) == [r.message for r in want]
+    k = list(f[0]).index("self")
+    assert tuple(xy[k]) == (500050, 5200050) and f[1][k] == 2 and f[2][k] == -1 and f[3][k] == 20
+    k = list(f[0]).index("cross")
+    assert {f[1][k], f[2][k]} == {3, 4} and 4.9 < f[4][k] < 5.1  # the vertex 5 beyond the 30 ring, moved back
+    assert np.hypot(xy[k, 0] - 500240, xy[k, 1] - 5200050) < 2  # where it crossed the 30 ring
+
+
+@pytest.mark.parametrize("ext,driver", [(".shp", "ESRI Shapefile"), (".geojson", "GeoJSON")])
+def test_check_fix_writes_the_log_beside_a_single_layer_format(runner, tmp_path, ext, driver):
+    p, out = defects(tmp_path / "m.gpkg"), tmp_path / f"fixed{ext}"
+    side = tmp_path / f"fixed_repairs{ext}"
+    res = run(runner, "check", p, "--fix", out)
+    assert res.exit_code == 0, res.output
+    # no grid given: the cell is a thousandth of the map's diagonal, and said
+    x0, y0, x1, y1 = contourdtm.io.read_contours(p).bounds()
+    assert f"cell {np.hypot(x1 - x0, y1 - y0) / 1000:g} (a thousandth of the map's diagonal" in res.output
+    assert f"repairs to {side}" in res.output
+    lines, log = pyogrio.read_info(out), pyogrio.read_info(side)
+    assert lines["driver"] == driver == log["driver"] and lines["geometry_type"] == "LineString"
+    assert "HEIGHT" in list(lines["fields"]) and "source_fid" in list(lines["fields"])
+    assert log["geometry_type"] == "Point" and log["features"] >= 2
+    assert {"kind", "feature", "level", "change", "message"} <= set(log["fields"])
+    assert not [n for n in os.listdir(tmp_path) if ".part" in n]
+
+
+def test_check_fix_strict_refuses_and_writes_nothing(runner, tmp_path):
+    p = defects(tmp_path / "m.gpkg")
+    for out in (tmp_path / "fixed.gpkg", tmp_path / "fixed.shp"):
+        res = run(runner, "check", p, "--fix", out, "--strict")
+        assert_clean_error(res, "self", "[refused: self]", "at (500050.000, 5200050.000)",
+                           outputs=[out, tmp_path / "fixed_repairs.shp", tmp_path / "fixed.dbf"])
+    res = run(runner, "check", p, "--fix", tmp_path / "fixed.gpkg", "--refuse", "cross")
+    assert_clean_error(res, "[refused: cross]", "feature 4", outputs=[tmp_path / "fixed.gpkg"])
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["m.gpkg"]
+    # an unknown extension, and --fix with -o: refused before any work
+    res = run(runner, "check", p, "--fix", tmp_path / "fixed.xyz")
+    assert res.exit_code == 2 and "cannot tell the vector format" in res.output
+    res = run(runner, "check", p, "--fix", tmp_path / "a.gpkg", "-o", tmp_path / "b.gpkg")
+    assert res.exit_code == 2 and "not both" in res.output
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["m.gpkg"]
+
+
+def test_check_lists_what_build_would_repair_and_refuse(runner, tmp_path, monkeypatch):
+    p = defects(tmp_path / "m.gpkg")
+    res = run(runner, "check", p, "--resolution", 2)
+    assert res.exit_code == 1
+    lines = res.output.splitlines()
+    # today's problems, as they were, and one line per repair build would make
+    assert any(ln.startswith("self: the contour crosses itself, feature 2") for ln in lines)
+    assert any(ln.startswith("cross: contours of levels 30 and 40 cross or touch, feature 3 and 4") for ln in lines)
+    rep = [ln for ln in lines if ln.startswith("repairable ")]
+    assert ("repairable self: the contour of level 20 touched or crossed itself: split there into simple lines or "
+            "rings, feature 2, at (500050.000, 5200050.000)") in rep
+    assert any(ln.startswith("repairable cross: contours of levels 40 and 30 crossed") for ln in rep)
+    summary = [ln for ln in lines if ln.startswith("build would ")]
+    assert len(summary) == 1 and summary[0].startswith(f"build would repair {len(rep)} (self 1, ")
+    assert lines[-1] == "2 problems in 4 lines"
+    # --fix writes the repairs check lists: as many points
+    out = tmp_path / "fixed.gpkg"
+    assert run(runner, "check", p, "--resolution", 2, "--fix", out).exit_code == 0
+    assert pyogrio.read_info(out, layer="repairs")["features"] == len(rep)
+    # what --strict / --refuse would refuse, each repair named
+    res = run(runner, "check", p, "--resolution", 2, "--refuse", "cross")
+    assert res.exit_code == 1
+    assert [ln for ln in res.output.splitlines() if ln.startswith("refused ")] == [
+        "refused " + ln[len("repairable "):] for ln in rep if ln.startswith("repairable cross:")]
+    assert f"build would repair {len(rep) - 1} (self 1, " in res.output and "refuse 1 (cross 1)" in res.output
+    # a contradiction no repair mends (which ones are is the repairs' business: one is made up here):
+    # refused, as build says it, and found (exit 1), not unusable
+    import contourdtm.pipeline
+    from contourdtm.errors import InputError
+
+    def contradiction(*a, **k):
+        raise InputError("cross: contours of levels 30 and 40 contradict each other", fid=4, xy=(500240, 5200050))
+    with monkeypatch.context() as m:
+        m.setattr(contourdtm.pipeline, "prepare_contours", contradiction)
+        res = run(runner, "check", p)
+    assert res.exit_code == 1 and "build would refuse the map" in res.output
+    assert ("refused: cross: contours of levels 30 and 40 contradict each other, feature 4, at (500240.000, "
+            "5200050.000)") in res.output.splitlines()
+    assert "repairable " not in res.output and res.output.splitlines()[-1] == "2 problems in 4 lines"
+    # repairs and no problem (pieces of a ring, joined): found, exit 1; a clean map: 0
+    ring = np.asarray(shapely.Point(500050, 5200050).buffer(40).exterior.coords)
+    half = write_lines(tmp_path / "half.gpkg", [shapely.LineString(ring[:20]), shapely.LineString(ring[19:])],
+                       {"ELEV": np.array([10.0, 10.0])})
+    res = run(runner, "check", half)
+    assert res.exit_code == 1 and "build would repair 2 (join 2)" in res.output  # where they meet, both ends
+    assert len([ln for ln in res.output.splitlines() if ln.startswith("repairable join: ")]) == 2
+    assert res.output.splitlines()[-1] == "0 problems in 1 lines"
+    res = run(runner, "check", CONE)
+    assert res.exit_code == 0 and res.output.splitlines()[-1].startswith("clean: ")
+    assert "repairable " not in res.output and "build would" not in res.output
+
+
+def test_check_fix_overwrite(runner, tmp_path):
+    p = defects(tmp_path / "m.gpkg")
+    out, side = tmp_path / "fixed.shp", tmp_path / "fixed_repairs.shp"
+    assert run(runner, "check", p, "--fix", out).exit_code == 0
+    dbf = tmp_path / "fixed_repairs.dbf"
+    before = out.read_bytes(), dbf.read_bytes()
+    res = run(runner, "check", p, "--fix", out, "--resolution", 2)
+    assert_clean_error(res, "fixed.shp: exists", "--overwrite")
+    assert (out.read_bytes(), dbf.read_bytes()) == before
+    out.unlink()  # the log alone left: refused too, not overwritten
+    res = run(runner, "check", p, "--fix", out, "--resolution", 2)
+    assert_clean_error(res, "fixed_repairs.shp: exists", outputs=[out])
+    assert dbf.read_bytes() == before[1]
+    res = run(runner, "check", p, "--fix", out, "--resolution", 2, "--overwrite")
+    assert res.exit_code == 0, res.output
+    assert out.exists() and dbf.read_bytes() != before[1]  # the log of the other tolerances
+    gp = tmp_path / "fixed.gpkg"
+    assert run(runner, "check", p, "--fix", gp).exit_code == 0
+    assert_clean_error(run(runner, "check", p, "--fix", gp), "exists")
+    res = run(runner, "check", p, "--fix", gp, "--overwrite", "--resolution", 2)
+    assert res.exit_code == 0 and [str(n) for n, _ in pyogrio.list_layers(gp)] == ["fixed", "repairs"]

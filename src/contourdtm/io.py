@@ -30,7 +30,8 @@ PathLike = str | os.PathLike
 
 __all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff", "write_geotiff_tiles", "write_tin",
            "tin_format", "TIN_FORMATS", "read_tin", "write_axis", "write_points", "vector_format", "write_vector",
-           "write_offsets", "atomic_output", "check_output", "ELEVATION_NAMES"]
+           "write_offsets", "atomic_output", "check_output", "ELEVATION_NAMES", "contour_field", "write_repaired",
+           "repairs_path", "MULTI_LAYER", "REPAIRS_LAYER"]
 
 log = logging.getLogger(__name__)
 
@@ -165,6 +166,22 @@ def read_contours(path: PathLike, field: str | None = None, layer: str | None = 
     log.info("read %d contour lines (%d vertices) from %s layer %s, elevation %s", cs.n_lines, cs.n_vertices, p, lyr,
              fname or "from Z")
     return cs
+
+
+def contour_field(path: PathLike, field: str | None = None, layer: str | None = None) -> str | None:
+    """The field :func:`read_contours` takes the levels from, given the same
+    arguments: ``field`` as the file spells it, the one detected, or None
+    (the Z of 3D lines).
+
+    Raises
+    ------
+    InputError
+        As :func:`read_contours` does for the layer and the field.
+    """
+    import pyogrio
+
+    p, lyr = _open_layer(path, layer, lambda t: "line" in t.lower())
+    return _pick_field(pyogrio.read_info(p, layer=lyr), field, p, lyr)
 
 
 def read_spot_heights(path: PathLike, field: str | None = None, layer: str | None = None) -> SpotHeights:
@@ -681,7 +698,6 @@ def write_vector(path: PathLike, geoms: Any, fields: list, names: list, crs: Any
         ``.kml``).
     """
     import collections.abc
-    import glob
     import warnings
 
     import pyogrio.raw
@@ -698,10 +714,18 @@ def write_vector(path: PathLike, geoms: Any, fields: list, names: list, crs: Any
             pyogrio.raw.write(tmp, shapely.to_wkb(np.asarray(g, dtype=object)), f, names, driver=driver,
                               geometry_type=geometry_type, crs=crs.to_wkt() if hasattr(crs, "to_wkt") else crs,
                               layer=name, append=i > 0)
-        tbase, pbase = os.path.splitext(tmp)[0], os.path.splitext(os.path.abspath(p))[0]
-        for side in glob.glob(glob.escape(tbase) + ".*"):
-            if side != tmp:
-                os.replace(side, pbase + side[len(tbase):])
+        _move_side_files(tmp, p)
+
+
+def _move_side_files(tmp, path):
+    """Rename the side files GDAL wrote beside ``tmp`` (a shapefile's ``.dbf``, ``.shx``, ``.prj``) beside
+    ``path``; ``tmp`` itself is renamed by :func:`atomic_output`."""
+    import glob
+
+    tbase, pbase = os.path.splitext(tmp)[0], os.path.splitext(os.path.abspath(os.fspath(path)))[0]
+    for side in glob.glob(glob.escape(tbase) + ".*"):
+        if side != tmp:
+            os.replace(side, pbase + side[len(tbase):])
 
 
 def write_offsets(path: PathLike, offsets: Any, crs: Any, overwrite: bool = False) -> None:
@@ -714,3 +738,98 @@ def write_offsets(path: PathLike, offsets: Any, crs: Any, overwrite: bool = Fals
     write_vector(path, g, [np.asarray(offsets.face, dtype=np.int64), np.asarray(offsets.distance, dtype=np.float64)],
                  ["face", "offset"], crs, "MultiPolygon", overwrite=overwrite)
     log.info("wrote %s (%d offset polygons, step %g)", path, len(offsets), offsets.step)
+
+
+#: The OGR drivers whose files hold several layers: :func:`write_repaired` puts the repair log in the same file.
+MULTI_LAYER = ("GPKG", "SQLite")
+
+#: The name of the repair log's layer (and of its sidecar's suffix) that :func:`write_repaired` writes.
+REPAIRS_LAYER = "repairs"
+
+
+def repairs_path(path: PathLike) -> str:
+    """Where :func:`write_repaired` writes the repair log of ``path``:
+    ``path`` itself for a format of :data:`MULTI_LAYER` (a second layer),
+    else the sidecar ``<stem>_repairs<ext>`` beside it.
+
+    Raises
+    ------
+    InputError
+        An extension that names no vector format (:func:`vector_format`).
+    """
+    p = os.fspath(path)
+    if vector_format(p) in MULTI_LAYER:
+        return p
+    stem, ext = os.path.splitext(p)
+    return f"{stem}_{REPAIRS_LAYER}{ext}"
+
+
+def write_repaired(path: PathLike, contours: ContourSet, field: str = "ELEV", overwrite: bool = False) -> list:
+    """Write repaired contours and their repair log, as GRASS ``v.clean``
+    writes a cleaned map and its error points, in the vector format the
+    extension names (:func:`write_vector`).
+
+    The lines are LineString features (a ring closed) with the level in
+    ``field`` and the feature id they were repaired from in ``source_fid``;
+    their layer is named as the file (``contours`` if that is
+    :data:`REPAIRS_LAYER`). The log (``contours.log``) is one point per
+    repair, where it was made, with ``kind`` (the class,
+    :data:`contourdtm.repair.CLASSES`), ``feature``, ``other_feature`` (-1
+    for none), ``level``, ``change`` (how far the map moved there, map units)
+    and ``message``: layer :data:`REPAIRS_LAYER` of the same file for a
+    format of :data:`MULTI_LAYER`, else the sidecar :func:`repairs_path`
+    (written even when empty, so that a file and its log always go
+    together). Everything is written atomically (:func:`atomic_output`):
+    nothing is left of either file when one fails.
+
+    Returns
+    -------
+    list of str
+        The files written.
+
+    Raises
+    ------
+    InputError
+        An unknown extension; an output that exists (without
+        ``overwrite``) or cannot be written.
+    """
+    import warnings
+
+    import pyogrio.raw
+
+    p = os.fspath(path)
+    driver = vector_format(p)
+    side = repairs_path(p)
+    outs = [p] if side == p else [p, side]
+    for o in outs:  # both refused before anything is written
+        check_output(o, overwrite)
+    name = os.path.splitext(os.path.basename(p))[0]
+    name = "contours" if name == REPAIRS_LAYER else name
+    log_ = contours.log
+    lines = (contours.geometries(), [np.asarray(contours.levels, dtype=np.float64),
+                                     np.asarray(contours.fids, dtype=np.int64)], [field, "source_fid"], "LineString",
+             name)
+    points = (shapely.points(np.array([(r.x, r.y) for r in log_], dtype=np.float64).reshape(-1, 2)),
+              [np.array([r.kind for r in log_], dtype=object), np.array([r.fid for r in log_], dtype=np.int64),
+               np.array([-1 if r.other is None else r.other for r in log_], dtype=np.int64),
+               np.array([r.level for r in log_], dtype=np.float64),
+               np.array([r.change for r in log_], dtype=np.float64),
+               np.array([r.message for r in log_], dtype=object)],
+              ["kind", "feature", "other_feature", "level", "change", "message"], "Point", REPAIRS_LAYER)
+    crs = contours.crs
+    if crs is None:
+        log.warning("%s: no CRS (the source has none)", p)
+    with contextlib.ExitStack() as stack, warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="'crs' was not provided")  # said above
+        # a shapefile's names have 10 characters at most (other_feature: other_feat); said in the docs
+        warnings.filterwarnings("ignore", message="Normalized/laundered field name")
+        tmps = [stack.enter_context(atomic_output(o, overwrite)) for o in outs]
+        for tmp, (g, f, names, gtype, layer) in zip([tmps[0], tmps[-1]], (lines, points)):
+            # a second layer into the same file: GDAL adds it beside the first
+            pyogrio.raw.write(tmp, shapely.to_wkb(np.asarray(g, dtype=object)), f, names, driver=driver,
+                              geometry_type=gtype, crs=crs.to_wkt() if hasattr(crs, "to_wkt") else crs, layer=layer)
+        for tmp, o in zip(tmps, outs):
+            _move_side_files(tmp, o)
+    log.info("wrote %s (%d contour lines) and its %d repairs%s", p, contours.n_lines, len(log_),
+             "" if side == p else f" in {side}")
+    return outs

@@ -23,8 +23,8 @@ from .spots import SpotHeights, contradictions
 from .spots import prepare as prepare_spots
 from .tin import TIN, assemble
 
-__all__ = ["build", "build_tin", "default_spacing", "map_faces", "prepare_contours", "ring_spots", "STRICT",
-           "THIN_CELLS"]
+__all__ = ["build", "build_tin", "default_spacing", "map_faces", "prepare_contours", "repair_tolerances", "ring_spots",
+           "STRICT", "THIN_CELLS"]
 
 #: A map frame or grid extent: (xmin, ymin, xmax, ymax) in map coordinates.
 Bounds = Sequence[float]
@@ -248,6 +248,40 @@ STRICT = ("self", "overlap", "touch", "cross")
 THIN_CELLS = 0.0
 
 
+def repair_tolerances(cell: float, snap_tolerance: float | None = None, repair_tolerance: float | None = None,
+                      thin_tolerance: float | None = None) -> dict:
+    """The tolerances of :func:`prepare_contours` that ``build`` derives from
+    the output's cell, each one given (not None) kept as it is.
+
+    One place for the defaults, so that ``build``, ``check --fix`` and
+    :func:`build` repair a map alike.
+
+    Parameters
+    ----------
+    cell : float
+        The cell size (map units; the smaller side of a rectangular cell).
+    snap_tolerance, repair_tolerance : float, optional
+        Default: the cell.
+    thin_tolerance : float, optional
+        Default: :data:`THIN_CELLS` of the cell.
+
+    Returns
+    -------
+    dict
+        ``snap_tolerance``, ``repair_tolerance`` and ``thin_tolerance``, the
+        keyword arguments of :func:`prepare_contours`.
+
+    Examples
+    --------
+    >>> repair_tolerances(10.0, snap_tolerance=0.0)["snap_tolerance"], repair_tolerances(10.0)["repair_tolerance"]
+    (0.0, 10.0)
+    """
+    cell = float(cell)
+    return dict(snap_tolerance=cell if snap_tolerance is None else float(snap_tolerance),
+                repair_tolerance=cell if repair_tolerance is None else float(repair_tolerance),
+                thin_tolerance=THIN_CELLS * cell if thin_tolerance is None else float(thin_tolerance))
+
+
 def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: float,
                      interval: float | None = None, repair_tolerance: float | None = None,
                      thin_tolerance: float = 0.0, refuse: Sequence[str] = ()) -> ContourSet:
@@ -430,10 +464,9 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
     else:
         raise TypeError("give the grid: like= (a GridSpec or a raster), or resolution= (and bounds=)")
     res = min(spec.resolution)
-    cs = prepare_contours(cs, spec.bounds, snap_tolerance=res if snap_tolerance is None else snap_tolerance,
-                          interval=interval, repair_tolerance=res if repair_tolerance is None else repair_tolerance,
-                          thin_tolerance=THIN_CELLS * res if thin_tolerance is None else thin_tolerance,
-                          refuse=(STRICT if strict else ()) if refuse is None else refuse)
+    cs = prepare_contours(cs, spec.bounds, interval=interval,
+                          refuse=(STRICT if strict else ()) if refuse is None else refuse,
+                          **repair_tolerances(res, snap_tolerance, repair_tolerance, thin_tolerance))
     tin = build_tin(cs, frame=spec.bounds, spacing=spacing or default_spacing(cs, res), densify=spacing or 0.0,
                     interval=interval, axis_heights_mode=axis_heights_mode, jobs=jobs, spots=ring_spots(cs, spots),
                     strict=strict, surface=surface, executor=executor)

@@ -8,7 +8,8 @@ import sys
 
 import click
 
-from .options import field_opt, handle_errors, interval_opt, layer_opt, overwrite_opt, setup_logging, verbosity
+from .options import (field_opt, handle_errors, interval_opt, layer_opt, overwrite_opt, repair_kwargs, setup_logging,
+                      verbosity)
 
 log = logging.getLogger("contourdtm")
 
@@ -39,7 +40,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     from ..checks import check_faces
     from ..grid import NODATA, Grid, spec_from_bounds
     from ..pipeline import _like_spec as like_spec
-    from ..pipeline import STRICT, THIN_CELLS, build_tin, default_spacing, prepare_contours, ring_spots
+    from ..pipeline import build_tin, default_spacing, prepare_contours, ring_spots
     from ..repair import classes_of
     from ..tiles import TILE, grid_tiles, tile_windows
 
@@ -76,14 +77,9 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
             raise InputError(f"--extent {' '.join(f'{v:g}' for v in extent)} is empty (give XMIN YMIN XMAX YMAX)")
         spec = spec_from_bounds(bounds, resolution, cs.crs)
     res = min(spec.resolution)
-    tol = res if snap_tolerance is None else snap_tolerance
-    for name, v in (("--repair-tolerance", repair_tolerance), ("--thin-tolerance", thin_tolerance)):
-        if v is not None and not v >= 0:
-            raise InputError(f"{name} must be 0 or more, not {v:g}")
-    cs = prepare_contours(cs, spec.bounds, snap_tolerance=tol, interval=interval,
-                          repair_tolerance=res if repair_tolerance is None else repair_tolerance,
-                          thin_tolerance=THIN_CELLS * res if thin_tolerance is None else thin_tolerance,
-                          refuse=tuple(refuse or ()) + (STRICT if strict else ()))
+    cs = prepare_contours(cs, spec.bounds, interval=interval,
+                          **repair_kwargs(res, snap_tolerance=snap_tolerance, repair_tolerance=repair_tolerance,
+                                          thin_tolerance=thin_tolerance, strict=strict, refuse=refuse))
     spots = ring_spots(cs, spots)
     bar = None
     lines = progress and os.environ.get("CONTOURDTM_PROGRESS") == "lines"

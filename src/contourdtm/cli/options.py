@@ -37,6 +37,46 @@ layer_opt = click.option("--layer", default=None, metavar="NAME", help="Layer of
 overwrite_opt = click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 interval_opt = click.option("--interval", type=float, default=None, help="Contour interval (default: detected).")
 
+#: The repair classes ``--refuse`` takes (:data:`contourdtm.repair.CLASSES` but the merge of vertices within
+#: floating-point noise, which nothing refuses).
+REFUSABLE = ("self", "overlap", "touch", "join", "cross", "gap", "frame", "ring")
+
+
+def repair_opts(f):
+    """--refuse, --repair-tolerance and --thin-tolerance: the repairs of ``build`` and ``check``
+    (:func:`repair_kwargs`)."""
+    f = click.option("--thin-tolerance", type=float, default=None, metavar="D",
+                     help="Thin the vertices along each contour within this (default: build's fraction of the cell; "
+                     "0: keep every vertex). Each vertex dropped lies within it of a TIN edge at its level.")(f)
+    f = click.option("--repair-tolerance", type=float, default=None, metavar="D",
+                     help="Map units (default: the cell size): a loop a line makes of itself smaller than this is "
+                     "dropped; a stretch moved off a contour it crossed stays a hundredth of it away.")(f)
+    f = click.option("--refuse", "refuse", multiple=True, metavar="CLASS", type=click.Choice(REFUSABLE),
+                     help="Refuse this class of repair (repeatable): see docs/repairs.md.")(f)
+    return f
+
+
+def repair_kwargs(cell: float, *, snap_tolerance=None, repair_tolerance=None, thin_tolerance=None, strict=False,
+                  refuse=()) -> dict:
+    """The keyword arguments of :func:`contourdtm.pipeline.prepare_contours` from the options of
+    :func:`repair_opts`, ``--snap-tolerance`` and ``--strict``, with ``build``'s defaults for those not
+    given (:func:`contourdtm.pipeline.repair_tolerances`; ``--strict`` adds
+    :data:`contourdtm.pipeline.STRICT` to ``--refuse``).
+
+    Raises
+    ------
+    InputError
+        A negative tolerance, named by its option.
+    """
+    from ..pipeline import STRICT, repair_tolerances
+
+    for name, v in (("--snap-tolerance", snap_tolerance), ("--repair-tolerance", repair_tolerance),
+                    ("--thin-tolerance", thin_tolerance)):
+        if v is not None and not v >= 0:
+            raise InputError(f"{name} must be 0 or more, not {v:g}")
+    return dict(repair_tolerances(cell, snap_tolerance, repair_tolerance, thin_tolerance),
+                refuse=tuple(refuse or ()) + (STRICT if strict else ()))
+
 
 def _terminated(signum, frame):
     """SIGTERM (``kill``, ``timeout``, a scheduler ending a job): leave as SIGINT does, through the
