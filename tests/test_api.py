@@ -112,9 +112,10 @@ def test_build_tin_and_build_take_a_geodataframe():
 
 
 def test_errors_of_the_method_name_the_index_ids():
-    # two contours of different levels that cross: build refuses them with both ids from the index
+    # two contours of different levels that cross: build (strict: by default it cuts them there, issue 31)
+    # refuses them with both ids from the index
     a = shapely.linestrings([(500000, 5200400), (501000, 5200600)])
     b = shapely.linestrings([(500000, 5200600), (501000, 5200400)])
     gdf = frame({"ELEV": [100.0, 110.0]}, index=[7, 42], geoms=[a, b])
     with pytest.raises(InputError, match=r"feature 7 and 42, at \(500500\.000, 5200500\.000\)"):
-        contourdtm.build(gdf, resolution=50)
+        contourdtm.build(gdf, resolution=50, strict=True)

@@ -248,12 +248,13 @@ def test_no_grid_given(runner, tmp_path):
 
 
 def test_failure_leaves_no_partial_outputs(runner, tmp_path):
-    """A fatal problem found after reading (contours that cross) leaves nothing."""
+    """A fatal problem found after reading (contours that cross, refused with --strict; by default
+    they are cut at the crossing, issue 31) leaves nothing."""
     a = shapely.linestrings([(500000, 5200000), (501000, 5201000)])
     b = shapely.linestrings([(500000, 5201000), (501000, 5200000)])
     p = write_lines(tmp_path / "x.gpkg", [a, b], {"ELEV": np.array([100.0, 110.0])})
     out, tin = tmp_path / "o.tif", tmp_path / "t.gpkg"
-    res = run(runner, "build", p, "-o", out, "--tin", tin, "--resolution", 10)
+    res = run(runner, "build", p, "-o", out, "--tin", tin, "--resolution", 10, "--strict")
     assert_clean_error(res, "cross", "feature", outputs=[out, tin])
 
 

@@ -106,9 +106,10 @@ def test_run_streams_the_build_progress_in_order(tmp_path):
 def test_run_raises_the_command_error_line(tmp_path):
     bad, out = crossing(tmp_path / "cross.gpkg"), tmp_path / "dtm.tif"
     with pytest.raises(runner.CommandError) as e:
-        runner.run(COMMAND + ["build", str(bad), "-o", str(out), "--resolution", "10"], on_line=lambda ln: None,
-                   is_canceled=lambda: False)
-    status, _, err = cli("build", bad, "-o", out, "--resolution", 10)
+        runner.run(COMMAND + ["build", str(bad), "-o", str(out), "--resolution", "10", "--strict"],
+                   on_line=lambda ln: None, is_canceled=lambda: False)
+    # (build repairs the crossings by default, issue 31: --strict refuses them)
+    status, _, err = cli("build", bad, "-o", out, "--resolution", 10, "--strict")
     assert status == 2 and str(e.value) == err.strip()  # the command's one line, as is
     assert str(e.value).startswith("Error: cross: contours of levels 100 and 110 cross")
     assert not out.exists()

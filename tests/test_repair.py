@@ -13,7 +13,7 @@ from contourdtm.checks import FATAL, check_contours
 from contourdtm.contours import from_lines
 from contourdtm.errors import InputError
 from contourdtm.pipeline import prepare_contours
-from contourdtm.repair import LOCAL, classes_of, rebuild_levels, thin, untangle
+from contourdtm.repair import CUT, classes_of, rebuild_levels, thin
 
 FRAME = (0.0, 0.0, 100.0, 100.0)
 
@@ -111,14 +111,21 @@ def test_contours_of_different_levels_that_cross_are_untangled_locally():
     assert shapely.equals_exact(shapely.intersection(outer, far), shapely.intersection(ring(50, 50, 30), far), 1e-9)
 
 
-def test_an_x_of_two_levels_is_no_local_crossing_and_is_refused():
+def test_an_x_of_two_levels_is_cut_at_the_crossing_in_both_lines():
+    """Each half of each line on either side of the other: neither has a side to move to, so both are
+    cut around the crossing (a gap of 2 CUT tolerances), and reported."""
     a = shapely.LineString([(0, 0), (100, 100)])
     b = shapely.LineString([(0, 100), (100, 0)])
-    cs = from_lines([a, b], [10.0, 20.0])
-    assert untangle(cs, 4.0) is cs  # each half of each line is on either side: no change of at most LOCAL
-    assert LOCAL < 0.5  # each line is half on either side
-    with pytest.raises(InputError, match="cross"):
-        prepare_contours(cs, FRAME, snap_tolerance=1.0)
+    cs = prepare_contours(from_lines([a, b], [10.0, 20.0]), FRAME, snap_tolerance=1.0, repair_tolerance=4.0)
+    cross = [r for r in cs.log if r.kind == "cross"]
+    assert sorted((r.fid, r.other) for r in cross) == [(0, 1), (1, 0)]
+    assert all(r.x == pytest.approx(50) and r.y == pytest.approx(50) for r in cross)
+    # the first line's gap is then snapped shut (it is narrower than the snap tolerance, and the other
+    # line's gap leaves room): one line goes through, the other is cut
+    assert [r.kind for r in cs.log if r.kind == "gap"] == ["gap"]
+    assert cs.n_lines == 3 and not [p for p in check_contours(cs, frame=FRAME) if p.kind in FATAL]
+    d = np.sort(shapely.distance(cs.geometries(), shapely.Point(50, 50)))
+    assert d[0] < 1e-9 and np.allclose(d[1:], CUT * 4.0, rtol=1e-6)  # the cut halves end a gap's radius away
 
 
 @pytest.mark.parametrize("geoms, levels, kind", [
@@ -186,3 +193,25 @@ def test_random_defects_are_mended_and_every_repair_is_logged(seed, sigma):
     assert all(r.kind in ("vertex", "ring", "self", "overlap", "touch", "join", "cross", "gap", "frame")
                and np.isfinite([r.x, r.y]).all() for r in out.log)
     assert out.n_lines >= 5
+
+
+def test_across_a_gap_beyond_the_tolerance_the_surface_is_continuous_and_within_the_levels():
+    """Issue 31 (e): a contour with a gap wider than the snap tolerance; the face then touches three
+    levels (10, 20, 30), and the surface across the open end stays between them, near 20 where the
+    line would be, without a step."""
+    t = np.linspace(0, 2 * np.pi, 128, endpoint=False)
+    mid = np.column_stack([50 + 25 * np.cos(t), 50 + 25 * np.sin(t)])
+    gap = (t > 0.0) & (t < 0.8)  # about 20 m of the 20 ring missing
+    k0 = np.flatnonzero(gap)[-1] + 1
+    geoms = [ring(50, 50, 40, n=128), shapely.LineString(np.roll(mid, -k0, axis=0)[:(~gap).sum()]),
+             ring(50, 50, 10, n=128)]
+    v = contourdtm.build(geoms, [10.0, 20.0, 30.0], resolution=1.0, bounds=FRAME).values
+    yy, xx = np.mgrid[0:100, 0:100] + 0.5
+    r = np.hypot(xx - 50, (100 - yy) - 50)
+    ang = np.arctan2((100 - yy) - 50, xx - 50) % (2 * np.pi)
+    band = (r > 11) & (r < 39)
+    in_gap = band & (ang > 0.05) & (ang < 0.75)
+    assert 10 <= v[band].min() and v[band].max() <= 30
+    assert np.abs(v[in_gap & (np.abs(r - 25) < 1)] - 20).max() < 3.5  # measured 2.3
+    step = np.abs(np.diff(v, axis=1))
+    assert step[in_gap[:, 1:]].max() <= 2 * step[band[:, 1:] & ~in_gap[:, 1:]].max()  # measured 1.4 vs 0.8

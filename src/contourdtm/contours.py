@@ -72,8 +72,8 @@ class Repair:
     change: float = 0.0
 
     def __str__(self):
-        return f"{self.kind}: {self.message}, feature {self.fid}" + (
-            f" and {self.other}" if self.other is not None else "") + f", at ({self.x:.3f}, {self.y:.3f})"
+        other = "" if self.other is None else " (two of its pieces)" if self.other == self.fid else f" and {self.other}"
+        return f"{self.kind}: {self.message}, feature {self.fid}{other}, at ({self.x:.3f}, {self.y:.3f})"
 
 
 @dataclass(frozen=True)
@@ -559,10 +559,11 @@ def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | N
         segs.append(seg)
         seg_levels.append(lv[i])
         fa, fb = cs.fids[owner[i]], cs.fids[owner[j]]
-        who = f"features {min(fa, fb)} and {max(fa, fb)}" if owner[i] != owner[j] else f"the ends of feature {fa}"
+        who = (f"the ends of feature {fa}" if owner[i] == owner[j] else f"two pieces of feature {fa}" if fa == fb
+               else f"features {min(fa, fb)} and {max(fa, fb)}")
         p = 0.5 * (ends[i] + ends[j])
         log.warning("contours: snapped a gap of %g between %s (level %g) at (%.3f, %.3f)", d[k], who, lv[i], *p)
-        records.append(Repair("gap", int(min(fa, fb)), int(max(fa, fb)) if owner[i] != owner[j] else None, *p,
+        records.append(Repair("gap", int(min(fa, fb)), int(max(fa, fb)) if fa != fb else None, *p,
                               float(lv[i]), f"a gap of {d[k]:g} between line ends of level {lv[i]:g} snapped shut",
                               float(d[k])))
     if not segs:

@@ -2,6 +2,7 @@
 with :func:`build`, the grid)."""
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -17,7 +18,7 @@ from .faces import Faces, close_beyond_frame, decompose
 from .errors import InputError
 from .grid import Grid, GridSpec
 from .heights import TOP_CAP, axis_heights
-from .repair import rebuild_levels, thin, untangle
+from .repair import move_apart, rebuild_levels, thin, untangle
 from .smooth import half_height_breaks
 from .spots import SpotHeights, contradictions
 from .spots import prepare as prepare_spots
@@ -242,10 +243,7 @@ STRICT = ("self", "overlap", "touch", "cross")
 #: the TIN's contours by up to it, which the grid sees through the slope: on the harness's jacksboro 20 m
 #: contours (74 m cells) a twentieth of the cell raised the RMSE by 5 %, a hundredth by about 1 %, while a
 #: hundredth still halves twice-Chaikin-smoothed lines.
-#: Off by default for now: the suite's invariant "every input vertex is a TIN vertex" (tests/test_fuzz.py,
-#: tests/test_qc.py) has not yet been restated as issue 31 asks (within the thinning tolerance of a TIN
-#: contour edge at its level); ``--thin-tolerance`` turns it on.
-THIN_CELLS = 0.0
+THIN_CELLS = 1 / 100
 
 
 def repair_tolerances(cell: float, snap_tolerance: float | None = None, repair_tolerance: float | None = None,
@@ -332,22 +330,27 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
         x0, y0, x1, y1 = frame
         rtol = MERGE_TOL * float(np.hypot(x1 - x0, y1 - y0))
     n0 = len(contours.log)
-    # one level, then different levels; a stretch moved may come to touch a line of its own level
-    cs = rebuild_levels(untangle(rebuild_levels(contours, rtol), rtol), rtol)
-    cs = extend_to_frame(snap_gaps(cs, snap_tolerance, frame=frame), snap_tolerance, frame)
-    cs = thin(cs, thin_tolerance)
-    problems = check_contours(cs, frame=frame, interval=interval)
-    for _ in range(4):  # a touch is reported at one point per pair of lines: a pair may touch again
-        touches = [(p.x, p.y) for p in problems if p.kind == "touch"]
-        moved = separate_touches(cs, touches) if touches else cs
-        if moved is cs:
-            break
-        cs = moved
+    with _held(bool(refuse)) as held:  # with refusals, the repairs are said only if none is refused
+        # one level, then different levels; a stretch moved may come to touch a line of its own level
+        cs = rebuild_levels(untangle(rebuild_levels(contours, rtol), rtol), rtol)
+        cs = extend_to_frame(snap_gaps(cs, snap_tolerance, frame=frame), snap_tolerance, frame)
+        cs = thin(cs, thin_tolerance)
         problems = check_contours(cs, frame=frame, interval=interval)
-    refused = [r for r in contours.log + cs.log[n0:] if r.kind in set(refuse)]
-    if refused:
-        more = f" (and {len(refused) - 1} more; contourdtm check lists them)" if len(refused) > 1 else ""
-        raise InputError(f"{refused[0]} [refused: {refused[0].kind}]{more}")
+        for k in range(6):  # a touch is reported at one point per pair of lines: a pair may touch again
+            touches = [(p.x, p.y) for p in problems if p.kind == "touch"]
+            moved = separate_touches(cs, touches) if touches else cs
+            if moved is cs:  # not at a vertex of both, or touching again: moved apart there
+                near = [(p.x, p.y) for p in problems if p.kind in ("touch", "cross")]
+                moved = move_apart(cs, near, rtol) if near and k < 5 else cs
+            if moved is cs:
+                break
+            cs = moved
+            problems = check_contours(cs, frame=frame, interval=interval)
+        refused = [r for r in contours.log + cs.log[n0:] if r.kind in set(refuse)]
+        if refused:
+            held.clear()
+            more = f" (and {len(refused) - 1} more; contourdtm check lists them)" if len(refused) > 1 else ""
+            raise InputError(f"{refused[0]} [refused: {refused[0].kind}]{more}")
     fatal = [p for p in problems if p.kind in FATAL]
     if fatal:
         more = f" (and {len(fatal) - 1} more; contourdtm check lists them)" if len(fatal) > 1 else ""
@@ -358,6 +361,32 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
     for kind, ps in by_kind.items():
         log.warning("%d %s problems, e.g. %s", len(ps), kind, ps[0])
     return cs
+
+
+@contextlib.contextmanager
+def _held(hold: bool):
+    """Hold back what the repairs log (the loggers of :mod:`contourdtm.repair` and
+    :mod:`contourdtm.contours`) until the block ends, then log it; a block that clears the list (a
+    refusal) logs none of it: the refusal's one line says what is wrong."""
+    held: list = []
+    if not hold:
+        yield held
+        return
+    loggers = [logging.getLogger(n) for n in ("contourdtm.repair", "contourdtm.contours")]
+
+    def keep(record):
+        held.append(record)
+        return False
+
+    for lg in loggers:
+        lg.addFilter(keep)
+    try:
+        yield held
+    finally:
+        for lg in loggers:
+            lg.removeFilter(keep)
+        for record in held:
+            logging.getLogger(record.name).handle(record)
 
 
 def ring_spots(contours: ContourSet, spots: SpotHeights | None = None) -> SpotHeights | None:
@@ -413,9 +442,10 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
         Gaps and ends short of the frame closed up to this distance
         (default: the cell size; 0: never).
     interval, spacing, surface, axis_heights_mode, jobs, executor
-        As for :func:`build_tin` (``spacing`` default: the median input
-        segment, at least the cell size; the contours are densified to
-        ``spacing`` only when it is given).
+        As for :func:`build_tin` (``spacing`` default: the cell size, so that
+        the refinement's smallest split, an eighth of it, follows the cell and
+        not the input's vertex spacing (issue 31); the contours are densified
+        to ``spacing`` only when it is given).
     strict : bool
         Refuse the repairs of :data:`STRICT` (and, as for :func:`build_tin`,
         a spot height that contradicts its face) instead of making them.
@@ -467,7 +497,7 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
     cs = prepare_contours(cs, spec.bounds, interval=interval,
                           refuse=(STRICT if strict else ()) if refuse is None else refuse,
                           **repair_tolerances(res, snap_tolerance, repair_tolerance, thin_tolerance))
-    tin = build_tin(cs, frame=spec.bounds, spacing=spacing or default_spacing(cs, res), densify=spacing or 0.0,
+    tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, densify=spacing or 0.0,
                     interval=interval, axis_heights_mode=axis_heights_mode, jobs=jobs, spots=ring_spots(cs, spots),
                     strict=strict, surface=surface, executor=executor)
     return grid_tin(tin, like=spec, fit_contours=fit_contours, drainage=drainage)

@@ -70,11 +70,10 @@ SEPARATION = 0.01
 #: point (fraction of the repair tolerance), so that it does not touch the line that goes on there.
 PULL_BACK = 0.01
 
-#: A crossing is mended where one of the two lines has a side: its stretches on the wrong side of the
-#: other are at most this fraction of it (the issue's "a line whose every vertex is in conflict" is
-#: refused; a line has a wrong side only where less of it lies), or at most :data:`LOCAL_TOLERANCES`
-#: repair tolerances (cells) long. Two long lines that cross in an X, each half on either side of the
-#: other, have no side: they contradict each other, and are refused.
+#: A crossing is mended by moving (or cutting out) the stretches of one line that lie on the wrong side
+#: of the other where they are local: at most this fraction of the line, or at most
+#: :data:`LOCAL_TOLERANCES` repair tolerances (cells) long. Two lines that cross in an X, each half on
+#: either side of the other, have no side: both are cut at the crossing (:func:`_cut_crossings`).
 LOCAL = 0.45
 LOCAL_TOLERANCES = 4.0
 
@@ -407,29 +406,40 @@ def _at(c, cum, s):
     return c[k - 1] + u * (c[k] - c[k - 1])
 
 
-def _side(g_coords, g_closed, pts):
-    """+1 / -1: which side of the line ``g`` each point is on (inside / outside of a ring; left / right
-    of an open line, at the nearest point of it, the line continued straight beyond its ends), 0 on it."""
-    pts = np.atleast_2d(pts)
-    if g_closed:
-        poly = shapely.Polygon(g_coords)
-        p = shapely.points(pts)
-        inside = shapely.contains_properly(poly, p)
-        on = shapely.dwithin(shapely.LinearRing(g_coords), p, 0.0)
-        return np.where(on, 0, np.where(inside, 1, -1))
-    # beyond its ends, an open line goes on straight (else a point past an end has no side)
+def _sider(g_coords, g_closed, span):
+    """A function of points: +1 / -1, which side of the line ``g`` each is on (inside / outside of a
+    ring; left / right of an open line, at the nearest point of it, the line continued straight by
+    ``2 * span`` beyond its ends, so that a point past an end has a side), 0 on it. The geometry is
+    made once, for the many points of a repair."""
     c = np.asarray(g_coords, dtype=np.float64)
-    far = 2.0 * (float(np.ptp(np.vstack([c, pts]), axis=0).max()) + 1.0)
+    if g_closed:
+        poly, ring = shapely.Polygon(c), shapely.LinearRing(c)
+        shapely.prepare(poly)
+
+        def side(pts):
+            p = shapely.points(np.atleast_2d(pts))
+            return np.where(shapely.dwithin(ring, p, 0.0), 0, np.where(shapely.contains_properly(poly, p), 1, -1))
+        return side
+    far = 2.0 * (float(span) + float(np.ptp(c, axis=0).max()) + 1.0)
     t0, t1 = c[0] - c[1], c[-1] - c[-2]
     t0, t1 = t0 / max(float(np.hypot(*t0)), 1e-300), t1 / max(float(np.hypot(*t1)), 1e-300)
     line = shapely.LineString(np.vstack([c[0] + far * t0, c, c[-1] + far * t1]))
-    d = shapely.line_locate_point(line, shapely.points(pts))
-    h = 1e-6 * max(shapely.length(line), 1e-12)
-    a = shapely.get_coordinates(shapely.line_interpolate_point(line, np.maximum(d - h, 0)))
-    b = shapely.get_coordinates(shapely.line_interpolate_point(line, np.minimum(d + h, shapely.length(line))))
-    q = shapely.get_coordinates(shapely.line_interpolate_point(line, d))
-    cr = (b[:, 0] - a[:, 0]) * (pts[:, 1] - q[:, 1]) - (b[:, 1] - a[:, 1]) * (pts[:, 0] - q[:, 0])
-    return np.sign(cr).astype(int)
+    length = float(shapely.length(line))
+    h = 1e-6 * max(length, 1e-12)
+
+    def side(pts):
+        pts = np.atleast_2d(pts)
+        d = shapely.line_locate_point(line, shapely.points(pts))
+        a = shapely.get_coordinates(shapely.line_interpolate_point(line, np.maximum(d - h, 0)))
+        b = shapely.get_coordinates(shapely.line_interpolate_point(line, np.minimum(d + h, length)))
+        q = shapely.get_coordinates(shapely.line_interpolate_point(line, d))
+        cr = (b[:, 0] - a[:, 0]) * (pts[:, 1] - q[:, 1]) - (b[:, 1] - a[:, 1]) * (pts[:, 0] - q[:, 0])
+        return np.sign(cr).astype(int)
+    return side
+
+
+def _span(*coords) -> float:
+    return float(np.ptp(np.vstack(coords), axis=0).max())
 
 
 def _excursions(m, m_closed, g, g_closed, pts):
@@ -448,7 +458,7 @@ def _excursions(m, m_closed, g, g_closed, pts):
         return [], 0, mline, L
     mid = shapely.get_coordinates(shapely.line_interpolate_point(mline, ((lo + hi) / 2) % L if m_closed
                                                                  else (lo + hi) / 2))
-    side = _side(g, g_closed, mid)
+    side = _sider(g, g_closed, _span(m, g))(mid)
     length = hi - lo
     plus, minus = length[side > 0].sum(), length[side < 0].sum()
     right = 1 if plus >= minus else -1
@@ -465,6 +475,7 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta):
     gg = np.vstack([g, g[:1]]) if g_closed else g
     gline = shapely.LineString(gg)
     Lg = float(shapely.length(gline))
+    side = _sider(g, g_closed, _span(m, g))
     if m_closed:  # start the ring in a stretch on the right side, so that the excursions do not wrap
         start = sorted(exc)[-1][1] % L
         mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
@@ -505,7 +516,7 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta):
                 continue
             if np.hypot(*(oc[0] - p)) > np.hypot(*(oc[-1] - p)):
                 oc = oc[::-1]
-            if _side(g, g_closed, oc[len(oc) // 2])[0] == right:
+            if side(oc[len(oc) // 2])[0] == right:
                 best = oc
                 break
         if best is None:
@@ -557,14 +568,28 @@ def _nudged(m, m_closed, g, g_closed, right, delta, eps):
     b = shapely.get_coordinates(shapely.line_interpolate_point(gline, np.minimum(d + h, shapely.length(gline))))
     t = b - a
     n = np.column_stack([-t[:, 1], t[:, 0]]) / np.maximum(np.hypot(*t.T), 1e-300)[:, None]
+    side = _sider(g, g_closed, _span(m, g))
     new = m.copy()
     for k, v, nv in zip(on, m[on], n):
         for sgn in (1, -1):
             cand = v + sgn * delta * nv
-            if _side(g, g_closed, cand)[0] == right:
+            if side(cand)[0] == right:
                 new[k] = cand
                 break
     return new
+
+
+def _pairs(geoms, among=None):
+    """The pairs (i < j) of lines that intersect: all (:func:`contourdtm.checks.intersecting_lines`),
+    or those with one of the lines ``among`` (the lines a round changed, which :func:`_rebuilt` puts
+    last)."""
+    if among is None:
+        return intersecting_lines(geoms)
+    qi, qj = shapely.STRtree(geoms).query(geoms[among], predicate="intersects")
+    a, b = among[qi], qj
+    keep = a != b
+    pairs = np.unique(np.sort(np.column_stack([a[keep], b[keep]]), axis=1), axis=0).reshape(-1, 2)
+    return pairs[:, 0], pairs[:, 1]
 
 
 def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
@@ -576,7 +601,8 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
     line's stretch between the same crossings, moved :data:`SEPARATION` of ``tolerance`` to the right
     side (``shapely.offset_curve``); a stretch at an open line's end is cut off. The surface across it
     then stays between the two levels. A third line that the moved stretch meets is mended in the next
-    round (:data:`ROUNDS` at most); what is left crossing is for the checks to refuse.
+    round (:data:`ROUNDS` at most); what is left crossing is cut at the crossings
+    (:func:`_cut_crossings`).
 
     Returns
     -------
@@ -585,13 +611,14 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
         record per stretch moved in ``log``.
     """
     cs = contours
+    among = None
     for _ in range(ROUNDS):
         geoms = cs.geometries()
-        i, j = intersecting_lines(geoms)
+        i, j = _pairs(geoms, among)
         diff = cs.levels[i] != cs.levels[j]
         i, j = i[diff], j[diff]
         if not len(i):
-            return cs
+            break
         o = cs.offsets
         coords = {k: cs.coords[o[k]:o[k + 1]] + cs.origin for k in np.union1d(i, j)}
         changed: dict = {}
@@ -606,18 +633,20 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
             pts = shapely.get_coordinates(shapely.intersection(ga, gb))
             if not len(pts):
                 continue
-            plans, sides, wrong = [], {}, False
+            plans, sides, clear = [], {}, []
             for m, g in ((a, b), (b, a)):
                 exc, right, _, L = _excursions(coords[m], cs.closed[m], coords[g], cs.closed[g], pts)
                 sides[m] = right
                 cost = sum(t - s for s, t in exc)
-                wrong |= bool(exc)
+                if not exc:
+                    clear.append((m, g))
                 if exc and (cost <= LOCAL * L or cost <= LOCAL_TOLERANCES * tolerance):
                     plans.append((cost, m, g, exc, right, L))
-            if wrong and not plans:  # no local change mends them: left for the checks to refuse, located
+            if not plans and not clear:  # neither has a side: cut at the crossing, after the rounds
                 continue
-            if not plans:  # they touch or run along each other without crossing: move apart by a hair
-                for m, g in ((a, b), (b, a)):
+            if not plans:  # one lies on one side of the other, and touches it (an end on it, a tangent),
+                # or they run along each other: moved apart by a hair
+                for m, g in clear:
                     new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps)
                     if new is not None:
                         changed[m] = coords[m] = new
@@ -666,6 +695,7 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
             new_l += [cs.levels[k]] * len(lines)
             new_f += [cs.fids[k]] * len(lines)
         cs = _rebuilt(cs, list(changed), new_g, new_l, new_f, records)
+        among = np.arange(cs.n_lines - len(new_g), cs.n_lines)  # the next round looks at these only
     return _cut_crossings(cs, tolerance)
 
 
@@ -700,7 +730,7 @@ def move_apart(contours: ContourSet, points, tolerance: float) -> ContourSet:
                 for m, g in ((int(near[x]), int(near[y])), (int(near[y]), int(near[x]))):
                     cm = coords.get(m, cs.coords[o[m]:o[m + 1]] + cs.origin)
                     cg = coords.get(g, cs.coords[o[g]:o[g + 1]] + cs.origin)
-                    side = _side(cg, cs.closed[g], cm)
+                    side = _sider(cg, cs.closed[g], _span(cm, cg))(cm)
                     right = 1 if (side > 0).sum() >= (side < 0).sum() else -1
                     new = _nudged(cm, cs.closed[m], cg, cs.closed[g], right, delta, delta)
                     if new is None:
@@ -719,24 +749,22 @@ def move_apart(contours: ContourSet, points, tolerance: float) -> ContourSet:
 
 
 def _has_side(cs, a, b, pts, tolerance) -> bool:
-    """Whether one of the lines ``a`` and ``b``, crossing at ``pts``, has a side of the other (its
-    stretches on the wrong side local, :data:`LOCAL`), or neither has a wrong side at all (they touch)."""
+    """Whether one of the lines ``a`` and ``b``, crossing at ``pts``, has a side of the other: no
+    stretch on the wrong side of it (they touch), or local ones (:data:`LOCAL`)."""
     o = cs.offsets
-    wrong = False
     for m, g in ((a, b), (b, a)):
         cm, cg = (cs.coords[o[k]:o[k + 1]] + cs.origin for k in (m, g))
         exc, _, _, L = _excursions(cm, cs.closed[m], cg, cs.closed[g], pts)
         cost = sum(t - s for s, t in exc)
-        if exc and (cost <= LOCAL * L or cost <= LOCAL_TOLERANCES * tolerance):
+        if not exc or cost <= LOCAL * L or cost <= LOCAL_TOLERANCES * tolerance:
             return True
-        wrong |= bool(exc)
-    return not wrong
+    return False
 
 
 def _cut_crossings(cs: ContourSet, tolerance: float) -> ContourSet:
-    """What :func:`untangle`'s rounds leave crossing where one line has a side (:func:`_has_side`): the
-    shorter line is cut around each crossing point (a gap of ``2 * CUT`` of the tolerance, widened
-    twice if the cut pieces still cross)."""
+    """What :func:`untangle`'s rounds leave crossing: the shorter line is cut around each crossing point
+    (a gap of ``2 * CUT`` of the tolerance, widened twice if the cut pieces still cross), both lines
+    where neither has a side of the other (:func:`_has_side`)."""
     for r in (CUT, 4 * CUT, 16 * CUT):
         geoms = cs.geometries()
         i, j = intersecting_lines(geoms)
@@ -755,16 +783,16 @@ def _cut_crossings(cs: ContourSet, tolerance: float) -> ContourSet:
             pts = shapely.get_coordinates(inter)
             if not len(pts):
                 continue
-            if not _has_side(cs, m, g, pts, tolerance):
-                continue  # an X: left to refuse
             hole = shapely.union_all(shapely.buffer(shapely.points(pts), r * tolerance))
-            rest = shapely.get_parts(shapely.difference(geoms[m], hole))
-            rest = [p for p in rest if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 0]
-            cut[m] = rest
-            records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *pts[0], float(cs.levels[m]),
-                                  f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed at "
-                                  f"{len(pts)} points: feature {cs.fids[m]} cut there (gaps of "
-                                  f"{2 * r * tolerance:.3g})", r * tolerance))
+            # where neither line has a side of the other (an X), both are cut: the issue's "cutting the
+            # crossing stretch out of both lines", the stretch being the crossing itself
+            for k, other in ((m, g), (g, m)) if not _has_side(cs, m, g, pts, tolerance) else ((m, g),):
+                rest = shapely.get_parts(shapely.difference(geoms[k], hole))
+                cut[k] = [p for p in rest if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 0]
+                records.append(Repair("cross", int(cs.fids[k]), int(cs.fids[other]), *pts[0],
+                                      float(cs.levels[k]), f"contours of levels {cs.levels[k]:g} and "
+                                      f"{cs.levels[other]:g} crossed at {len(pts)} point{'s' if len(pts) > 1 else ''}: feature {cs.fids[k]} "
+                                      f"cut there (gaps of {2 * r * tolerance:.3g})", r * tolerance))
         if not cut:
             return cs
         _say(records)

@@ -38,9 +38,10 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     from .. import io
     from ..errors import InputError
     from ..checks import check_faces
+    from ..contours import clip_contours
     from ..grid import NODATA, Grid, spec_from_bounds
     from ..pipeline import _like_spec as like_spec
-    from ..pipeline import build_tin, default_spacing, prepare_contours, ring_spots
+    from ..pipeline import build_tin, prepare_contours, ring_spots
     from ..repair import classes_of
     from ..tiles import TILE, grid_tiles, tile_windows
 
@@ -89,14 +90,15 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
                                                               label="building", file=sys.stderr)
         bar.__enter__()
     try:
-        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or default_spacing(cs, res), densify=spacing or 0.0,
+        tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, densify=spacing or 0.0,
                         interval=interval, jobs=jobs, axis_heights_mode=axis_heights,
                         progress=(lambda s: bar.update(1, s)) if bar else None, spots=spots, strict=strict,
                         surface=surface, executor=executor)
     finally:
         if bar:
             bar.__exit__(None, None, None)
-    jumps = check_faces(cs, tin.faces, interval=interval)
+    # the faces are those of the contours clipped to the frame (build_tin clips them): their line numbers
+    jumps = check_faces(clip_contours(cs, spec.bounds), tin.faces, interval=interval)
     if jumps:
         log.warning("%d faces are bounded by levels more than one interval apart: %s%s (contourdtm check lists "
                     "them)", len(jumps), jumps[0], "; ..." if len(jumps) > 1 else "")
@@ -259,7 +261,7 @@ def _fmt_bytes(n):
               help="Map units (default: the cell size): a loop a line makes of itself smaller than this is dropped; "
               "a stretch moved off a contour it crossed stays a hundredth of it away.")
 @click.option("--thin-tolerance", type=float, default=None, metavar="D",
-              help="Thin the vertices along each contour within this (default 0: keep "
+              help="Thin the vertices along each contour within this (default: a hundredth of the cell; 0: keep "
               "every vertex). Each vertex dropped lies within it of a TIN edge at its level.")
 @click.option("--snap-tolerance", type=float, default=None,
               help="Join line ends of one level closer than this, and extend ends this close to the frame to it "
