@@ -46,6 +46,7 @@ nav:
   - Home: index.md
   - Install: install.md
   - Command line: cli.md
+  - Repairs: repairs.md
   - Python API:
       - Overview: api/index.md
       - contours: api/contours.md
@@ -59,6 +60,7 @@ nav:
       - pipeline: api/pipeline.md
       - spots: api/spots.md
       - checks: api/checks.md
+      - repair: api/repair.md
       - io: api/io.md
       - qc: api/qc.md
       - xr: api/xr.md

@@ -256,7 +256,7 @@ def _fmt_bytes(n):
               "skipping them with a warning.")
 @click.option("--refuse", "refuse", multiple=True, metavar="CLASS",
               type=click.Choice(["self", "overlap", "touch", "join", "cross", "gap", "frame", "ring"]),
-              help="Refuse this class of repair (repeatable): see docs/repairs.md.")
+              help="Refuse this class of repair (repeatable; the classes: docs/repairs.md).")
 @click.option("--repair-tolerance", type=float, default=None, metavar="D",
               help="Map units (default: the cell size): a loop a line makes of itself smaller than this is dropped; "
               "a stretch moved off a contour it crossed stays a hundredth of it away.")
