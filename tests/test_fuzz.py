@@ -324,8 +324,8 @@ def m_crossing(draw, s):
                and np.isfinite(_coords(g)).all() and s.levels[j] != lv and shapely.intersects(line, g)]
     s.geoms.append(line)
     s.levels.append(lv)
-    if crossed:
-        s.errors.append(("cross", "feature", "at ("))
+    if crossed:  # mended (issue 31 (d)): cut where it crosses, and named
+        s.named.add(len(s.geoms))
     s.notes.append(f"crossing line feature {len(s.geoms)} over {crossed[:5]}")
 
 
@@ -419,7 +419,7 @@ def m_duplicate_feature(draw, s):
     g = s.geoms[i]
     s.geoms.append(g.reverse() if draw(st.booleans()) else g)
     s.levels.append(s.levels[i])
-    s.errors.append(("overlap", "feature", "at ("))
+    s.named.update({i + 1, len(s.geoms)})  # kept once (issue 31 (b)), both named
     s.notes.append(f"feature {i + 1} repeated as {len(s.geoms)}")
 
 
@@ -441,12 +441,74 @@ def m_extent(draw, s):
     s.notes.append(f"extent {s.extent}")
 
 
+# the defect families of real maps (issue 31): build mends them, and names what it changed
+
+
+def m_jitter(draw, s):
+    """Every vertex moved by N(0, sigma), sigma 1/50..1/3 of a cell (hand digitizing): self-crossings,
+    crossings of neighbours where contours are close."""
+    sigma = _log_uniform(draw, 0.02, 0.33) * s.cell
+    rng = np.random.default_rng(draw(st.integers(0, 2 ** 31)))
+    for i in _line_indices(s):
+        c = _coords(s.geoms[i])
+        closed = len(c) > 3 and (c[0] == c[-1]).all()
+        c = c + rng.normal(0, sigma, c.shape)
+        if closed:
+            c[-1] = c[0]
+        s.geoms[i] = shapely.LineString(c)
+    s.notes.append(f"jitter {sigma / s.cell:.2f} cell")
+
+
+def m_generalise(draw, s):
+    """Douglas-Peucker of every line at 0.5..3 cells (generalised lines: crossings, touches, rings
+    collapsed to a segment or a point)."""
+    tol = draw(st.floats(0.5, 3.0)) * s.cell
+    for i in _line_indices(s):
+        g = shapely.simplify(s.geoms[i], tol, preserve_topology=False)
+        if not shapely.is_empty(g) and shapely.get_num_coordinates(g) >= 2:
+            s.geoms[i] = g
+    s.notes.append(f"Douglas-Peucker {tol / s.cell:.1f} cell")
+
+
+def m_pieces(draw, s):
+    """A line cut in 2..6 pieces, in shuffled order, some reversed (map sheets), three ends at a point
+    where a piece is given twice at its end."""
+    i = _pick(draw, [j for j in _line_indices(s) if len(_coords(s.geoms[j])) >= 8])
+    c = _coords(s.geoms[i])
+    n = draw(st.integers(2, min(6, len(c) // 3)))
+    cuts = sorted(draw(st.lists(st.integers(1, len(c) - 2), min_size=n - 1, max_size=n - 1, unique=True)))
+    pieces = [c[a:b + 1] for a, b in zip([0] + cuts, cuts + [len(c) - 1])]
+    order = draw(st.permutations(range(len(pieces))))
+    new = [shapely.LineString(pieces[k][::-1] if draw(st.booleans()) else pieces[k]) for k in order]
+    s.geoms[i] = new[0]
+    for g in new[1:]:
+        s.geoms.append(g)
+        s.levels.append(s.levels[i])
+    s.notes.append(f"feature {i + 1} in {len(new)} pieces")
+
+
+def m_noise_loop(draw, s):
+    """A small loop (1/20..2 cells) that a line makes of itself, crossing itself."""
+    i = _pick(draw, _line_indices(s))
+    c = _coords(s.geoms[i])
+    assume(len(c) >= 4)
+    k = draw(st.integers(1, len(c) - 3))
+    d = c[k + 1] - c[k]
+    n = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-300)
+    r = _log_uniform(draw, 0.05, 2.0) * s.cell
+    loop = [c[k] + 0.75 * d + r * n, c[k] + 0.25 * d + r * n]  # out past the next segment and back across it
+    s.geoms[i] = shapely.LineString(np.insert(c, k + 1, [c[k] + 0.5 * d, *loop, c[k] + 0.6 * d], axis=0))
+    s.named.add(i + 1)
+    s.notes.append(f"noise loop of {r / s.cell:.2f} cell in feature {i + 1}")
+
+
 MUTATIONS = {"duplicate": m_duplicate, "near_duplicate": m_near_duplicate, "tiny_ring": m_tiny_ring,
              "almost_touching": m_almost_touching, "touching": m_touching, "spike": m_spike, "single": m_single,
              "one_level": m_one_level,
              "crossing": m_crossing, "open_inside": m_open_inside, "mixed": m_mixed, "multi": m_multi,
              "nonfinite": m_nonfinite, "empty": m_empty, "z_only": m_z_only, "duplicate_feature": m_duplicate_feature,
-             "revisit": m_revisit, "extent": m_extent}
+             "revisit": m_revisit, "extent": m_extent, "jitter": m_jitter, "generalise": m_generalise,
+             "pieces": m_pieces, "noise_loop": m_noise_loop}
 #: mutations applied last (they renumber or re-encode the features)
 LATE = ("mixed", "empty", "z_only", "extent")
 
@@ -675,6 +737,18 @@ def check_outputs(scene, src, d, text):
 @given(scene=scenes(mutations=(), offsets=True))
 def test_random_surfaces_build_and_keep_the_invariants(scene):
     """Unmutated random maps (any scale, offsets up to 1e7) must build."""
+    with tempfile.TemporaryDirectory() as d:
+        outcome, what = check_outcome(scene, Path(d))
+    assert outcome == "ok", what
+
+
+@FUZZ
+@given(scene=scenes(mutations=("jitter", "generalise", "pieces", "noise_loop", "duplicate_feature", "touching",
+                               "crossing"), max_mutations=2))
+def test_maps_with_the_defects_of_real_maps_build(scene):
+    """Issue 31: random surfaces' contours with the defect families of real maps (jitter, generalisation,
+    pieces, noise loops, duplicates, touches, a crossing line) build, exit 0; the invariants hold on the
+    repaired contours, and every feature that lost a vertex is named in the log (check_outputs)."""
     with tempfile.TemporaryDirectory() as d:
         outcome, what = check_outcome(scene, Path(d))
     assert outcome == "ok", what
