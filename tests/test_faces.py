@@ -354,8 +354,8 @@ def test_first_splits_are_the_faces_own(monkeypatch, case):
 
     def check(task):
         g = task if isinstance(task, dict) else faces_module._face_data(task, **faces_module._SHARED)
-        simp, _ = faces_module._cdt(g["pts"], g["seg"], holes=True)
-        _, can, _ = faces_module._encroached(g["pts"], g["seg"], simp, g["segnear"], g["min_len"])
+        simp, _ = faces_module.triangulate(g["pts"], g["seg"], holes=True)
+        _, can, _ = faces_module.encroached(g["pts"], g["seg"], simp, g["segnear"], g["min_len"])
         assert len(g["first"]) > 5e-4 * len(g["seg"])  # it would not have stopped there
         np.testing.assert_array_equal(g["first"], np.flatnonzero(can))
         seen.append(len(g["first"]))
@@ -480,7 +480,7 @@ def _check_refined(seen):
         cons = {frozenset((simp[t, (k + 1) % 3], simp[t, (k + 2) % 3])) for t, k in zip(*np.nonzero(con))}
         assert cons == want and {frozenset(e) for e in cseg.tolist()} == want_contour
         segs = np.array([sorted(e) for e in cons], np.int64)
-        ref = faces_module._cdt(pts, segs, within=segs)
+        ref = faces_module.triangulate(pts, segs, within=segs)
         key = lambda s: set(map(tuple, np.sort(s, axis=1).tolist()))  # noqa: E731
         only_new, only_ref = key(simp) - key(ref[0]), key(ref[0]) - key(simp)
         assert len(only_new) == len(only_ref)
@@ -539,7 +539,7 @@ def test_face_triangulation_is_pythoncdts_own(variant, monkeypatch):
     given twice, the rule is pythoncdt's own."""
     from contourdtm import faces as faces_module
 
-    _cdt, odd = faces_module._cdt, faces_module._odd_depth
+    _cdt, odd = faces_module.triangulate, faces_module._odd_depth
     paths = []
     monkeypatch.setattr(faces_module, "_odd_depth", lambda *a: paths.append(odd(*a) is not None) or odd(*a))
     rng = np.random.default_rng(7)
@@ -676,10 +676,10 @@ def test_no_contour_from_box_to_box_triangulates_the_whole_map(monkeypatch, nest
 
 def _divide_args(cs, s, frame, spacing):
     """What decompose gives _divide (without spot heights)."""
-    from contourdtm.faces import _frame_points
+    from contourdtm.faces import frame_points
 
     xy = s.xy.copy()
-    fxy, fseg = _frame_points(xy, frame, spacing)
+    fxy, fseg = frame_points(xy, frame, spacing)
     line = np.r_[s.line, np.full(len(fxy), FRAME)]
     return (np.vstack([xy, fxy]), np.vstack([s.seg, fseg]),
             np.r_[np.zeros(len(s.seg), bool), np.ones(len(fseg), bool)], line, cs)

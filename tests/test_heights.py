@@ -245,9 +245,9 @@ def test_every_frame_point_gets_a_height():
 @given(st.integers(0, 2 ** 31 - 1))
 def test_segment_neighbours_are_the_first_and_last_segment_ends(seed):
     """Each point's neighbours, as the main lines' distances read them (the first and the last partner of
-    _segment_index): the other ends of its first and last segments, as a stable sort of the ends (each
+    segment_index): the other ends of its first and last segments, as a stable sort of the ends (each
     point's ends as a first end, in order, then as a second end) orders them."""
-    from contourdtm.faces import _segment_index
+    from contourdtm.faces import segment_index
 
     rng = np.random.default_rng(seed)
     n = int(rng.integers(1, 40))
@@ -260,7 +260,7 @@ def test_segment_neighbours_are_the_first_and_last_segment_ends(seed):
     nb1[ends[first]] = other[first]
     last = np.r_[ends[1:] != ends[:-1], True] if len(ends) else np.zeros(0, bool)
     nb2[ends[last & ~first]] = other[last & ~first]
-    start, partner, _ = _segment_index(seg, n)
+    start, partner, _ = segment_index(seg, n)
     deg = np.diff(start)
     got1 = np.where(deg > 0, partner[np.minimum(start[:-1], len(partner) - 1)] if len(partner) else -1, -1)
     got2 = np.where(deg > 1, partner[np.maximum(start[1:] - 1, 0)] if len(partner) else -1, -1)

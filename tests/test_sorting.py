@@ -68,9 +68,9 @@ def test_a_parallel_sort_reached_first_from_a_compiled_kernel_runs():
     import sys
 
     code = ("import numpy as np\n"
-            "from contourdtm.faces import _segment_index\n"
+            "from contourdtm.faces import segment_index\n"
             "seg = np.random.default_rng(0).integers(0, 10 ** 6, (600000, 2))\n"
-            "start, partner, which = _segment_index(seg, 10 ** 6)\n"
+            "start, partner, which = segment_index(seg, 10 ** 6)\n"
             "print(int(start[-1]))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]

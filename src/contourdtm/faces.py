@@ -35,14 +35,19 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import logging
+import os
+import re
 from dataclasses import dataclass
 
 import numba
 import numpy as np
+import pythoncdt
+import shapely
 
 from ._sorting import group, spatial_order, unique
 from .contours import ContourSet, Samples
 from .errors import InputError
+from .parallel import kernels_thread_safe, map_ordered
 
 __all__ = ["Faces", "decompose", "close_beyond_frame", "frame_ring", "FRAME", "SPOT"]
 
@@ -188,8 +193,6 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
         points along it; and, per segment of the new sample, whether it is
         near the map (only those need the triangulation's refinement).
     """
-    import shapely
-
     xmin, ymin, xmax, ymax = frame
     size = max(xmax - xmin, ymax - ymin)
     tol = 1e-7 * np.hypot(xmax - xmin, ymax - ymin)
@@ -210,7 +213,7 @@ def close_beyond_frame(contours: ContourSet, samples: Samples, frame, spacing: f
     near_len = np.clip(1.5 * gap, 3 * spacing, size)
     margin = 2 * float(near_len.max())
     box = (xmin - margin, ymin - margin, xmax + margin, ymax + margin)
-    snap = 2e-7 * np.hypot(box[2] - box[0], box[3] - box[1])  # twice _frame_points' tolerance on the box
+    snap = 2e-7 * np.hypot(box[2] - box[0], box[3] - box[1])  # twice frame_points' tolerance on the box
     # an end at a corner of the frame leaves by the side its direction favours
     corner = (norms != 0).all(axis=1)
     if corner.any():
@@ -452,24 +455,63 @@ def frame_ring(faces: "Faces"):
     return idx[o], par[o]
 
 
-def _segment_index(seg, n):
-    """Each vertex's segments (CSR, by a stable counting sort): for the segments at vertex v,
-    ``partner[start[v]:start[v + 1]]`` are their other ends and ``which[...]`` their rows."""
+def segment_index(seg, n):
+    """Each vertex's segments, as compressed sparse rows (CSR, by a stable counting sort).
+
+    Parameters
+    ----------
+    seg : ndarray (K, 2) of int
+        Segments (point index pairs).
+    n : int
+        Number of points.
+
+    Returns
+    -------
+    start, partner, which : ndarray of int64
+        For the segments at vertex v, ``partner[start[v]:start[v + 1]]`` are their other ends and
+        ``which[start[v]:start[v + 1]]`` their rows in ``seg``: first the rows where v is the first
+        end, then those where it is the second, each in the order of the rows.
+    """
     return _segment_csr(np.ascontiguousarray(seg, np.int64).reshape(-1, 2), n)
 
 
 @numba.njit(cache=True, nogil=True)
 def _segment_csr(seg, n):
-    """:func:`_segment_index` of int64 segments (also for the kernels)."""
+    """:func:`segment_index` of int64 segments."""
     o, start = group(np.concatenate((seg[:, 0], seg[:, 1])), n)
     return start, np.concatenate((seg[:, 1], seg[:, 0]))[o], o % max(len(seg), 1)
 
 
+def side_segments(simplices, seg, n):
+    """The segment on each side of each triangle.
+
+    Parameters
+    ----------
+    simplices : ndarray (T, 3) of int
+        Triangles (point indices).
+    seg : ndarray (K, 2) of int
+        Segments (point index pairs).
+    n : int
+        Number of points.
+
+    Returns
+    -------
+    ndarray (T, 3) of int64
+        The row in ``seg`` of side k of each triangle (the edge opposite vertex k), or -1 where that
+        side is no segment (of a segment given twice, the first row).
+
+    Notes
+    -----
+    Serial, and it lets the GIL go: the faces' refinement runs it in threads, one face beside the
+    other.
+    """
+    return _side_segments(np.ascontiguousarray(simplices, np.int64), *segment_index(seg, n))
+
+
 @numba.njit(cache=True, nogil=True)
 def _side_segments(simplices, start, partner, which):
-    """The segment row of edge k (opposite vertex k) of each triangle (-1: none; the first of a segment
-    given twice), from each vertex's segments (``partner``, ``which``: CSR, see :func:`_segment_index`).
-    Serial, as every kernel that :func:`_refine_face` runs, beside the others in threads."""
+    """:func:`side_segments`, from each vertex's segments (``partner``, ``which``: CSR, see
+    :func:`segment_index`)."""
     out = np.full(simplices.shape, -1, np.int64)
     for t in range(len(simplices)):
         for k in range(3):
@@ -481,12 +523,31 @@ def _side_segments(simplices, start, partner, which):
     return out
 
 
-def _frame_points(samples_xy, frame, spacing):
+def frame_points(samples_xy, frame, spacing):
     """Frame samples, contour samples that lie on the frame, and frame segments.
 
-    Contour ends within a tiny tolerance of the frame are snapped onto it.
-    Returns (new_points, seg_frame_local) where indices >= len(samples_xy)
-    refer to new points.
+    Contour ends within a tiny tolerance of the frame are snapped onto it (in
+    place, in ``samples_xy``). The frame is sampled every ``spacing`` or less,
+    less the frame points that coincide with a contour point on it.
+
+    Parameters
+    ----------
+    samples_xy : ndarray (N, 2)
+        The contour sample (local coordinates); changed in place.
+    frame : (xmin, ymin, xmax, ymax)
+        The box that closes the faces.
+    spacing : float
+        Sample spacing along the box.
+
+    Returns
+    -------
+    new_points : ndarray (M, 2)
+        The frame points.
+    seg : ndarray (K, 2) of int
+        The frame segments, in order along the frame (counter-clockwise from
+        its lower left corner), from each point on it to the next: indices
+        below ``len(samples_xy)`` are contour samples on the frame, the others
+        ``len(samples_xy)`` plus a row of ``new_points``.
     """
     xmin, ymin, xmax, ymax = frame
     w, h = xmax - xmin, ymax - ymin
@@ -590,7 +651,7 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     if (xy[:, 0] < xmin - 1e-9).any() or (xy[:, 0] > xmax + 1e-9).any() or \
             (xy[:, 1] < ymin - 1e-9).any() or (xy[:, 1] > ymax + 1e-9).any():
         raise ValueError("contour samples outside the frame: clip the contours first")
-    fxy, fseg = _frame_points(xy, frame, spacing)
+    fxy, fseg = frame_points(xy, frame, spacing)
     sxy, sz = (np.zeros((0, 2)), np.zeros(0)) if spots is None else (np.asarray(spots[0], np.float64).reshape(-1, 2),
                                                                      np.asarray(spots[1], np.float64))
     line = np.r_[samples.line, np.full(len(fxy), FRAME), np.full(len(sxy), SPOT)]
@@ -619,17 +680,17 @@ def decompose(contours: ContourSet, samples: Samples, frame, spacing: float, max
     if res is None or isinstance(res, RuntimeError):
         # pythoncdt raises on coinciding points as on crossing segments: coinciding points are looked for
         # only then, and reported first (located); a half that could not be made, or joined, is made whole
-        _check_duplicates(pts, line, contours)
+        check_duplicates(pts, line, contours)
         res = whole() if res is None else res
     if isinstance(res, RuntimeError):
-        raise _crossing_error(res, pts, line, contours) from None
+        raise crossing_error(res, pts, line, contours) from None
     simplices, neighbors, srow, can, enc, face = res
     constrained = srow >= 0
     n_split = 0
     contour_seg = seg[~segframe]
     if can.sum() > 5e-4 * len(seg):
         # then every face with segments to split, on its own (in parallel)
-        simplices, neighbors, constrained, face, pts, line, contour_seg, n_split = _refine_faces(
+        simplices, neighbors, constrained, face, pts, line, contour_seg, n_split = refine_faces(
             pts, line, seg, segframe, segnear, simplices, neighbors, srow, face, can, enc, min_len,
             max_iter, jobs, executor)
     neighbors = np.where(constrained, -1, neighbors)  # faces meet only across contours and the box
@@ -682,8 +743,6 @@ def _divide(pts, seg, segframe, line, contours):
     segment rows), or None where no contour runs from box to box, or where the smaller half would hold
     fewer than a quarter of the points.
     """
-    import shapely
-
     n = len(pts)
     frows = np.flatnonzero(segframe)
     ring = seg[frows, 0]  # the box's points in order; frame segment frows[k] runs from ring[k] to ring[k + 1]
@@ -776,7 +835,7 @@ def _triangulated(pts, seg, segnear, min_len, half=None):
     if half is None:
         rows = np.arange(len(seg))
         try:
-            simplices, neighbors = _cdt(pts, seg)
+            simplices, neighbors = triangulate(pts, seg)
         except RuntimeError as e:
             return e
     else:
@@ -784,13 +843,13 @@ def _triangulated(pts, seg, segnear, min_len, half=None):
         local = np.full(len(pts), -1, np.int64)
         local[idx] = np.arange(len(idx))
         try:
-            res = _cdt(pts[idx], local[seg[rows]], within=local[seg[bounds]])
+            res = triangulate(pts[idx], local[seg[rows]], within=local[seg[bounds]])
         except RuntimeError as e:
             return e
         if res is None:
             return None
         simplices, neighbors = idx[res[0]], res[1]
-    srow, bad, enc = _encroached(pts, seg[rows], simplices, segnear[rows], min_len)
+    srow, bad, enc = encroached(pts, seg[rows], simplices, segnear[rows], min_len)
     srow = np.where(srow >= 0, rows[srow], -1)  # rows of seg
     can = np.zeros(len(seg), bool)
     can[rows] = bad
@@ -876,15 +935,41 @@ def _in_order_kernel(simplices, neighbors, constrained, face, order):
     return simp, nb, con, fc
 
 
-def _encroached(pts, seg, simplices, segnear, min_len):
-    """The segment row of each side of the triangles (-1: none; the first of
-    a segment given twice), and the segments to split: those near the map,
-    longer than ``min_len``, with a triangle on either side whose angle
-    opposite the segment is 90 degrees or more (its vertex is in the
-    segment's diametral circle); and those triangles' sides (triangles,
-    sides)."""
+def encroached(pts, seg, simplices, segnear, min_len):
+    """The segments of a triangulation that are not Gabriel edges, to split.
+
+    A segment is encroached where a triangle on either side of it has an
+    angle opposite it of 90 degrees or more (that vertex lies in the
+    segment's diametral circle).
+
+    Parameters
+    ----------
+    pts : ndarray (P, 2)
+        Points.
+    seg : ndarray (K, 2) of int
+        Segments (point index pairs), each a side of the triangles.
+    simplices : ndarray (T, 3) of int
+        Counter-clockwise triangles.
+    segnear : ndarray (K,) of bool
+        Whether each segment is near the map (only those are split).
+    min_len : float
+        Segments no longer than this are not split.
+
+    Returns
+    -------
+    srow : ndarray (T, 3) of int64
+        The segment row of each side of the triangles (see
+        :func:`side_segments`).
+    split : ndarray (K,) of bool
+        The segments to split: encroached, near the map and longer than
+        ``min_len``.
+    sides : (ndarray, ndarray)
+        The encroached sides: triangles, and their segment sides (side k: the
+        edge opposite vertex k) whose opposite angle is 90 degrees or more, in
+        row-major order (near the map or not, long or not).
+    """
     simplices = np.ascontiguousarray(simplices, np.int64)
-    srow = _side_segments(simplices, *_segment_index(seg, len(pts)))
+    srow = side_segments(simplices, seg, len(pts))
     t, k = _encroaching(np.ascontiguousarray(pts, dtype=np.float64), simplices, srow >= 0)
     bad = np.zeros(len(seg), bool)
     bad[srow[t, k]] = True
@@ -918,11 +1003,11 @@ def _encroaching(pts, simplices, constrained):
     return tt[:n], kk[:n]
 
 
-#: what the threads of _refine_faces read
+#: what the threads of refine_faces read
 _SHARED: dict = {}
 
 
-def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, srow, face, can, enc, min_len,
+def refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, srow, face, can, enc, min_len,
                   max_iter, jobs, executor=None):
     """Make every face whose segments are encroached conforming, face by face:
     its own constrained Delaunay triangulation of its own points and segments
@@ -936,11 +1021,57 @@ def _refine_faces(pts, line, seg, segframe, segnear, simplices, neighbors, srow,
     whole map's encroaching triangle sides; the face's own triangulation is
     the same triangles). The others keep the whole map's triangles: at 1e6
     vertices (benchmarks/speed.py), 476 of the 1171 faces with an encroached
-    segment, 2.1 M of their 2.4 M vertices, which split nothing."""
-    import os
+    segment, 2.1 M of their 2.4 M vertices, which split nothing.
 
-    from .parallel import kernels_thread_safe, map_ordered
+    Parameters
+    ----------
+    pts, line : ndarray (P, 2), ndarray (P,)
+        The points of the whole map and their lines (as :class:`Faces`).
+    seg : ndarray (K, 2) of int
+        Every segment: contour, continuation and box segments.
+    segframe, segnear : ndarray (K,) of bool
+        Whether each segment is on the box, and whether it is near the map.
+    simplices, neighbors : ndarray (T, 3) of int
+        The whole map's constrained Delaunay triangulation.
+    srow : ndarray (T, 3) of int
+        The segment row of each side of the triangles (-1: none; see
+        :func:`side_segments`).
+    face : ndarray (T,) of int
+        Face of each triangle.
+    can : ndarray (K,) of bool
+        The segments to split (see :func:`encroached`).
+    enc : (ndarray, ndarray)
+        The encroaching triangle sides (triangles, sides; see
+        :func:`encroached`).
+    min_len : float
+        Segments no longer than this are not split.
+    max_iter : int
+        Bound on the splitting rounds of a face.
+    jobs : int or None
+        Threads (None: all cores; one after the other where numba's
+        threading layer is not thread-safe).
+    executor : optional
+        Where to refine the faces instead (anything with ``submit``, such as
+        a ``dask.distributed.Client``; each face a task carrying its data).
 
+    Returns
+    -------
+    simplices, neighbors : ndarray (T', 3) of int64
+        The triangles, those of the faces kept first (in order), then each
+        refined face's; neighbours renumbered (-1: none, or across a
+        refined face's boundary).
+    constrained : ndarray (T', 3) of bool
+        Whether each side is a segment.
+    face : ndarray (T',)
+        Face of each triangle.
+    pts, line : ndarray
+        The points, with the split points appended, face after face.
+    contour_seg : ndarray (K', 2) of int64
+        The contour segments after splitting, each (lower, higher point
+        index), sorted.
+    n_split : int
+        How many segments were split.
+    """
     n = len(pts)
     simplices = np.ascontiguousarray(simplices, np.int64)
     constrained = srow >= 0
@@ -1139,7 +1270,7 @@ def _face_data(task, pts, line, seg, segframe, segnear, min_len, max_iter):
 
 
 def _refine_face(task):
-    """One face, on its own: see :func:`_refine_faces`. ``task``: its data
+    """One face, on its own: see :func:`refine_faces`. ``task``: its data
     (:func:`_face_data`), or (face, vertices, segment rows, the positions in
     those of the segments to split first, its triangles and their
     neighbours in the face, in its numbering) of the data in ``_SHARED``.
@@ -1158,9 +1289,10 @@ def _refine_face(task):
     face's, out of the whole map's.)"""
     g = task if isinstance(task, dict) else _face_data(task, **_SHARED)
     c = np.ascontiguousarray
-    out = _refine_kernel(c(g["pts"], np.float64), c(g["line"], np.int64), c(g["seg"], np.int64),
-                         c(g["segframe"], np.bool_), c(g["segnear"], np.bool_), c(g["simp"], np.int64),
-                         c(g["nb"], np.int64), c(g["first"], np.int64), float(g["min_len"]), int(g["max_iter"]))
+    pts, seg, simp = c(g["pts"], np.float64), c(g["seg"], np.int64), c(g["simp"], np.int64)
+    out = _refine_kernel(pts, c(g["line"], np.int64), seg, c(g["segframe"], np.bool_), c(g["segnear"], np.bool_),
+                         simp, c(g["nb"], np.int64), side_segments(simp, seg, len(pts)), c(g["first"], np.int64),
+                         float(g["min_len"]), int(g["max_iter"]))
     return out[:-1] if out[-1] else _refine_face_exactly(g)
 
 
@@ -1173,8 +1305,8 @@ def _refine_face_exactly(g):
         if it == 0:  # the whole map's triangles in the face are its own: their encroached segments
             idx = np.asarray(g["first"], np.int64)
         else:
-            simp, nb = _cdt(pts, seg, holes=True)
-            con, can, _ = _encroached(pts, seg, simp, segnear, g["min_len"])
+            simp, nb = triangulate(pts, seg, holes=True)
+            con, can, _ = encroached(pts, seg, simp, segnear, g["min_len"])
             con = con >= 0
             if can.sum() <= 5e-4 * len(seg) or it == g["max_iter"]:
                 break
@@ -1186,12 +1318,13 @@ def _refine_face_exactly(g):
 
 
 @numba.njit(cache=True, nogil=True)
-def _refine_kernel(pts, line, seg, segframe, segnear, simp, nb, first, min_len, max_iter):
-    """A face's refinement (see :func:`_refine_faces`): its points (and
+def _refine_kernel(pts, line, seg, segframe, segnear, simp, nb, srow, first, min_len, max_iter):
+    """A face's refinement (see :func:`refine_faces`): its points (and
     their lines), its segments (rows of point pairs, with whether each is
     on the box and near the map), its triangles and their neighbours in the
     face (counter-clockwise, the whole map's in it: its constrained Delaunay
-    triangulation), and the segments to split first (rows).
+    triangulation), the segment row of each of their sides
+    (:func:`side_segments`), and the segments to split first (rows).
 
     Round by round, the segments to split are split (:func:`_split_at`),
     each at its new point inserted where it lies (:func:`_split_kernel`),
@@ -1203,12 +1336,11 @@ def _refine_kernel(pts, line, seg, segframe, segnear, simp, nb, first, min_len, 
     the segments it finds encroached (:func:`_encroached_rows`), unless they
     are no more than 0.05 % of the face's segments (a whole re-triangulation
     was not worth a handful), or ``max_iter`` rounds have split. Serial (see
-    :func:`_side_segments`). Returns (the new points, their lines,
+    :func:`side_segments`). Returns (the new points, their lines,
     triangles, neighbours, constrained sides, the contour segments, the
     number of splits, and whether every predicate was certain: if not, it
     stops there, and the rest is not to be used)."""
     n0 = len(pts)
-    srow = _side_segments(simp, *_segment_csr(seg, n0))
     idx = first
     n_split = 0
     for it in range(max_iter + 1):
@@ -1250,7 +1382,7 @@ def _split_segments(pts, line, seg, segframe, segnear, idx, n_initial):
 
 @numba.njit(cache=True, nogil=True)
 def _encroached_rows(pts, simp, srow, seg, segnear, min_len):
-    """The segments to split (as :func:`_encroached` finds them): near the map, longer than ``min_len``,
+    """The segments to split (as :func:`encroached` finds them): near the map, longer than ``min_len``,
     with a triangle beside them whose angle opposite them is 90 degrees or more."""
     out = np.zeros(len(seg), np.bool_)
     for t in range(len(simp)):
@@ -1357,7 +1489,7 @@ def _split_kernel(pts, simp, nb, srow, idx, new, first_end, nrow):
     the face lies on both sides) becomes two, then the sides opposite the new
     point are flipped while its opposite vertex is inside their circle
     (Lawson's flips), never a segment's. Serial (see
-    :func:`_side_segments`). Returns new arrays (the old triangles
+    :func:`side_segments`). Returns new arrays (the old triangles
     first, in place; the new ones after), and whether every in-circle and
     orientation test was certain of its sign in floating point
     (:func:`_incircle`, :func:`_orient`; it stops at the first that is
@@ -1432,20 +1564,38 @@ def _split_kernel(pts, simp, nb, srow, idx, new, first_end, nrow):
     return S[:m], N[:m], R[:m], True
 
 
-def _cdt(pts, seg, holes=False, within=None):
+def triangulate(pts, seg, holes=False, within=None):
     """Constrained Delaunay triangulation (pythoncdt, exact predicates) of the
-    points with the segments as fixed edges. Without ``holes`` everything
-    inside the convex hull is kept (the box is convex: that is the map and
-    its continuation); with ``holes`` only what is inside the segments' outer
-    boundary and not in a hole (one face on its own); with ``within`` (some
-    of the segments, closing a region), only what is inside those (None if
-    one of them is not an edge).
+    points with the segments as fixed edges.
 
-    Returns (simplices, neighbors) with neighbour k across the edge opposite
-    vertex k (-1: none). Segments that cross raise pythoncdt's RuntimeError.
+    Parameters
+    ----------
+    pts : ndarray (P, 2)
+        Points.
+    seg : ndarray (K, 2) of int
+        Segments (point index pairs), the triangulation's fixed edges.
+    holes : bool
+        Without it, everything inside the convex hull is kept (the box is
+        convex: that is the map and its continuation); with it, only what is
+        inside the segments' outer boundary and not in a hole (one face on
+        its own).
+    within : ndarray (J, 2) of int, optional
+        Some of the segments, closing a region: only what is inside those is
+        kept.
+
+    Returns
+    -------
+    (simplices, neighbors) or None
+        Triangles (counter-clockwise) and their neighbours, neighbour k across
+        the edge opposite vertex k (-1: none), int64; None, with ``within``,
+        if one of those segments is not an edge.
+
+    Raises
+    ------
+    RuntimeError
+        pythoncdt's, where segments cross or points coincide (see
+        :func:`crossing_error` and :func:`check_duplicates`).
     """
-    import pythoncdt
-
     t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
                                 pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
     # copies: pythoncdt refuses the arrays a Dask worker receives ("expected a double array"), not their copies
@@ -1457,13 +1607,13 @@ def _cdt(pts, seg, holes=False, within=None):
     # super triangle's vertices go, or those of even depth (0 outside, 1 inside, 2 in a hole, ...); the others
     # keep their order, renumbered, the vertices shifted down by 3 (twice, and 1.5 times, as fast)
     if within is not None:
-        keep = _odd_depth(vert, nbr, pythoncdt.NO_NEIGHBOR, *_segment_index(within, len(pts)), len(within))
+        keep = _odd_depth(vert, nbr, pythoncdt.NO_NEIGHBOR, *segment_index(within, len(pts)), len(within))
         if keep is None:
             return None
     elif not holes:
         keep = _off_super(vert)
     else:
-        keep = _odd_depth(vert, nbr, pythoncdt.NO_NEIGHBOR, *_segment_index(seg, len(pts)), len(seg))
+        keep = _odd_depth(vert, nbr, pythoncdt.NO_NEIGHBOR, *segment_index(seg, len(pts)), len(seg))
         if keep is None:  # a segment pythoncdt split at a point on it, or one given twice: its own rule
             t.erase_outer_triangles_and_holes()
             tr = t.triangles_array()
@@ -1493,7 +1643,7 @@ def _odd_depth(vert, nbr, none, start, partner, which, nseg):
 def _depths(vert, nbr, none, start, partner, which, nseg):
     """Each triangle's depth, as pythoncdt's ``calculate_triangle_depths`` gives it where every segment
     is one edge, given once: the fewest segments (the edges between the points of ``vert`` less 3 that
-    are segments: CSR ``start``, ``partner``, ``which`` of :func:`_segment_index`) crossed from the super
+    are segments: CSR ``start``, ``partner``, ``which`` of :func:`segment_index`) crossed from the super
     triangle, found layer by layer (a triangle no layer reaches keeps pythoncdt's 65535); and how many
     of the ``nseg`` segments are edges (-1 if an edge is two segments)."""
     m = len(vert)
@@ -1568,10 +1718,23 @@ def _cdt_arrays(vert, nbr, none, keep, shift):
     return simplices, nb
 
 
-def _crossing_error(err, pts, line, contours):
-    """The located InputError for pythoncdt's "(a, b) intersects (c, d)"."""
-    import re
+def crossing_error(err, pts, line, contours):
+    """The located error for segments that cross.
 
+    Parameters
+    ----------
+    err : RuntimeError
+        pythoncdt's, "(a, b) intersects (c, d)" (point indices).
+    pts, line : ndarray (P, 2), ndarray (P,)
+        The points triangulated and their lines (as :class:`Faces`).
+    contours : ContourSet
+
+    Returns
+    -------
+    InputError
+        "contours cross" (their levels and features, where they cross, in
+        map coordinates), or "a contour crosses the map frame".
+    """
     m = re.search(r"\((\d+), (\d+)\) intersects \((\d+), (\d+)\)", str(err))
     if not m:
         return InputError(f"contours cross or overlap ({err})")
@@ -1596,9 +1759,27 @@ def _fid(contours, line, i):
     return None
 
 
-def _check_duplicates(pts, line, contours):
-    """Coinciding points: the same point on lines of different levels is an error. (The points sorted by
-    (x, y) as complex numbers: the order of ``np.lexsort``, in one sort, 0.39 -> 0.25 s at 1e6 vertices.)"""
+def check_duplicates(pts, line, contours):
+    """Refuse coinciding points (pythoncdt takes them for segments that cross).
+
+    Parameters
+    ----------
+    pts, line : ndarray (P, 2), ndarray (P,)
+        The points to triangulate and their lines (as :class:`Faces`).
+    contours : ContourSet
+
+    Raises
+    ------
+    InputError
+        At the first two points that coincide (in the order of x, then y):
+        contours that touch (of different levels: that touch or cross), or a
+        contour that touches the frame.
+
+    Notes
+    -----
+    The points are sorted by (x, y) as complex numbers: the order of
+    ``np.lexsort``, in one sort (0.39 -> 0.25 s at 1e6 vertices).
+    """
     c = np.empty(len(pts), np.complex128)
     c.real, c.imag = pts[:, 0], pts[:, 1]
     order = np.argsort(c, kind="stable")

@@ -56,7 +56,7 @@ from scipy.spatial import cKDTree
 from ._sorting import isin
 from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
 from .contours import ContourSet
-from .faces import FRAME, SPOT, Faces, _segment_index, frame_ring
+from .faces import FRAME, SPOT, Faces, frame_ring, segment_index
 
 __all__ = ["Heights", "axis_heights", "one_level_sign", "TOP_CAP"]
 
@@ -334,7 +334,7 @@ def _segment_distance(vx, vy, px, py, qx, qy):
 def _level_distances(rows, v, ptr, level, lo, hi, pts, start, partner):
     """Per axis vertex of ``rows``, the distance to the contour of level ``lo`` and to that of ``hi``
     among its pointers: each pointer's point and the contour segments from it to its first and its last
-    neighbour (CSR ``start``, ``partner`` of :func:`contourdtm.faces._segment_index`). Read in place (no
+    neighbour (CSR ``start``, ``partner`` of :func:`contourdtm.faces.segment_index`). Read in place (no
     gathered copies of the rows)."""
     dlo = np.full(len(rows), np.inf)
     dhi = np.full(len(rows), np.inf)
@@ -361,7 +361,7 @@ def _main_heights(faces, axis, main):
     weighted by the distances ``d_lo``, ``d_hi`` to the two contours
     (``(lo * d_hi + hi * d_lo) / (d_lo + d_hi)``), which is the mean on the
     exact axis and keeps a tilted plane exact."""
-    start, partner, _ = _segment_index(faces.seg, len(faces.points))
+    start, partner, _ = segment_index(faces.seg, len(faces.points))
     rows = np.flatnonzero(main)
     dlo, dhi = _level_distances(rows, np.ascontiguousarray(axis.xy, dtype=np.float64),
                                 np.ascontiguousarray(axis.pointers, dtype=np.int64),
