@@ -282,6 +282,11 @@ def m_touching(draw, s):
     saddle at the level, which build moves apart; of two levels: a crossing, refused)."""
     a, v, b = _vertex_and_nearest_line(draw, s)
     if draw(st.booleans()):
+        # (a copy of b, of m_duplicate_feature, goes with it: a line drawn twice at two levels is a
+        # contradiction, refused)
+        for j, g in enumerate(s.geoms):
+            if j != b and g is not None and s.geoms[b] is not None and shapely.equals(g, s.geoms[b]):
+                s.levels[j] = s.levels[a]
         s.levels[b] = s.levels[a]
     s.geoms[b] = _insert_beside(s.geoms[b], v, np.asarray(v.coords[0]))
     s.notes.append(f"feature {b + 1} (level {s.levels[b]:g}) made to touch feature {a + 1} (level {s.levels[a]:g})")

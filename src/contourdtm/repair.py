@@ -630,9 +630,12 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
             a, b = int(a), int(b)
             ga, gb = (shapely.LineString(np.vstack([coords[k], coords[k][:1]]) if cs.closed[k] else coords[k])
                       for k in (a, b))
-            pts = shapely.get_coordinates(shapely.intersection(ga, gb))
+            inter = shapely.intersection(ga, gb)
+            pts = shapely.get_coordinates(inter)
             if not len(pts):
                 continue
+            if shapely.length(inter) > LOCAL * min(shapely.length(ga), shapely.length(gb)):
+                continue  # one drawn on the other, at another level: a contradiction, left to refuse
             plans, sides, clear = [], {}, []
             for m, g in ((a, b), (b, a)):
                 exc, right, _, L = _excursions(coords[m], cs.closed[m], coords[g], cs.closed[g], pts)
@@ -781,7 +784,7 @@ def _cut_crossings(cs: ContourSet, tolerance: float) -> ContourSet:
                 continue
             inter = shapely.intersection(geoms[m], geoms[g])
             pts = shapely.get_coordinates(inter)
-            if not len(pts):
+            if not len(pts) or shapely.length(inter) > LOCAL * min(la, lb):
                 continue
             hole = shapely.union_all(shapely.buffer(shapely.points(pts), r * tolerance))
             # where neither line has a side of the other (an X), both are cut: the issue's "cutting the
