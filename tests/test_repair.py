@@ -128,14 +128,37 @@ def test_an_x_of_two_levels_is_cut_at_the_crossing_in_both_lines():
     assert d[0] < 1e-9 and np.allclose(d[1:], CUT * 4.0, rtol=1e-6)  # the cut halves end a gap's radius away
 
 
+def _pieces():
+    r = shapely.get_coordinates(ring(50, 50, 30, n=40))
+    return [shapely.LineString(r[0:21]), shapely.LineString(r[20:41][::-1])]
+
+
+def _gapped():
+    return shapely.LineString(shapely.get_coordinates(ring(50, 50, 30, n=40))[:-1])  # the closing segment, 4.7
+
+
+SQ1 = shapely.LineString([(30, 30), (50, 30), (50, 70), (30, 70), (30, 30)])
+SQ2 = shapely.LineString([(50, 40), (70, 40), (70, 60), (50, 60), (50, 40)])
+
+
 @pytest.mark.parametrize("geoms, levels, kind", [
     ([figure_eight()], [20.0], "self"),
     ([ring(50, 50, 30), ring(50, 50, 25, n=128, wobble=bulge)], [10.0, 20.0], "cross"),
+    ([SQ1, SQ2], [20.0, 20.0], "overlap"),
+    ([ring(50, 50, 45), ring(35, 50, 10, n=4), ring(55, 50, 10, n=4)], [10.0, 20.0, 20.0], "touch"),
+    (_pieces(), [20.0, 20.0], "join"),
+    ([_gapped()], [20.0], "gap"),
+    ([shapely.LineString([(10, 0.5), (50, 50), (99.5, 90)])], [20.0], "frame"),
+    ([ring(50, 50, 30), shapely.LineString([(20, 20), (20, 20 + 1e-9), (20, 20)])], [10.0, 20.0], "ring"),
 ])
 def test_strict_refuses_each_class_located(geoms, levels, kind):
+    """--refuse CLASS (--strict: self, overlap, touch, cross) refuses the first repair of the class, with
+    its features and place, instead of making it."""
     with pytest.raises(InputError, match=rf"^{kind}: .*feature .*at \(") as e:
-        prepare_contours(from_lines(geoms, levels), FRAME, snap_tolerance=1.0, refuse=(kind,))
+        prepare_contours(from_lines(geoms, levels), FRAME, snap_tolerance=5.0, refuse=(kind,))
     assert f"[refused: {kind}]" in str(e.value)
+    # and without the refusal the same map is repaired
+    assert kind in classes_of(prepare_contours(from_lines(geoms, levels), FRAME, snap_tolerance=5.0).log)
 
 
 def test_thinning_keeps_every_dropped_vertex_within_the_tolerance_of_its_line():
