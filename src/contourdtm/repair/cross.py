@@ -1,0 +1,432 @@
+"""Contours of different levels that cross or touch (class ``cross``): moved to the side their
+levels demand, or cut, locally."""
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from ..checks import intersecting_lines
+from ..contours import MERGE_TOL, ContourSet, Repair
+from .common import CUT, LOCAL, LOCAL_TOLERANCES, ROUNDS, SEPARATION, diagonal, extent, rebuilt, say
+
+__all__ = ["untangle", "move_apart"]
+
+
+def _cum(c):
+    return np.r_[0, np.cumsum(np.hypot(*np.diff(c, axis=0).T))]
+
+
+def _cut(c, s, t):
+    """The polyline ``c`` (vertices) between arc lengths ``s < t``."""
+    cum = _cum(c)
+    inner = c[(cum > s) & (cum < t)]
+    ps = _at(c, cum, s)
+    pt = _at(c, cum, t)
+    return np.vstack([ps, inner, pt])
+
+
+def _at(c, cum, s):
+    k = int(np.clip(np.searchsorted(cum, s, side="right"), 1, len(c) - 1))
+    seg = cum[k] - cum[k - 1]
+    u = (s - cum[k - 1]) / seg if seg > 0 else 0.0
+    return c[k - 1] + u * (c[k] - c[k - 1])
+
+
+def _sider(g_coords, g_closed, span):
+    """A function of points: +1 / -1, which side of the line ``g`` each is on (inside / outside of a
+    ring; left / right of an open line, at the nearest point of it, the line continued straight by
+    ``2 * span`` beyond its ends, so that a point past an end has a side), 0 on it. The geometry is
+    made once, for the many points of a repair."""
+    c = np.asarray(g_coords, dtype=np.float64)
+    if g_closed:
+        poly, ring = shapely.Polygon(c), shapely.LinearRing(c)
+        shapely.prepare(poly)
+
+        def side(pts):
+            p = shapely.points(np.atleast_2d(pts))
+            return np.where(shapely.dwithin(ring, p, 0.0), 0, np.where(shapely.contains_properly(poly, p), 1, -1))
+        return side
+    far = 2.0 * (float(span) + float(np.ptp(c, axis=0).max()) + 1.0)
+    t0, t1 = c[0] - c[1], c[-1] - c[-2]
+    t0, t1 = t0 / max(float(np.hypot(*t0)), 1e-300), t1 / max(float(np.hypot(*t1)), 1e-300)
+    line = shapely.LineString(np.vstack([c[0] + far * t0, c, c[-1] + far * t1]))
+    length = float(shapely.length(line))
+    h = 1e-6 * max(length, 1e-12)
+
+    def side(pts):
+        pts = np.atleast_2d(pts)
+        d = shapely.line_locate_point(line, shapely.points(pts))
+        a = shapely.get_coordinates(shapely.line_interpolate_point(line, np.maximum(d - h, 0)))
+        b = shapely.get_coordinates(shapely.line_interpolate_point(line, np.minimum(d + h, length)))
+        q = shapely.get_coordinates(shapely.line_interpolate_point(line, d))
+        cr = (b[:, 0] - a[:, 0]) * (pts[:, 1] - q[:, 1]) - (b[:, 1] - a[:, 1]) * (pts[:, 0] - q[:, 0])
+        return np.sign(cr).astype(int)
+    return side
+
+
+def _span(*coords) -> float:
+    return float(np.ptp(np.vstack(coords), axis=0).max())
+
+
+def _excursions(m, m_closed, g, g_closed, pts):
+    """The stretches of the line ``m`` on the wrong side of ``g`` (the side where less of ``m`` lies),
+    between its crossings ``pts`` with ``g``: ((start, end) arc lengths, side wanted, length)."""
+    mline = shapely.LineString(np.vstack([m, m[:1]]) if m_closed else m)
+    L = float(shapely.length(mline))
+    s = np.unique(shapely.line_locate_point(mline, shapely.points(pts)))
+    if m_closed:
+        lo, hi = s, np.r_[s[1:], s[0] + L]
+    else:
+        lo, hi = np.r_[0.0, s], np.r_[s, L]
+    keep = hi - lo > 0
+    lo, hi = lo[keep], hi[keep]
+    if not len(lo):
+        return [], 0, mline, L
+    mid = shapely.get_coordinates(shapely.line_interpolate_point(mline, ((lo + hi) / 2) % L if m_closed
+                                                                 else (lo + hi) / 2))
+    side = _sider(g, g_closed, _span(m, g))(mid)
+    length = hi - lo
+    plus, minus = length[side > 0].sum(), length[side < 0].sum()
+    right = 1 if plus >= minus else -1
+    eps = MERGE_TOL * max(1.0, L)
+    exc = [(float(a), float(b)) for a, b, sd in zip(lo, hi, side) if sd == -right and b - a > eps]
+    return exc, right, mline, L
+
+
+def _moved(m, m_closed, g, g_closed, exc, right, L, delta):
+    """``m`` with each excursion replaced by the stretch of ``g`` between its crossings, ``delta`` to the
+    side ``right`` of ``g``; an excursion at an open line's end is cut off, ``delta`` before the
+    crossing (a dangle there). Returns (new vertices, the largest distance moved), or (None, 0)."""
+    mm = np.vstack([m, m[:1]]) if m_closed else m
+    gg = np.vstack([g, g[:1]]) if g_closed else g
+    gline = shapely.LineString(gg)
+    Lg = float(shapely.length(gline))
+    side = _sider(g, g_closed, _span(m, g))
+    if m_closed:  # start the ring in a stretch on the right side, so that the excursions do not wrap
+        start = sorted(exc)[-1][1] % L
+        mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
+        exc = [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
+    end = float(_cum(mm)[-1])
+    tiny = 1e-9 * end  # shapely's lengths and ours differ in the last bits
+    out, pos, skip, change = [], 0.0, 0, 0.0
+    for a, b in sorted(exc):
+        old = _cut(mm, a, b)
+        if not m_closed and a <= tiny:  # the line's start is on the wrong side: cut off
+            change = max(change, float(np.hypot(*(old - old[-1]).T).max()))
+            pos, skip = min(b + delta, end), 0
+            continue
+        if not m_closed and b >= end - tiny:  # its end is: cut off
+            change = max(change, float(np.hypot(*(old - old[0]).T).max()))
+            if a - delta > pos:
+                out.append(_cut(mm, pos, a - delta)[skip:])
+            pos = end
+            break
+        if a > pos:  # without the crossings at its ends: the new line must not touch g there
+            out.append(_cut(mm, pos, a)[skip:-1])
+        p, q = old[0], old[-1]
+        tp, tq = (float(shapely.line_locate_point(gline, shapely.Point(x))) for x in (p, q))
+        lo, hi = min(tp, tq), max(tp, tq)
+        if g_closed and hi - lo > Lg / 2:  # the shorter way round the ring
+            path = np.vstack([_cut(gg, hi, Lg), _cut(gg, 0, lo)[1:]])
+            path = path if tp > tq else path[::-1]
+        else:
+            path = _cut(gg, lo, hi)
+            path = path[::-1] if tp > tq else path
+        best = None
+        for d in (delta, -delta):
+            parts = shapely.get_parts(shapely.offset_curve(shapely.LineString(path), d, quad_segs=2))
+            if not len(parts):
+                continue
+            oc = shapely.get_coordinates(parts[np.argmax(shapely.length(parts))])
+            if len(oc) < 2:
+                continue
+            if np.hypot(*(oc[0] - p)) > np.hypot(*(oc[-1] - p)):
+                oc = oc[::-1]
+            if side(oc[len(oc) // 2])[0] == right:
+                best = oc
+                break
+        if best is None:
+            return None, 0.0
+        change = max(change, float(shapely.hausdorff_distance(shapely.LineString(old), shapely.LineString(best))))
+        out.append(best)
+        pos, skip = b, 1
+    if pos < end:
+        out.append(_cut(mm, pos, end)[skip:])
+    out = [c for c in out if len(c)]
+    if not out:
+        return None, 0.0
+    c = np.vstack(out)
+    if m_closed and len(c) > 1 and (c[0] == c[-1]).all():
+        c = c[:-1]
+    return c, change
+
+
+def _cut_out(m, m_closed, exc, L, delta):
+    """The pieces of ``m`` left when each excursion, and ``delta`` more at either end, is cut out
+    (open lines, each of two vertices at least)."""
+    mm = np.vstack([m, m[:1]]) if m_closed else m
+    if m_closed:  # start in a stretch on the right side
+        start = sorted(exc)[-1][1] % L
+        mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
+        exc = [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
+    end = float(_cum(mm)[-1])
+    keep, pos = [], 0.0
+    for a, b in sorted(exc):
+        if a - delta > pos:
+            keep.append((pos, a - delta))
+        pos = max(pos, b + delta)
+    if pos < end:
+        keep.append((pos, end))
+    return [c for c in (_cut(mm, s, t) for s, t in keep) if len(c) >= 2 and extent(c) > 0]
+
+
+def _nudged(m, m_closed, g, g_closed, right, delta, eps):
+    """``m`` with its vertices that lie on ``g`` (within ``eps``) moved ``delta`` off it, to the side
+    ``right``: lines of different levels that touch, or run along each other, without crossing."""
+    pts = shapely.points(m)
+    gline = shapely.LineString(np.vstack([g, g[:1]]) if g_closed else g)
+    on = np.flatnonzero(shapely.distance(gline, pts) <= eps)
+    if not len(on):
+        return None
+    d = shapely.line_locate_point(gline, pts[on])
+    h = 1e-6 * float(shapely.length(gline))
+    a = shapely.get_coordinates(shapely.line_interpolate_point(gline, np.maximum(d - h, 0)))
+    b = shapely.get_coordinates(shapely.line_interpolate_point(gline, np.minimum(d + h, shapely.length(gline))))
+    t = b - a
+    n = np.column_stack([-t[:, 1], t[:, 0]]) / np.maximum(np.hypot(*t.T), 1e-300)[:, None]
+    side = _sider(g, g_closed, _span(m, g))
+    new = m.copy()
+    for k, v, nv in zip(on, m[on], n):
+        for sgn in (1, -1):
+            cand = v + sgn * delta * nv
+            if side(cand)[0] == right:
+                new[k] = cand
+                break
+    return new
+
+
+def _pairs(geoms, among=None):
+    """The pairs (i < j) of lines that intersect: all (:func:`contourdtm.checks.intersecting_lines`),
+    or those with one of the lines ``among`` (the lines a round changed, which :func:`_rebuilt` puts
+    last)."""
+    if among is None:
+        return intersecting_lines(geoms)
+    qi, qj = shapely.STRtree(geoms).query(geoms[among], predicate="intersects")
+    a, b = among[qi], qj
+    keep = a != b
+    pairs = np.unique(np.sort(np.column_stack([a[keep], b[keep]]), axis=1), axis=0).reshape(-1, 2)
+    return pairs[:, 0], pairs[:, 1]
+
+
+def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
+    """Untangle contours of different levels that cross (class ``cross`` of the module).
+
+    Two lines that cross swap sides over a stretch: between two crossings each lies on the side of the
+    other that its level forbids (the side where the lesser part of it lies). Of the two, the line whose
+    stretches on the wrong side are shorter is mended: each such stretch is replaced by the other
+    line's stretch between the same crossings, moved :data:`SEPARATION` of ``tolerance`` to the right
+    side (``shapely.offset_curve``); a stretch at an open line's end is cut off. The surface across it
+    then stays between the two levels. A third line that the moved stretch meets is mended in the next
+    round (:data:`ROUNDS` at most); what is left crossing is cut at the crossings
+    (:func:`_cut_crossings`).
+
+    Returns
+    -------
+    ContourSet
+        ``contours`` itself when no contours of different levels cross; else a new set, with one
+        record per stretch moved in ``log``.
+    """
+    cs = contours
+    among = None
+    for _ in range(ROUNDS):
+        geoms = cs.geometries()
+        i, j = _pairs(geoms, among)
+        diff = cs.levels[i] != cs.levels[j]
+        i, j = i[diff], j[diff]
+        if not len(i):
+            break
+        o = cs.offsets
+        coords = {k: cs.coords[o[k]:o[k + 1]] + cs.origin for k in np.union1d(i, j)}
+        changed: dict = {}
+        pieces: dict = {}
+        records = []
+        delta = SEPARATION * tolerance
+        eps = MERGE_TOL * max(1.0, diagonal(cs))
+        for a, b in zip(i, j):
+            a, b = int(a), int(b)
+            ga, gb = (shapely.LineString(np.vstack([coords[k], coords[k][:1]]) if cs.closed[k] else coords[k])
+                      for k in (a, b))
+            inter = shapely.intersection(ga, gb)
+            pts = shapely.get_coordinates(inter)
+            if not len(pts):
+                continue
+            if shapely.length(inter) > LOCAL * min(shapely.length(ga), shapely.length(gb)):
+                continue  # one drawn on the other, at another level: a contradiction, left to refuse
+            plans, sides, clear = [], {}, []
+            for m, g in ((a, b), (b, a)):
+                exc, right, _, L = _excursions(coords[m], cs.closed[m], coords[g], cs.closed[g], pts)
+                sides[m] = right
+                cost = sum(t - s for s, t in exc)
+                if not exc:
+                    clear.append((m, g))
+                if exc and (cost <= LOCAL * L or cost <= LOCAL_TOLERANCES * tolerance):
+                    plans.append((cost, m, g, exc, right, L))
+            if not plans and not clear:  # neither has a side: cut at the crossing, after the rounds
+                continue
+            if not plans:  # one lies on one side of the other, and touches it (an end on it, a tangent),
+                # or they run along each other: moved apart by a hair
+                for m, g in clear:
+                    new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps)
+                    if new is not None:
+                        changed[m] = coords[m] = new
+                        records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *pts[0],
+                                              float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
+                                              f"{cs.levels[g]:g} touched: moved apart by {delta:.3g}", delta))
+                continue
+            if a in pieces or b in pieces:  # cut this round: the next one sees its pieces
+                continue
+            done = False
+            for cost, m, g, exc, right, L in sorted(plans):
+                new, change = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], exc, right, L, delta)
+                if new is None or len(new) < (3 if cs.closed[m] else 2):
+                    continue
+                line = shapely.linestrings(np.vstack([new, new[:1]]) if cs.closed[m] else new)
+                if not shapely.is_simple(line) or shapely.intersects(line, gb if m == a else ga):
+                    continue
+                old = coords[m]
+                changed[m] = coords[m] = new
+                ring = np.vstack([old, old[:1]]) if cs.closed[m] else old
+                p = _at(ring, _cum(ring), exc[0][0])
+                records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *p, float(cs.levels[m]),
+                                      f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed over "
+                                      f"{cost:.3g} of line: that stretch moved to the side of feature "
+                                      f"{cs.fids[g]} its level demands, by {change:.3g} at most", change))
+                done = True
+                break
+            if not done:  # no move that is simple and clear of the other line: cut the stretches out
+                cost, m, g, exc, right, L = sorted(plans)[0]
+                pieces[m] = _cut_out(coords[m], cs.closed[m], exc, L, delta)
+                changed[m] = None
+                ring = np.vstack([coords[m], coords[m][:1]]) if cs.closed[m] else coords[m]
+                p = _at(ring, _cum(ring), exc[0][0])
+                records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *p, float(cs.levels[m]),
+                                      f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed over "
+                                      f"{cost:.3g} of line: that stretch cut out of feature {cs.fids[m]}, an open "
+                                      f"gap of {cost + 2 * delta:.3g} in it", cost))
+        if not changed:
+            break
+        say(records)
+        new_g, new_l, new_f = [], [], []
+        for k, c in changed.items():
+            lines = [shapely.linestrings(p) for p in pieces[k]] if k in pieces else \
+                [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c)]
+            new_g += lines
+            new_l += [cs.levels[k]] * len(lines)
+            new_f += [cs.fids[k]] * len(lines)
+        cs = rebuilt(cs, list(changed), new_g, new_l, new_f, records)
+        among = np.arange(cs.n_lines - len(new_g), cs.n_lines)  # the next round looks at these only
+    return _cut_crossings(cs, tolerance)
+
+
+def move_apart(contours: ContourSet, points, tolerance: float) -> ContourSet:
+    """Move apart lines that still touch at ``points`` (map coordinates, as the checks report them)
+    where :func:`contourdtm.contours.separate_touches` cannot: the touch is not at a vertex of both,
+    or the lines meet again after its hair. Of each pair of lines through a point, the vertices of
+    one within :data:`SEPARATION` of ``tolerance`` of the other are moved that far off it, to the
+    side where the rest of the line lies, and the other's likewise (class ``touch`` for one level,
+    ``cross`` for two).
+
+    Returns
+    -------
+    ContourSet
+        ``contours`` itself when nothing moved; else a new set with one record per line moved.
+    """
+    cs = contours
+    pts = np.unique(np.asarray(points, dtype=np.float64).reshape(-1, 2), axis=0)
+    if not len(pts) or not cs.n_lines:
+        return cs
+    geoms = cs.geometries()
+    delta = SEPARATION * tolerance
+    eps = MERGE_TOL * max(1.0, diagonal(cs))
+    o = cs.offsets
+    coords: dict = {}
+    records = []
+    tree = shapely.STRtree(geoms)
+    for p in pts:
+        near = np.sort(tree.query(shapely.Point(p), predicate="dwithin", distance=max(eps, delta)))
+        for x in range(len(near)):
+            for y in range(x + 1, len(near)):
+                for m, g in ((int(near[x]), int(near[y])), (int(near[y]), int(near[x]))):
+                    cm = coords.get(m, cs.coords[o[m]:o[m + 1]] + cs.origin)
+                    cg = coords.get(g, cs.coords[o[g]:o[g + 1]] + cs.origin)
+                    side = _sider(cg, cs.closed[g], _span(cm, cg))(cm)
+                    right = 1 if (side > 0).sum() >= (side < 0).sum() else -1
+                    new = _nudged(cm, cs.closed[m], cg, cs.closed[g], right, delta, delta)
+                    if new is None:
+                        continue
+                    coords[m] = new
+                    same = cs.levels[m] == cs.levels[g]
+                    records.append(Repair("touch" if same else "cross", int(cs.fids[m]), int(cs.fids[g]), *p,
+                                          float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
+                                          f"{cs.levels[g]:g} touched: vertices within {delta:.3g} of the other "
+                                          f"moved {delta:.3g} off it", delta))
+    if not coords:
+        return cs
+    say(records)
+    new_g = [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c) for k, c in coords.items()]
+    return rebuilt(cs, list(coords), new_g, cs.levels[list(coords)], cs.fids[list(coords)], records)
+
+
+def _has_side(cs, a, b, pts, tolerance) -> bool:
+    """Whether one of the lines ``a`` and ``b``, crossing at ``pts``, has a side of the other: no
+    stretch on the wrong side of it (they touch), or local ones (:data:`LOCAL`)."""
+    o = cs.offsets
+    for m, g in ((a, b), (b, a)):
+        cm, cg = (cs.coords[o[k]:o[k + 1]] + cs.origin for k in (m, g))
+        exc, _, _, L = _excursions(cm, cs.closed[m], cg, cs.closed[g], pts)
+        cost = sum(t - s for s, t in exc)
+        if not exc or cost <= LOCAL * L or cost <= LOCAL_TOLERANCES * tolerance:
+            return True
+    return False
+
+
+def _cut_crossings(cs: ContourSet, tolerance: float) -> ContourSet:
+    """What :func:`untangle`'s rounds leave crossing: the shorter line is cut around each crossing point
+    (a gap of ``2 * CUT`` of the tolerance, widened twice if the cut pieces still cross), both lines
+    where neither has a side of the other (:func:`_has_side`)."""
+    for r in (CUT, 4 * CUT, 16 * CUT):
+        geoms = cs.geometries()
+        i, j = intersecting_lines(geoms)
+        diff = cs.levels[i] != cs.levels[j]
+        i, j = i[diff], j[diff]
+        if not len(i):
+            return cs
+        cut: dict = {}
+        records = []
+        for a, b in zip(i, j):
+            la, lb = float(shapely.length(geoms[a])), float(shapely.length(geoms[b]))
+            m, g = (int(a), int(b)) if la <= lb else (int(b), int(a))
+            if m in cut or g in cut:
+                continue
+            inter = shapely.intersection(geoms[m], geoms[g])
+            pts = shapely.get_coordinates(inter)
+            if not len(pts) or shapely.length(inter) > LOCAL * min(la, lb):
+                continue
+            hole = shapely.union_all(shapely.buffer(shapely.points(pts), r * tolerance))
+            # where neither line has a side of the other (an X), both are cut: the issue's "cutting the
+            # crossing stretch out of both lines", the stretch being the crossing itself
+            for k, other in ((m, g), (g, m)) if not _has_side(cs, m, g, pts, tolerance) else ((m, g),):
+                rest = shapely.get_parts(shapely.difference(geoms[k], hole))
+                cut[k] = [p for p in rest if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 0]
+                records.append(Repair("cross", int(cs.fids[k]), int(cs.fids[other]), *pts[0],
+                                      float(cs.levels[k]), f"contours of levels {cs.levels[k]:g} and "
+                                      f"{cs.levels[other]:g} crossed at {len(pts)} point{'s' if len(pts) > 1 else ''}: feature {cs.fids[k]} "
+                                      f"cut there (gaps of {2 * r * tolerance:.3g})", r * tolerance))
+        if not cut:
+            return cs
+        say(records)
+        new_g = [p for k in cut for p in cut[k]]
+        new_l = [cs.levels[k] for k in cut for _ in cut[k]]
+        new_f = [cs.fids[k] for k in cut for _ in cut[k]]
+        cs = rebuilt(cs, list(cut), new_g, new_l, new_f, records)
+    return cs
