@@ -1,5 +1,5 @@
-"""faces.py: the conforming Delaunay triangulation of contours and frame, and
-its split into faces (the regions between successive contours)."""
+"""contourdtm.faces: the conforming Delaunay triangulation of contours and frame,
+and its split into faces (the regions between successive contours)."""
 import dataclasses
 
 import numpy as np
@@ -181,11 +181,11 @@ def test_continuations_do_not_cross():
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_an_ends_direction_is_that_of_the_lines_last_eight_spacings(seed):
-    """close_beyond_frame's direction at each end on the frame (faces._frame_ends): toward the end from
+    """close_beyond_frame's direction at each end on the frame (faces.frame._frame_ends): toward the end from
     the vertex where the distance along the line from the end first reaches 8 spacings (at least the
     4th vertex, at most the other end), whether the sums reach that far within their first vertices or
     only over the whole line (every ``reach``); dangling ends inside the map are left out."""
-    from contourdtm.faces import _frame_ends
+    from contourdtm.faces.frame import _frame_ends
 
     rng = np.random.default_rng(seed)
     geoms = []
@@ -348,13 +348,14 @@ def test_faces_are_refined_independently_of_the_workers(monkeypatch):
 def test_first_splits_are_the_faces_own(monkeypatch, case):
     """A face's first round splits the segments the whole map's triangles find encroached from inside
     it: those its own triangulation finds (the same triangles), in the same order."""
-    import contourdtm.faces as faces_module
+    import contourdtm.faces.refine as faces_module
+    from contourdtm.faces.cdt import triangulate
 
     real, seen = faces_module._refine_face, []
 
     def check(task):
         g = task if isinstance(task, dict) else faces_module._face_data(task, **faces_module._SHARED)
-        simp, _ = faces_module.triangulate(g["pts"], g["seg"], holes=True)
+        simp, _ = triangulate(g["pts"], g["seg"], holes=True)
         _, can, _ = faces_module.encroached(g["pts"], g["seg"], simp, g["segnear"], g["min_len"])
         assert len(g["first"]) > 5e-4 * len(g["seg"])  # it would not have stopped there
         np.testing.assert_array_equal(g["first"], np.flatnonzero(can))
@@ -382,7 +383,7 @@ def _incircle_exact(pts, a, b, c, d):
 def _refining(monkeypatch, exactly=False):
     """What _refine_face is given and returns, face by face, in a list (with ``exactly``, every face
     refined as where the kernel's predicates are not certain: each round a new triangulation)."""
-    import contourdtm.faces as faces_module
+    import contourdtm.faces.refine as faces_module
 
     real, seen = faces_module._refine_face, []
     if exactly:
@@ -403,7 +404,7 @@ def test_refined_face_is_its_constrained_delaunay_triangulation(monkeypatch, cas
     Delaunay triangulation of the face's points), the face's segments split as constrained sides at
     the new points on them; and the same triangles as pythoncdt's triangulation of the face's final
     points, except where four points lie on one circle."""
-    import contourdtm.faces as faces_module
+    import contourdtm.faces.refine as faces_module
 
     fell_back = []
     real = faces_module._refine_face_exactly
@@ -444,7 +445,7 @@ def test_refined_faces_of_random_maps_are_constrained_delaunay(monkeypatch, seed
 
 def _check_refined(seen):
     """The checks of test_refined_face_is_its_constrained_delaunay_triangulation, of each face seen."""
-    import contourdtm.faces as faces_module
+    from contourdtm.faces.cdt import triangulate
 
     for g, (new_pts, new_line, simp, nb, con, cseg, n_split) in seen:
         pts = np.vstack([g["pts"], new_pts])
@@ -480,7 +481,7 @@ def _check_refined(seen):
         cons = {frozenset((simp[t, (k + 1) % 3], simp[t, (k + 2) % 3])) for t, k in zip(*np.nonzero(con))}
         assert cons == want and {frozenset(e) for e in cseg.tolist()} == want_contour
         segs = np.array([sorted(e) for e in cons], np.int64)
-        ref = faces_module.triangulate(pts, segs, within=segs)
+        ref = triangulate(pts, segs, within=segs)
         key = lambda s: set(map(tuple, np.sort(s, axis=1).tolist()))  # noqa: E731
         only_new, only_ref = key(simp) - key(ref[0]), key(ref[0]) - key(simp)
         assert len(only_new) == len(only_ref)
@@ -492,7 +493,7 @@ def _cdt_by_pythoncdt(pts, seg):
     """A face's triangulation as pythoncdt's own erase_outer_triangles_and_holes leaves it."""
     import pythoncdt
 
-    from contourdtm.faces import _cdt_arrays
+    from contourdtm.faces.cdt import _cdt_arrays
 
     t = pythoncdt.Triangulation(pythoncdt.VertexInsertionOrder.AUTO,
                                 pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
@@ -537,7 +538,7 @@ def test_face_triangulation_is_pythoncdts_own(variant, monkeypatch):
     """The triangles of odd depth, found here, are those pythoncdt's erase_outer_triangles_and_holes
     keeps, in the same order with the same neighbours; where a point splits a segment, or a segment is
     given twice, the rule is pythoncdt's own."""
-    from contourdtm import faces as faces_module
+    from contourdtm.faces import cdt as faces_module
 
     _cdt, odd = faces_module.triangulate, faces_module._odd_depth
     paths = []
@@ -611,7 +612,7 @@ def test_whole_map_in_two_halves_is_the_whole_maps_triangulation(monkeypatch, se
     """Divided along a contour from box to box, the halves' triangulations joined are the whole map's:
     the same triangles (where they differ, four points or more lie on one circle, and either choice is
     Delaunay), the same constrained edges and the same faces; neighbours across the divide joined."""
-    import contourdtm.faces as faces_module
+    import contourdtm.faces.decomposition as faces_module
 
     cs, s, box, spacing, sp = _halves_case(seed, spots)
     joined = []
@@ -662,7 +663,7 @@ def test_whole_map_in_two_halves_is_the_whole_maps_triangulation(monkeypatch, se
 
 def test_no_contour_from_box_to_box_triangulates_the_whole_map(monkeypatch, nested):
     """Rings only: nothing divides the map, which is triangulated whole."""
-    import contourdtm.faces as faces_module
+    import contourdtm.faces.decomposition as faces_module
 
     geoms, ref = nested
     monkeypatch.setattr(faces_module, "SPLIT_POINTS", 0)
@@ -676,7 +677,7 @@ def test_no_contour_from_box_to_box_triangulates_the_whole_map(monkeypatch, nest
 
 def _divide_args(cs, s, frame, spacing):
     """What decompose gives _divide (without spot heights)."""
-    from contourdtm.faces import frame_points
+    from contourdtm.faces.frame import frame_points
 
     xy = s.xy.copy()
     fxy, fseg = frame_points(xy, frame, spacing)
@@ -689,7 +690,7 @@ def _divide_args(cs, s, frame, spacing):
 @pytest.mark.parametrize("split", [False, True])
 def test_crossing_contours_are_refused_whether_divided_or_not(monkeypatch, split, where):
     """Contours that cross are reported as where they cross, with the map divided or not."""
-    import contourdtm.faces as faces_module
+    import contourdtm.faces.decomposition as faces_module
 
     monkeypatch.setattr(faces_module, "SPLIT_POINTS", 0 if split else np.inf)
     called = []

@@ -247,7 +247,7 @@ def test_segment_neighbours_are_the_first_and_last_segment_ends(seed):
     """Each point's neighbours, as the main lines' distances read them (the first and the last partner of
     segment_index): the other ends of its first and last segments, as a stable sort of the ends (each
     point's ends as a first end, in order, then as a second end) orders them."""
-    from contourdtm.faces import segment_index
+    from contourdtm.faces.segments import segment_index
 
     rng = np.random.default_rng(seed)
     n = int(rng.integers(1, 40))

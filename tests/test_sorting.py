@@ -68,7 +68,7 @@ def test_a_parallel_sort_reached_first_from_a_compiled_kernel_runs():
     import sys
 
     code = ("import numpy as np\n"
-            "from contourdtm.faces import segment_index\n"
+            "from contourdtm.faces.segments import segment_index\n"
             "seg = np.random.default_rng(0).integers(0, 10 ** 6, (600000, 2))\n"
             "start, partner, which = segment_index(seg, 10 ** 6)\n"
             "print(int(start[-1]))\n")

@@ -56,7 +56,8 @@ from scipy.spatial import cKDTree
 from ._sorting import isin
 from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
 from .contours import ContourSet
-from .faces import FRAME, SPOT, Faces, frame_ring, segment_index
+from .faces import FRAME, SPOT, Faces, frame_ring
+from .faces.segments import segment_index
 
 __all__ = ["Heights", "axis_heights", "one_level_sign", "TOP_CAP"]
 
@@ -334,7 +335,7 @@ def _segment_distance(vx, vy, px, py, qx, qy):
 def _level_distances(rows, v, ptr, level, lo, hi, pts, start, partner):
     """Per axis vertex of ``rows``, the distance to the contour of level ``lo`` and to that of ``hi``
     among its pointers: each pointer's point and the contour segments from it to its first and its last
-    neighbour (CSR ``start``, ``partner`` of :func:`contourdtm.faces.segment_index`). Read in place (no
+    neighbour (CSR ``start``, ``partner`` of :func:`contourdtm.faces.segments.segment_index`). Read in place (no
     gathered copies of the rows)."""
     dlo = np.full(len(rows), np.inf)
     dhi = np.full(len(rows), np.inf)
@@ -594,7 +595,8 @@ def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
     the frame's sides."""
     from affine import Affine
 
-    from .grid import GridSpec, rasterize
+    from .gridspec import GridSpec
+    from .raster.sample import rasterize
 
     x0, y0, x1, y1 = map_frame
     eps = 1e-6 * max(x1 - x0, y1 - y0)
