@@ -15,8 +15,6 @@ cell and the levels of the cell's face.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import logging
 import time
 
@@ -25,14 +23,13 @@ import numpy as np
 from affine import Affine
 
 from ._sorting import group
+from .gridspec import NODATA, Grid, GridSpec, spec_from_bounds
 
 __all__ = ["GridSpec", "Grid", "rasterize", "grid_tin", "spec_from_bounds", "enforce_drainage", "fit_to_contours",
            "cell_range", "NODATA"]
 
 log = logging.getLogger(__name__)
 
-#: Value of cells no triangle reaches.
-NODATA = -9999.0
 _STRIP = 32
 #: Triangles spanning this many rows or more are "long" (those beyond the frame): each strip visits them
 #: all, instead of every triangle that starts up to that many rows before it.
@@ -64,85 +61,6 @@ FIT_CG_RTOL = 1e-12
 #: Iterations after which the conjugate gradients give up (with a warning, keeping what they reached):
 #: Jacobi-preconditioned, they took 118 and 247 on jacksboro's clean and densified contours.
 FIT_CG_MAXITER = 20_000
-
-
-@dataclass(frozen=True)
-class GridSpec:
-    """Georeferencing of a grid: affine transform (no rotation), shape, CRS."""
-
-    transform: Affine
-    shape: tuple
-    crs: object = None
-
-    def __post_init__(self):
-        t = self.transform
-        if t.b != 0 or t.d != 0:
-            raise ValueError("rotated or sheared grids are not supported")
-        if t.a <= 0 or t.e == 0:
-            raise ValueError("the grid transform must have a positive cell width and a non-zero cell height")
-        if len(self.shape) != 2 or min(self.shape) < 1:
-            raise ValueError(f"bad grid shape {self.shape}")
-
-    @property
-    def bounds(self):
-        """(xmin, ymin, xmax, ymax) of the cell edges."""
-        t = self.transform
-        rows, cols = self.shape
-        x0, x1 = t.c, t.c + t.a * cols
-        y0, y1 = t.f, t.f + t.e * rows
-        return min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)
-
-    @property
-    def resolution(self):
-        return abs(self.transform.a), abs(self.transform.e)
-
-    def centres(self):
-        """x of the column centres, y of the row centres."""
-        t = self.transform
-        rows, cols = self.shape
-        return t.c + t.a * (np.arange(cols) + 0.5), t.f + t.e * (np.arange(rows) + 0.5)
-
-
-def spec_from_bounds(bounds, resolution, crs=None) -> GridSpec:
-    """A north-up grid of square cells ``resolution`` wide covering ``bounds``,
-    with its edges snapped outward to multiples of the resolution (as
-    ``gdal_rasterize -tap`` does)."""
-    r = float(resolution)
-    if not r > 0:
-        raise ValueError("the resolution must be positive")
-    xmin, ymin, xmax, ymax = bounds
-    x0 = np.floor(xmin / r) * r
-    y0 = np.floor(ymin / r) * r
-    x1 = np.ceil(xmax / r) * r
-    y1 = np.ceil(ymax / r) * r
-    x0, y1 = (x0 - r if x0 > xmin else x0), (y1 + r if y1 < ymax else y1)  # a quotient rounded the wrong way
-    cols = max(1, int(round((x1 - x0) / r)))
-    rows = max(1, int(round((y1 - y0) / r)))
-    cols += int(x0 + r * cols < xmax)  # the edges as GridSpec.bounds computes them cover the bounds
-    rows += int(y1 - r * rows > ymin)
-    return GridSpec(Affine(r, 0.0, x0, 0.0, -r, y1), (rows, cols), crs)
-
-
-@dataclass(frozen=True)
-class Grid:
-    """A gridded DTM: values with their georeferencing (NaN where no triangle)."""
-
-    values: np.ndarray
-    spec: GridSpec
-
-    @property
-    def transform(self):
-        return self.spec.transform
-
-    @property
-    def crs(self):
-        return self.spec.crs
-
-    def to_xarray(self, **kw):
-        """The grid as a georeferenced xarray DataArray (see :func:`contourdtm.xr.to_xarray`; needs the
-        ``xarray`` extra)."""
-        from .xr import to_xarray
-        return to_xarray(self, **kw)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)

@@ -20,7 +20,7 @@ import shapely
 from .contours import ContourSet, from_lines
 from .spots import SpotHeights, from_points
 from .errors import InputError
-from .grid import NODATA, Grid, GridSpec
+from .gridspec import NODATA, Grid, GridSpec
 
 if TYPE_CHECKING:
     from .tin import TIN

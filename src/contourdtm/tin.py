@@ -41,7 +41,7 @@ from .faces import SPOT, Faces
 from .heights import Heights
 
 if TYPE_CHECKING:
-    from .grid import Grid
+    from .gridspec import Grid
 
 __all__ = ["TIN", "assemble", "CONTOUR_VERTEX", "FRAME_VERTEX", "AXIS_VERTEX", "SPOT_VERTEX", "BREAK_VERTEX"]
 

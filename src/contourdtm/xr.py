@@ -1,8 +1,10 @@
-"""A :class:`~contourdtm.grid.Grid` as an xarray DataArray georeferenced by rioxarray.
+"""A :class:`~contourdtm.gridspec.Grid` as an xarray DataArray georeferenced by rioxarray.
 
 The optional extra ``xarray`` (``pip install 'contourdtm[xarray]'``) brings
 xarray and rioxarray; they are imported when :func:`to_xarray` is called, not
-with the package.
+with the package. The conversion itself is the method
+:meth:`~contourdtm.gridspec.Grid.to_xarray` of the data type,
+which imports no module above it; this function is its public name.
 
 Conventions (those of rioxarray, and of the GeoTIFF :func:`contourdtm.io.write_geotiff`
 writes): dimensions ``("y", "x")``, coordinates at the cell centres (GDAL's
@@ -17,9 +19,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from .grid import Grid
+from .gridspec import Grid
 
 if TYPE_CHECKING:
     import xarray
@@ -62,35 +62,4 @@ def to_xarray(grid: Grid, *, name: str = "elevation", long_name: str = "elevatio
     >>> da.rio.crs.to_epsg(), da.rio.transform() == grid.transform
     (27700, True)
     """
-    import rioxarray  # noqa: F401  (registers the .rio accessor)
-    import xarray
-
-    xs, ys = grid.spec.centres()
-    attrs = {"long_name": long_name}
-    units = units if units is not None else _vertical_units(grid.crs)
-    if units is not None:
-        attrs["units"] = units
-    da = xarray.DataArray(np.asarray(grid.values, dtype=np.float64), coords={"y": ys, "x": xs}, dims=("y", "x"),
-                          name=name, attrs=attrs)
-    if grid.crs is not None:
-        da = da.rio.write_crs(grid.crs)
-        da = da.rio.write_coordinate_system()
-    da = da.rio.write_transform(grid.transform)
-    return da.rio.write_nodata(np.nan, encoded=False)
-
-
-def _vertical_units(crs) -> str | None:
-    """The unit of the vertical axis of a compound CRS ("m" for metres), or None."""
-    if crs is None:
-        return None
-    from pyproj import CRS
-
-    try:
-        c = CRS.from_user_input(crs)
-    except Exception:  # noqa: BLE001 (anything pyproj cannot read has no known units)
-        return None
-    for sub in c.sub_crs_list:
-        if sub.is_vertical and sub.axis_info:
-            unit = sub.axis_info[0].unit_name
-            return {"metre": "m", "foot": "ft", "US survey foot": "US_survey_foot"}.get(unit, unit)
-    return None
+    return grid.to_xarray(name=name, long_name=long_name, units=units)
