@@ -485,7 +485,7 @@ def test_out_of_memory_is_a_clean_error_naming_the_stage(runner, tmp_path, monke
     """Out of memory: one line, exit 2, no output file (also when it comes after the first tile);
     the contour fit names itself and its unknowns, another stage gives numpy's words."""
     import scipy.sparse.linalg
-    from contourdtm import grid
+    from contourdtm.raster import window
 
     spsolve, calls = scipy.sparse.linalg.spsolve, []
 
@@ -504,7 +504,7 @@ def test_out_of_memory_is_a_clean_error_naming_the_stage(runner, tmp_path, monke
 
     def drainage_fails(*a, **k):
         raise MemoryError("Unable to allocate 1.00 GiB for an array with shape (134217728,) and data type float64")
-    monkeypatch.setattr(grid, "enforce_drainage", drainage_fails)
+    monkeypatch.setattr(window, "enforce_drainage", drainage_fails)
     res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--no-contour-fit")
     assert_clean_error(res, "out of memory (Unable to allocate 1.00 GiB", outputs=[out])
 

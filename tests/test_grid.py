@@ -1,5 +1,6 @@
-"""grid.py: the numba rasterizer (planar values at cell centres) and the grid
-specification helpers."""
+"""The raster stage (contourdtm.raster: sampling, cell ranges, drainage; the contour fit is in
+test_fit.py), the grid specification helpers (contourdtm.gridspec), and contourdtm.grid, the names
+they had."""
 import numba
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ from affine import Affine
 from hypothesis import given, settings, strategies as st
 
 import contourdtm
+import contourdtm.raster.sample
 from contourdtm.grid import Grid, GridSpec, grid_tin, rasterize, spec_from_bounds
 
 
@@ -224,7 +226,7 @@ def test_fill_and_flood_tree_match_the_plain_priority_flood(seed, rows, cols, le
     """Random grids of a few levels (so flats and ties everywhere), with nodata and seed cells: the
     climb-then-flood fill gives the same filled surface, and the lazily found parents (the flats
     numbered as the flood takes them) the same tree, cell for cell."""
-    from contourdtm.grid import _fill, _flood_tree, _outlets, _parent
+    from contourdtm.raster.drainage import _flood_tree, _parent, fill, outlets
 
     rng = np.random.default_rng(seed)
     key = rng.integers(0, levels, (rows, cols)).astype(float)
@@ -232,8 +234,8 @@ def test_fill_and_flood_tree_match_the_plain_priority_flood(seed, rows, cols, le
     sd = rng.random(key.shape) < seeds
     guide = np.where(np.isnan(key), np.inf, rng.integers(0, 3, key.shape).astype(float))
     ref_filled, ref_parent = _reference_flood(key, sd, guide)
-    outlet = _outlets(np.isfinite(key), sd)
-    filled = _fill(key, outlet)
+    outlet = outlets(np.isfinite(key), sd)
+    filled = fill(key, outlet)
     np.testing.assert_array_equal(filled, ref_filled)
     tree = _flood_tree(filled, guide, outlet)
     for i in np.flatnonzero(np.isfinite(key)):
@@ -243,12 +245,12 @@ def test_fill_and_flood_tree_match_the_plain_priority_flood(seed, rows, cols, le
 def test_fill_of_a_pit_behind_a_rim():
     """A bowl whose rim is lowest on one side: it fills to that side's level; the slope outside and the
     rim keep their values."""
-    from contourdtm.grid import _fill, _outlets
+    from contourdtm.raster.drainage import fill, outlets
 
     y, x = np.mgrid[0:21, 0:21]
     r = np.hypot(x - 10, y - 10)
     key = np.where(r < 6, r, 12 - r) + 0.05 * x  # the rim (r = 6) is lowest at x = 4
-    filled = _fill(key, _outlets(np.ones(key.shape, bool), np.zeros(key.shape, bool)))
+    filled = fill(key, outlets(np.ones(key.shape, bool), np.zeros(key.shape, bool)))
     ref, _ = _reference_flood(key, np.zeros(key.shape, bool), key)
     np.testing.assert_array_equal(filled, ref)
     inside = r < 3
@@ -299,8 +301,8 @@ def test_enforce_drainage_removes_sampling_pits_in_a_narrow_valley():
     check_invariants(tin, geoms, levels, grid=d)
     # every value is one the TIN takes inside the cell
     t = g.spec.transform
-    lo, hi = contourdtm.grid._footprint_range(tin.xy, tin.z, tin.triangles, t.c - tin.origin[0], t.a,
-                                              t.f - tin.origin[1], t.e, *g.spec.shape)
+    lo, hi = contourdtm.raster.sample.footprint_range(tin.xy, tin.z, tin.triangles, t.c - tin.origin[0], t.a,
+                                                      t.f - tin.origin[1], t.e, *g.spec.shape)
     assert (w >= lo.reshape(w.shape) - 1e-9).all() and (w <= hi.reshape(w.shape) + 1e-9).all()
     # drained once is drained: a second pass changes nothing
     again = contourdtm.grid.enforce_drainage(d, tin)
@@ -363,7 +365,7 @@ def test_footprint_range_is_exact(seed, hull, turned):
     the other)."""
     from scipy.spatial import Delaunay
 
-    from contourdtm.grid import _footprint_range
+    from contourdtm.raster.sample import footprint_range
 
     rng = np.random.default_rng(seed)
     if hull == "beyond":
@@ -378,7 +380,7 @@ def test_footprint_range_is_exact(seed, hull, turned):
         tri[::3] = tri[::3, ::-1]
     spec = GridSpec(Affine(1.7, 0, 0.3, 0, -1.3, 9.6), (7, 5))
     rows, cols = spec.shape
-    lo, hi = _footprint_range(xy, z, tri.astype(np.int64), 0.3, 1.7, 9.6, -1.3, rows, cols)
+    lo, hi = footprint_range(xy, z, tri.astype(np.int64), 0.3, 1.7, 9.6, -1.3, rows, cols)
     for i in range(rows):
         for j in range(cols):
             box = shapely.box(0.3 + 1.7 * j, 9.6 - 1.3 * (i + 1), 0.3 + 1.7 * (j + 1), 9.6 - 1.3 * i)
@@ -398,12 +400,12 @@ def test_footprint_range_is_exact(seed, hull, turned):
 
 
 def test_fan_sums_are_zero_exactly_at_the_closed_fans_oriented_one_way():
-    """:func:`contourdtm.grid._fan_sums` (which sides the footprints may leave to the triangle across):
+    """:func:`contourdtm.raster.sample._fan_sums` (which sides the footprints may leave to the triangle across):
     0 at the interior vertices of a triangulation oriented one way, not 0 on its hull; a turned
     triangle makes its three vertices not 0; the same sums with one part or many."""
     from scipy.spatial import Delaunay
 
-    from contourdtm.grid import _fan_sums, _fan_sums_kernel
+    from contourdtm.raster.sample import _fan_sums, _fan_sums_kernel
 
     rng = np.random.default_rng(7)
     xy = rng.uniform(0, 100, (3000, 2))
@@ -427,142 +429,10 @@ def test_fan_sums_are_zero_exactly_at_the_closed_fans_oriented_one_way():
     np.testing.assert_array_equal(s2 != 0, expect)
 
 
-# --------------------------------------------------------------------------- the fit to the contours
-
-def _bowl_case(interval=10.0, cell=10.0):
-    """A bowl (its slope changes at every contour): contours from contourpy, the TIN, a grid spec."""
-    import sys
-    sys.path.insert(0, __file__.rsplit("/", 1)[0])
-    from conftest import contour_surface
-
-    def bowl(X, Y):
-        return ((X - 503.0) ** 2 + (Y - 497.0) ** 2) / 1500.0
-    geoms, levels, frame = contour_surface(bowl, 100, 1000.0, interval)
-    cs = contourdtm.from_lines(geoms, levels)
-    tin = contourdtm.build_tin(cs, frame=frame, spacing=cell / 2, surface="linear")
-    return cs, tin, spec_from_bounds(frame, cell)
-
-
-def _vertex_misfit(values, spec, cs):
-    from contourdtm.qc import sample_bilinear
-    xy = cs.coords + cs.origin
-    v = sample_bilinear(values, spec, xy[:, 0], xy[:, 1])
-    return np.abs(v - cs.levels[cs.line_of_vertex()])
-
-
-def test_fit_to_contours_replicates_them_and_changes_only_cells_next_to_them():
-    from contourdtm.grid import cell_range, fit_to_contours
-
-    cs, tin, spec = _bowl_case()
-    raw = grid_tin(tin, like=spec, fit_contours=False, drainage=False).values
-    lo, hi, _ = cell_range(tin, spec)
-    xy = cs.coords + cs.origin
-    fit = fit_to_contours(raw, spec, xy, cs.levels[cs.line_of_vertex()], bounds=(lo, hi))
-    before, after = _vertex_misfit(raw, spec, cs), _vertex_misfit(fit, spec, cs)
-    ok = np.isfinite(before)
-    # the bowl bends at every contour: sampled at centres the grid misses its contours
-    assert np.mean(before[ok] > 0.005 * 10) > 0.3
-    assert np.mean(after[ok] > 0.005 * 10) < 0.01 and np.nanmax(after) < np.nanmax(before)
-    # cells that no contour vertex leans on are not changed
-    col, row = ~spec.transform @ (xy[:, 0], xy[:, 1])
-    near = np.zeros(spec.shape, bool)
-    for dr in (-0.5, 0.5):
-        for dc in (-0.5, 0.5):
-            r = np.clip(np.floor(row + dr).astype(int), 0, spec.shape[0] - 1)
-            c = np.clip(np.floor(col + dc).astype(int), 0, spec.shape[1] - 1)
-            near[r, c] = True
-    np.testing.assert_array_equal(fit[~near], raw[~near])
-    assert ((fit >= lo - 1e-12) & (fit <= hi + 1e-12)).all()
-
-
-def _bowl_fit_args():
-    """What :func:`contourdtm.grid._fit_changes` takes, on the bowl."""
-    cs, tin, spec = _bowl_case()
-    raw = grid_tin(tin, like=spec, fit_contours=False, drainage=False).values
-    return raw, spec, cs.coords + cs.origin, cs.levels[cs.line_of_vertex()]
-
-
-def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch):
-    """A fit whose dual system is too large (more than FIT_DUAL_PAIRS pairs of vertices on shared
-    cells) is solved for its cells, component by component, in batches of at most FIT_DIRECT_CELLS
-    cells (exact), and a component larger than that by conjugate gradients (to FIT_CG_RTOL): the
-    dual's answer either way, on a small system forced through them."""
-    import scipy.sparse.linalg
-    from contourdtm import grid
-
-    args = _bowl_fit_args()  # 8 components of the cells, of 169 to 6431 cells
-    calls = {"spsolve": 0, "splu": [], "pcg": []}
-    spsolve, splu, pcg = scipy.sparse.linalg.spsolve, scipy.sparse.linalg.splu, grid._pcg
-
-    def counted_spsolve(*a, **k):
-        calls["spsolve"] += 1
-        return spsolve(*a, **k)
-
-    def counted_splu(m, *a, **k):
-        calls["splu"].append(m.shape[0])
-        return splu(m, *a, **k)
-
-    def counted_pcg(m, *a, **k):
-        calls["pcg"].append(m.shape[0])
-        return pcg(m, *a, **k)
-    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", counted_spsolve)
-    monkeypatch.setattr(scipy.sparse.linalg, "splu", counted_splu)
-    monkeypatch.setattr(grid, "_pcg", counted_pcg)
-
-    used, dual = grid._fit_changes(*args)
-    assert calls["spsolve"] == 1 and not calls["splu"] and not calls["pcg"]  # an ordinary map: the dual
-    monkeypatch.setattr(grid, "FIT_DUAL_PAIRS", -1)
-    used_p, primal = grid._fit_changes(*args)
-    np.testing.assert_array_equal(used_p, used)
-    assert calls["splu"] == [len(used)] and not calls["pcg"]  # one batch
-    np.testing.assert_allclose(primal, dual, rtol=0, atol=1e-9)
-
-    # batches of at most 500 cells: several factorizations, and the largest component by CG
-    calls["splu"].clear()
-    monkeypatch.setattr(grid, "FIT_DIRECT_CELLS", 500)
-    used_b, batched = grid._fit_changes(*args)
-    np.testing.assert_array_equal(used_b, used)
-    assert len(calls["splu"]) > 1 and max(calls["splu"]) <= 500 and calls["pcg"] and min(calls["pcg"]) > 500
-    assert sum(calls["splu"]) + sum(calls["pcg"]) == len(used)
-    np.testing.assert_allclose(batched, dual, rtol=0, atol=1e-7)
-
-
-def test_fit_conjugate_gradients_stop_at_their_tolerance_or_warn(caplog):
-    import scipy.sparse as sp
-    from contourdtm.grid import _pcg
-
-    rng = np.random.default_rng(1)
-    a = sp.random(300, 200, density=0.02, random_state=rng, format="csr")
-    m = (a.T @ a + 0.01 * sp.identity(200)).tocsr()
-    b = rng.normal(size=200)
-    x = _pcg(m, b, 1e-12, 10_000)
-    assert np.linalg.norm(b - m @ x) <= 1e-12 * np.linalg.norm(b)
-    np.testing.assert_allclose(x, np.linalg.solve(m.toarray(), b), rtol=0, atol=1e-8 * np.abs(x).max())
-    assert not _pcg(m, np.zeros(200), 1e-12, 10).any()
-    with caplog.at_level("WARNING", logger="contourdtm"):
-        _pcg(m, b, 1e-12, 2)
-    assert "stopped after 2 iterations" in caplog.text
-
-
-def test_fit_out_of_memory_names_the_contour_fit(monkeypatch):
-    import scipy.sparse.linalg
-    from contourdtm import grid
-
-    args = _bowl_fit_args()
-
-    def no_memory(*a, **k):
-        raise MemoryError()
-    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", no_memory)
-    with pytest.raises(MemoryError, match=r"out of memory in the contour fit \(\d+ unknowns\)"):
-        grid._fit_changes(*args)
-    monkeypatch.setattr(scipy.sparse.linalg, "splu", no_memory)
-    monkeypatch.setattr(grid, "FIT_DUAL_PAIRS", -1)
-    with pytest.raises(MemoryError, match="contour fit"):
-        grid._fit_changes(*args)
-
+# --------------------------------------------------------------------------- cell ranges
 
 def test_a_cell_centred_on_a_contour_keeps_its_level():
-    from contourdtm.grid import cell_range
+    from contourdtm.raster.ranges import cell_range
 
     # contours on the lines x = 15, 35, ... through cell centres (10 m cells), a kinked profile
     xs = np.arange(15.0, 100.0, 20.0)
@@ -610,3 +480,87 @@ def test_cell_centred_on_a_contour_keeps_its_level_at_large_coordinates(offset, 
         geoms.append(shapely.LineString(np.vstack([c, c[:1]])))
     tin = contourdtm.build_tin(geoms, [100.0, 101.0, 102.0, 103.0], frame=spec.bounds, spacing=cell)
     assert tin.grid(like=spec).values[target] == 101.0
+
+
+# --------------------------------------------------------------------------- the package's shape
+
+def test_grid_and_tiles_keep_the_names_they_had():
+    """contourdtm.grid and contourdtm.tiles re-export what they exported before the raster package
+    (issue 32), the same objects as where they now live."""
+    import contourdtm.grid as old_grid
+    import contourdtm.tiles as old_tiles
+    from contourdtm import gridspec
+    from contourdtm.raster import drainage, fit, ranges, sample, tiles
+
+    where = dict(GridSpec=gridspec, Grid=gridspec, spec_from_bounds=gridspec, NODATA=gridspec, rasterize=sample,
+                 cell_range=ranges, fit_to_contours=fit, FIT_DAMP=fit, FIT_DUAL_PAIRS=fit, FIT_DIRECT_CELLS=fit,
+                 FIT_CG_RTOL=fit, FIT_CG_MAXITER=fit, enforce_drainage=drainage)
+    assert set(old_grid.__all__) == set(where) | {"grid_tin"}
+    for name, mod in where.items():
+        assert getattr(old_grid, name) is getattr(mod, name), name
+    assert set(old_tiles.__all__) >= {"TILE", "HALO", "tile_windows", "window_tin", "grid_tiles", "tile_bytes"}
+    for name in old_tiles.__all__:
+        assert getattr(old_tiles, name) is getattr(tiles, name), name
+    assert contourdtm.grid_tin is old_grid.grid_tin and contourdtm.Grid is gridspec.Grid
+    assert contourdtm.rasterize is sample.rasterize
+
+
+def test_grid_tin_takes_a_raster_path_where_the_stage_takes_a_spec(tmp_path):
+    """A raster's path as ``like`` is read by contourdtm.grid_tin (and TIN.grid); the raster stage,
+    which reads no file, refuses it and says where to go."""
+    import rasterio
+
+    from contourdtm.raster.gridding import grid_tin as stage_grid_tin
+
+    geoms = [shapely.Point(50, 50).buffer(r).exterior for r in (10, 20, 30)]
+    tin = contourdtm.build_tin(geoms, np.array([130.0, 120.0, 110.0]), frame=(0, 0, 100, 100), spacing=5.0)
+    spec = spec_from_bounds((0, 0, 100, 100), 5.0)
+    ref = tmp_path / "ref.tif"
+    with rasterio.open(ref, "w", driver="GTiff", width=spec.shape[1], height=spec.shape[0], count=1,
+                       dtype="float32", transform=spec.transform) as ds:
+        ds.write(np.zeros((1, *spec.shape), np.float32))
+    want = stage_grid_tin(tin, like=spec).values
+    np.testing.assert_array_equal(grid_tin(tin, like=ref).values, want)
+    np.testing.assert_array_equal(tin.grid(str(ref)).values, want)
+    with pytest.raises(TypeError, match="GridSpec"):
+        stage_grid_tin(tin, like=ref)
+
+
+def test_the_raster_stage_imports_no_edge_and_no_private_name():
+    """The layers of issue 32 for the raster package and the grid's data types: contourdtm.gridspec
+    imports no contourdtm module; the raster modules import only the stages before them, the data
+    types and the shared utilities (not io, xr, cli, pipeline, nor the compatibility modules grid and
+    tiles), all at the top of the module, and no other module's private name."""
+    import ast
+    from pathlib import Path
+
+    src = Path(contourdtm.__file__).parent
+    allowed = {"contourdtm.gridspec", "contourdtm._sorting", "contourdtm.parallel", "contourdtm.tin",
+               "contourdtm.axis"}
+    files = {"contourdtm.gridspec": src / "gridspec.py"}
+    files.update({f"contourdtm.raster.{p.stem}".replace(".__init__", ""): p
+                  for p in sorted((src / "raster").glob("*.py"))})
+    assert len(files) >= 9
+    for name, path in files.items():
+        tree = ast.parse(path.read_text())
+        top = {id(n) for n in tree.body}
+        package = name.rsplit(".", 1)[0] if path.name != "__init__.py" else name
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+                names = []
+            elif isinstance(node, ast.ImportFrom):
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)] if node.level else []
+                mods = [".".join(base + ([node.module] if node.module else []))]
+                names = [a.name for a in node.names]
+            else:
+                continue
+            for mod in mods:
+                if not mod.startswith("contourdtm"):
+                    continue
+                where = f"{path.name}:{node.lineno}"
+                assert name != "contourdtm.gridspec", f"{where}: gridspec imports {mod}"
+                assert id(node) in top, f"{where}: a function-level import of {mod}"
+                assert mod.startswith("contourdtm.raster.") or mod in allowed, f"{where}: imports {mod}"
+                assert not any(n.startswith("_") for n in names), f"{where}: a private name of {mod}"

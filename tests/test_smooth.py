@@ -8,7 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import contourdtm
-from contourdtm.grid import _footprint_range, grid_tin
+from contourdtm.grid import grid_tin
+from contourdtm.raster.sample import footprint_range
 from contourdtm.smooth import _triangle_in_direction, break_at_half_heights, half_height_breaks, split_four
 from contourdtm.tin import BREAK_VERTEX, CONTOUR_VERTEX, FRAME_VERTEX
 
@@ -214,8 +215,8 @@ def test_breaks_grid_as_the_four_triangles_made(hill):
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
     assert not np.allclose(a, contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec), rtol=0, atol=1e-3)
     t = spec.transform
-    ra = _footprint_range(lazy.xy, lazy.z, lazy.triangles, t.c, t.a, t.f, t.e, *spec.shape, breaks=lazy.breaks)
-    rb = _footprint_range(sm.xy, sm.z, sm.triangles, t.c, t.a, t.f, t.e, *spec.shape)
+    ra = footprint_range(lazy.xy, lazy.z, lazy.triangles, t.c, t.a, t.f, t.e, *spec.shape, breaks=lazy.breaks)
+    rb = footprint_range(sm.xy, sm.z, sm.triangles, t.c, t.a, t.f, t.e, *spec.shape)
     for k in (0, 1):
         np.testing.assert_array_equal(np.isfinite(ra[k]), np.isfinite(rb[k]))
         np.testing.assert_allclose(ra[k], rb[k], rtol=0, atol=1e-9)

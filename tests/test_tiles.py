@@ -62,7 +62,7 @@ def test_window_tin_keeps_every_top_and_depression_face(case):
 @given(st.integers(0, 2 ** 32 - 1))
 @settings(max_examples=30, deadline=None)
 def test_subset_is_the_used_vertices_and_their_numbering(seed):
-    from contourdtm.tiles import _subset
+    from contourdtm.raster.tiles import _subset
 
     rng = np.random.default_rng(seed)
     n = int(rng.integers(1, 50))

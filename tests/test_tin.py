@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 import shapely
+from affine import Affine
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import Delaunay
@@ -193,7 +194,7 @@ def test_hills_errors(hills_case):
 def test_hills_saddle(hills_case):
     geoms, levels, frame, tin, grid = hills_case
     sx, sy, sz = SADDLE
-    spec = contourdtm.GridSpec(contourdtm.grid.Affine(1e-3, 0, sx - 5e-4, 0, -1e-3, sy + 5e-4), (1, 1))
+    spec = contourdtm.GridSpec(Affine(1e-3, 0, sx - 5e-4, 0, -1e-3, sy + 5e-4), (1, 1))
     v = contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin)[0, 0]
     assert 140 <= v <= 150
     assert abs(v - sz) / IV < 0.15  # measured 0.085
@@ -207,7 +208,7 @@ def test_hills_constant_branch_mode_keeps_invariants(hills_case):
 
 def at_the_saddle(tin):
     """The TIN's value at (0, 0), as the gridding evaluates it (a one-cell grid centred there)."""
-    spec = contourdtm.GridSpec(contourdtm.grid.Affine(1e-3, 0, -5e-4, 0, -1e-3, 5e-4), (1, 1))
+    spec = contourdtm.GridSpec(Affine(1e-3, 0, -5e-4, 0, -1e-3, 5e-4), (1, 1))
     return contourdtm.rasterize(tin.xy, tin.z, tin.triangles, spec, origin=tin.origin, breaks=tin.breaks)[0, 0]
 
 

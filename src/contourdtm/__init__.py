@@ -10,7 +10,7 @@ three vertices on one contour. The grid is computed from the triangles.
 
 Pipeline (one module per stage): :mod:`~contourdtm.contours` ->
 :mod:`~contourdtm.faces` -> :mod:`~contourdtm.axis` ->
-:mod:`~contourdtm.heights` -> :mod:`~contourdtm.tin` -> :mod:`~contourdtm.grid`;
+:mod:`~contourdtm.heights` -> :mod:`~contourdtm.tin` -> :mod:`~contourdtm.raster`;
 spot heights in :mod:`~contourdtm.spots`; I/O in :mod:`~contourdtm.io`.
 From contours (a file's, shapely lines, a GeoDataFrame) to the grid in one
 call: :func:`~contourdtm.pipeline.build`; the grid as an xarray DataArray:
@@ -18,8 +18,10 @@ call: :func:`~contourdtm.pipeline.build`; the grid as an xarray DataArray:
 """
 from .contours import ContourSet, detect_interval, from_lines
 from .errors import ContourDTMError, InputError
-from .grid import Grid, GridSpec, grid_tin, rasterize, spec_from_bounds
+from .grid import grid_tin
+from .gridspec import Grid, GridSpec, spec_from_bounds
 from .pipeline import build, build_tin
+from .raster.sample import rasterize
 from .spots import SpotHeights
 from .spots import from_points as spot_heights
 from .tin import TIN

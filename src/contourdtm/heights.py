@@ -595,7 +595,8 @@ def _farthest_in_map(faces, tree, map_frame, spacing, xy_in=None, face_in=None):
     the frame's sides."""
     from affine import Affine
 
-    from .grid import GridSpec, rasterize
+    from .gridspec import GridSpec
+    from .raster.sample import rasterize
 
     x0, y0, x1, y1 = map_frame
     eps = 1e-6 * max(x1 - x0, y1 - y0)

@@ -40,7 +40,8 @@ from scipy import ndimage
 
 from ._sorting import group
 from .contours import ContourSet
-from .grid import GridSpec, _fill, _outlets
+from .gridspec import GridSpec
+from .raster.drainage import fill, outlets
 
 __all__ = ["FLAT_SLOPE", "STRICT", "sample_bilinear", "contour_replication", "Replication", "differences",
            "Differences", "fill_depressions", "depressions", "unexplained_depressions", "Depressions", "flats",
@@ -368,7 +369,7 @@ def fill_depressions(values):
     erosion, Soille's; the same surface, value for value: each filled value
     is one of the grid's).
 
-    Computed by the drainage's kernel (:func:`contourdtm.grid.enforce_drainage`
+    Computed by the drainage's kernel (:func:`contourdtm.raster.drainage.enforce_drainage`
     uses it): the cells that drain without rising are found by climbing from
     the outlets, the rest by a priority flood. On ``benchmarks/speed.py``'s
     1e6-vertex grid (16 M cells, 19 % of them in depressions: the terrain's
@@ -383,7 +384,7 @@ def fill_depressions(values):
     if not valid.any():
         return z.copy()
     # outlets: the border, and the cells next to nodata (they drain into it at their own level)
-    return _fill(z, _outlets(valid, np.zeros(z.shape, np.bool_)))
+    return fill(z, outlets(valid, np.zeros(z.shape, np.bool_)))
 
 
 def depressions(values, min_depth):

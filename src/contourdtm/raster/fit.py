@@ -1,0 +1,333 @@
+"""The grid fitted to the contours it comes from.
+
+The paper's first test of a DTM is that it replicates its source contours
+(section "Quality control"). :func:`fit_to_contours` adjusts the cells next to
+the contours, within the ranges of :func:`contourdtm.raster.ranges.cell_range`,
+so that the grid read the way GIS software reads it (bilinear interpolation
+between cell centres) gives back every contour vertex at its level: damped
+least squares, solved through its dual system or, where the vertices are many
+times denser than the cells, through its primal one, component by component.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from ..gridspec import GridSpec
+
+__all__ = ["fit_to_contours", "fit_changes", "with_changes", "bilinear_support", "FIT_DAMP", "FIT_DUAL_PAIRS",
+           "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER"]
+
+log = logging.getLogger(__name__)
+
+
+#: Damping of :func:`fit_to_contours` (changes against misfit; the bilinear weights sum to 1).
+FIT_DAMP = 0.1
+#: Most pairs of equations sharing a cell (the sum over the cells of the square of the number of contour
+#: vertices that lean on each; at least the nonzeros of ``AA'``) for which :func:`fit_to_contours` solves
+#: its dual system (one unknown per vertex) directly, as it always did. SuperLU's factors of the dual grow
+#: much faster than the pairs: jacksboro's 20 m contours on its 30 m grid, 5.3 M pairs: 23 M factor
+#: nonzeros, 0.6 GB; densified to 60, 40, 30 m: 6.8 M pairs, 1.7 GB; 15 M, 3.9 GB; 27 M, 7.3 GB, 35 s;
+#: to 10 m, 242 M pairs: SuperLU out of memory past 6 GB, then a segmentation fault, which no handler
+#: catches (scipy 1.17; scipy issue 24445). The eval cases have 0.05 to 5.3 M. The bound keeps the dual
+#: to about 2 GB; beyond it the same solution comes from the primal system (:data:`FIT_DIRECT_CELLS`),
+#: whose size is the cells', whatever the density of the vertices.
+FIT_DUAL_PAIRS = 8_000_000
+#: Most cells in one direct factorization of the primal system ``(A'A + damp^2 I) dz = A'r`` (at most 9
+#: nonzeros a row, one per neighbouring cell). Its connected components (cells coupled through a vertex)
+#: are independent: they are packed into batches of at most this many cells, each factorized on its own
+#: (SuperLU, minimum degree ordering of the symmetric matrix), and a component larger than this is solved
+#: by conjugate gradients (:data:`FIT_CG_RTOL`). Measured on grids every cell of which is used (1.5
+#: vertices a cell, the worst case): 250 k cells 1.9 s, 0.4 GB; 490 k 4.3 s, 0.8 GB; 1 M 14 s, 1.9 GB
+#: (a tile with its halo holds 4.7 M).
+FIT_DIRECT_CELLS = 500_000
+#: Relative residual ``||A'r - (A'A + damp^2 I) dz|| / ||A'r||`` at which the conjugate gradients of
+#: the primal system stop: on jacksboro's contours densified to 10 m (132 k cells, 247 iterations), 1.5e-8 m from the
+#: direct solution at most, far below a float32 grid's resolution.
+FIT_CG_RTOL = 1e-12
+#: Iterations after which the conjugate gradients give up (with a warning, keeping what they reached):
+#: Jacobi-preconditioned, they took 118 and 247 on jacksboro's clean and densified contours.
+FIT_CG_MAXITER = 20_000
+
+
+def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAMP, bounds=None):
+    """Adjust the cells next to the contours so that the grid, read the way
+    GIS software reads a grid (bilinear interpolation between cell centres),
+    gives back every contour vertex at its level.
+
+    The paper's first test of a DTM is that it replicates its source contours
+    (section "Quality control"). Sampled at cell centres, a TIN that bends at
+    a contour (the bands on either side have different slopes) does not: the
+    bilinear value at the contour is off by up to a quarter of the cell size
+    times the change of slope. Here every contour vertex inside the grid of
+    centres gives one equation (the bilinear weights of its four cells, its
+    level), and the changes ``dz`` of the cell values solve
+
+        min ||A dz - r||^2 + damp^2 ||dz||^2,    r = levels - A values
+
+    (damped least squares, solved exactly through the normal equations of
+    its dual, ``dz = A'y`` with ``(AA' + damp^2 I) y = r``, sparse and
+    positive definite, by scipy's SuperLU; the same solution as
+    ``(A'A + damp^2 I) dz = A'r``, since ``A'(AA' + damp^2 I) =
+    (A'A + damp^2 I)A'``, with one unknown per equation instead of one per
+    cell it uses: on a tile of ``benchmarks/speed.py``'s 1e6 terrain, 0.27 M
+    against 0.94 M unknowns, 0.2 s against 0.9 s, the two 9e-15 m apart;
+    LSQR to 1e-10 was 3.5x slower still): the smallest changes that replicate
+    the contours, confined to the cells around them (a cell no vertex uses
+    keeps its value). Where contours are closer than a cell the equations
+    conflict and are met in the least-squares sense. Where vertices are
+    many times denser than the cells (the dual's factors grow with the
+    square of the vertices a cell, :data:`FIT_DUAL_PAIRS`), the same
+    solution comes from the primal system, one unknown per cell, component
+    by component (:func:`_fit_primal`). The result is clipped
+    to ``bounds`` (per-cell lower and upper limits: the levels of the face
+    that holds the cell's centre; see
+    :func:`contourdtm.raster.ranges.cell_range`).
+
+    Parameters
+    ----------
+    values : ndarray (rows, cols)
+        The grid (NaN: nodata, left alone, and no equation uses it).
+    spec : GridSpec
+    xy : ndarray (n, 2)
+        The contour vertices, map coordinates.
+    levels : ndarray (n,)
+        Their levels.
+    damp : float
+        Weight of the changes against the misfit (the equations' weights sum
+        to 1); must be positive (the normal equations are then regular).
+    bounds : (ndarray, ndarray), optional
+        Lower and upper limits per cell.
+
+    Returns
+    -------
+    ndarray
+        The adjusted grid (a new array).
+    """
+    return with_changes(values, *fit_changes(values, spec, xy, levels, damp), bounds=bounds)
+
+
+def with_changes(values, used, z, bounds=None):
+    """A copy of ``values`` with the cells ``used`` set to ``z``, clipped to ``bounds``: the second
+    part of :func:`fit_to_contours`.
+
+    Parameters
+    ----------
+    values : ndarray (rows, cols)
+    used : ndarray of int
+        Flat indices of the cells to set (:func:`fit_changes`).
+    z : ndarray
+        Their new values.
+    bounds : (ndarray, ndarray), optional
+        Lower and upper limits per cell, each of ``values.shape``.
+
+    Returns
+    -------
+    ndarray
+        A new array.
+    """
+    out = values.copy()
+    if bounds is not None:
+        z = np.clip(z, bounds[0].ravel()[used], bounds[1].ravel()[used])
+    out.ravel()[used] = z
+    return out
+
+
+def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
+    """:func:`fit_to_contours` before the bounds: the cells it changes and their new values.
+
+    Pure numpy and scipy (SuperLU lets the GIL go): it runs in a thread beside
+    the numba kernels of :func:`contourdtm.raster.ranges.cell_range` (see
+    :func:`contourdtm.raster.window.sampled`).
+
+    Parameters
+    ----------
+    values, spec, xy, levels, damp
+        As for :func:`fit_to_contours`.
+
+    Returns
+    -------
+    (ndarray of int, ndarray)
+        The flat indices of the cells changed, ascending, and their new values
+        (before :func:`with_changes` clips them).
+
+    Raises
+    ------
+    ValueError
+        ``damp`` is not positive.
+    MemoryError
+        Naming the contour fit and its unknowns.
+    """
+    import scipy.sparse as sp
+
+    rows, cols = values.shape
+    none = np.zeros(0, np.int64), np.zeros(0)
+    xy, lv = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(levels, dtype=np.float64)
+    if rows < 2 or cols < 2 or len(lv) == 0:
+        return none
+    k, r0, c0, fr, fc = bilinear_support(spec, xy)
+    lv = lv[k]
+    cells = np.column_stack([r0 * cols + c0, r0 * cols + c0 + 1, (r0 + 1) * cols + c0, (r0 + 1) * cols + c0 + 1])
+    w = np.column_stack([(1 - fc) * (1 - fr), fc * (1 - fr), (1 - fc) * fr, fc * fr])
+    flat = values.ravel()
+    fv = flat[cells]
+    # the four columns one by one (numpy reduces an (n, 4) array along its rows slowly; the same sums)
+    use = np.isfinite(fv[:, 0]) & np.isfinite(fv[:, 1]) & np.isfinite(fv[:, 2]) & np.isfinite(fv[:, 3])
+    cells, w, lv, fv = cells[use], w[use], lv[use], fv[use]
+    if not len(lv):
+        return none
+    # unknowns: only the cells some equation uses (np.unique with its inverse, by a table of the cells)
+    mark = np.zeros(rows * cols, bool)
+    mark[cells.ravel()] = True
+    used = np.flatnonzero(mark)
+    renum = np.empty(rows * cols, np.int64)
+    renum[used] = np.arange(len(used))
+    a = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(len(lv)), 4), renum[cells.ravel()])),
+                      shape=(len(lv), len(used)))
+    del mark, renum
+    r = lv - (fv[:, 0] * w[:, 0] + fv[:, 1] * w[:, 1] + fv[:, 2] * w[:, 2] + fv[:, 3] * w[:, 3])
+    if not damp > 0:
+        raise ValueError(f"damp must be positive, not {damp!r}")
+    return used, flat[used] + _fit_solve(a, r, damp)
+
+
+def bilinear_support(spec: GridSpec, xy):
+    """Of the map points ``xy``, those inside the grid of cell centres (where
+    bilinear interpolation reaches them), with their four cells.
+
+    Parameters
+    ----------
+    spec : GridSpec
+    xy : ndarray (n, 2)
+        Map coordinates.
+
+    Returns
+    -------
+    (ndarray, ndarray, ndarray, ndarray, ndarray)
+        Their indices into ``xy``, the row and column of the first of their
+        four cells (int64), and their fractions towards the next row and column.
+    """
+    rows, cols = spec.shape
+    t = spec.transform
+    col = (xy[:, 0] - t.c) / t.a - 0.5
+    row = (xy[:, 1] - t.f) / t.e - 0.5
+    ok = (col >= 0) & (row >= 0) & (col <= cols - 1) & (row <= rows - 1) & (rows > 1) & (cols > 1)
+    k = np.flatnonzero(ok)
+    c0 = np.minimum(np.floor(col[k]).astype(np.int64), cols - 2)
+    r0 = np.minimum(np.floor(row[k]).astype(np.int64), rows - 2)
+    return k, r0, c0, row[k] - r0, col[k] - c0
+
+
+def _fit_solve(a, r, damp):
+    """The changes ``dz`` of :func:`fit_to_contours`: ``min ||A dz - r||^2 +
+    damp^2 ||dz||^2``, by the dual system ``(AA' + damp^2 I) y = r``,
+    ``dz = A'y`` (SuperLU), while it has at most :data:`FIT_DUAL_PAIRS`
+    pairs of equations sharing a cell; else by the primal system (the same
+    solution, :func:`_fit_primal`).
+
+    The dual is decided on before anything is factorized: its fill grows
+    with the square of the vertices a cell (every two vertices that lean on
+    a cell are coupled), and SuperLU, out of memory, ends the process. A
+    MemoryError on either path names the contour fit and its unknowns.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    m, n = a.shape
+    uses = np.bincount(a.indices, minlength=n).astype(np.int64)  # equations per cell
+    pairs = int(uses @ uses)
+    dual = pairs <= FIT_DUAL_PAIRS
+    try:
+        if dual:
+            return a.T @ spsolve((a @ a.T + damp ** 2 * sp.identity(m, format="csr")).tocsc(), r)
+        log.info("contour fit: %d equations, %d pairs of them on shared cells (more than %d): solved for "
+                 "its %d cells instead", m, pairs, FIT_DUAL_PAIRS, n)
+        return _fit_primal(a, r, damp)
+    except MemoryError as e:
+        raise MemoryError(f"out of memory in the contour fit ({m if dual else n} unknowns); try a smaller "
+                          "--tile-size or --no-contour-fit") from e
+
+
+def _fit_primal(a, r, damp):
+    """``(A'A + damp^2 I) dz = A'r``, the normal equations of
+    :func:`fit_to_contours`'s damped least squares (the solution of its
+    dual, see there), one unknown per cell: symmetric positive definite, at
+    most 9 nonzeros a row whatever the density of the vertices.
+
+    The cells coupled through vertices fall into connected components that
+    are independent systems: those up to :data:`FIT_DIRECT_CELLS` cells are
+    packed into batches of at most that many, each one factorized (exact;
+    fill never crosses components, so a batch costs what its components
+    do); a larger one is solved by conjugate gradients (:func:`_pcg`, to
+    :data:`FIT_CG_RTOL`).
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import splu
+
+    n = a.shape[1]
+    at = a.T.tocsr()
+    nm = (at @ a + damp ** 2 * sp.identity(n, format="csr")).tocsr()
+    b = at @ r
+    del at
+    ncomp, label = connected_components(nm, directed=False)
+    size = np.bincount(label, minlength=ncomp)
+    batch = np.empty(ncomp, np.int64)
+    k, filled = 0, 0
+    for c in range(ncomp):  # greedy, in label order; a component too large for a batch is alone in its own
+        if filled and filled + size[c] > FIT_DIRECT_CELLS:
+            k, filled = k + 1, 0
+        batch[c], filled = k, filled + size[c]
+    of_cell = batch[label]
+    order = np.argsort(of_cell, kind="stable")
+    ends = np.cumsum(np.bincount(of_cell, minlength=k + 1))
+    dz = np.zeros(n)
+    iterative = 0
+    for idx in np.split(order, ends[:-1]):
+        sub = nm[idx][:, idx]
+        if len(idx) <= FIT_DIRECT_CELLS:
+            # symmetric positive definite: no pivoting needed; minimum degree on the matrix's own graph
+            lu = splu(sub.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                      options=dict(SymmetricMode=True))
+            dz[idx] = lu.solve(b[idx])
+            del lu
+        else:
+            dz[idx] = _pcg(sub, b[idx], FIT_CG_RTOL, FIT_CG_MAXITER)
+            iterative += len(idx)
+    log.info("contour fit: %d cells in %d components, %d batches, %d cells by conjugate gradients", n, ncomp,
+             k + 1, iterative)
+    return dz
+
+
+def _pcg(m, b, rtol, maxiter):
+    """Conjugate gradients with the Jacobi preconditioner (Saad, "Iterative
+    Methods for Sparse Linear Systems", algorithm 9.1, ``M = diag(m)``) for
+    the symmetric positive definite ``m x = b``, from ``x = 0``, until
+    ``||b - m x|| <= rtol ||b||``. Past ``maxiter`` iterations a warning,
+    and the last iterate. (scipy's ``cg`` names its tolerance ``tol`` or
+    ``rtol`` depending on its version.)"""
+    dinv = 1.0 / m.diagonal()
+    x = np.zeros_like(b)
+    res = b.copy()
+    stop = rtol * np.linalg.norm(b)
+    if not np.linalg.norm(res) > stop:
+        return x
+    z = dinv * res
+    p = z.copy()
+    rz = res @ z
+    for it in range(maxiter):
+        q = m @ p
+        alpha = rz / (p @ q)
+        x += alpha * p
+        res -= alpha * q
+        if np.linalg.norm(res) <= stop:
+            log.debug("contour fit: conjugate gradients, %d unknowns, %d iterations", len(b), it + 1)
+            return x
+        z = dinv * res
+        rz, rz0 = res @ z, rz
+        p *= rz / rz0
+        p += z
+    log.warning("contour fit: conjugate gradients stopped after %d iterations at a relative residual of %.2g "
+                "(asked: %.2g)", maxiter, np.linalg.norm(res) / np.linalg.norm(b), rtol)
+    return x

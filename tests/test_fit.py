@@ -1,0 +1,140 @@
+"""raster/fit.py: the grid fitted to the contours (bilinear replication of the contour vertices),
+by its dual system, its primal one in batches, or conjugate gradients."""
+import numpy as np
+import pytest
+
+import contourdtm
+from contourdtm.grid import grid_tin, spec_from_bounds
+
+
+def _bowl_case(interval=10.0, cell=10.0):
+    """A bowl (its slope changes at every contour): contours from contourpy, the TIN, a grid spec."""
+    import sys
+    sys.path.insert(0, __file__.rsplit("/", 1)[0])
+    from conftest import contour_surface
+
+    def bowl(X, Y):
+        return ((X - 503.0) ** 2 + (Y - 497.0) ** 2) / 1500.0
+    geoms, levels, frame = contour_surface(bowl, 100, 1000.0, interval)
+    cs = contourdtm.from_lines(geoms, levels)
+    tin = contourdtm.build_tin(cs, frame=frame, spacing=cell / 2, surface="linear")
+    return cs, tin, spec_from_bounds(frame, cell)
+
+
+def _vertex_misfit(values, spec, cs):
+    from contourdtm.qc import sample_bilinear
+    xy = cs.coords + cs.origin
+    v = sample_bilinear(values, spec, xy[:, 0], xy[:, 1])
+    return np.abs(v - cs.levels[cs.line_of_vertex()])
+
+
+def test_fit_to_contours_replicates_them_and_changes_only_cells_next_to_them():
+    from contourdtm.raster.fit import fit_to_contours
+    from contourdtm.raster.ranges import cell_range
+
+    cs, tin, spec = _bowl_case()
+    raw = grid_tin(tin, like=spec, fit_contours=False, drainage=False).values
+    lo, hi, _ = cell_range(tin, spec)
+    xy = cs.coords + cs.origin
+    fit = fit_to_contours(raw, spec, xy, cs.levels[cs.line_of_vertex()], bounds=(lo, hi))
+    before, after = _vertex_misfit(raw, spec, cs), _vertex_misfit(fit, spec, cs)
+    ok = np.isfinite(before)
+    # the bowl bends at every contour: sampled at centres the grid misses its contours
+    assert np.mean(before[ok] > 0.005 * 10) > 0.3
+    assert np.mean(after[ok] > 0.005 * 10) < 0.01 and np.nanmax(after) < np.nanmax(before)
+    # cells that no contour vertex leans on are not changed
+    col, row = ~spec.transform @ (xy[:, 0], xy[:, 1])
+    near = np.zeros(spec.shape, bool)
+    for dr in (-0.5, 0.5):
+        for dc in (-0.5, 0.5):
+            r = np.clip(np.floor(row + dr).astype(int), 0, spec.shape[0] - 1)
+            c = np.clip(np.floor(col + dc).astype(int), 0, spec.shape[1] - 1)
+            near[r, c] = True
+    np.testing.assert_array_equal(fit[~near], raw[~near])
+    assert ((fit >= lo - 1e-12) & (fit <= hi + 1e-12)).all()
+
+
+def _bowl_fit_args():
+    """What :func:`contourdtm.raster.fit.fit_changes` takes, on the bowl."""
+    cs, tin, spec = _bowl_case()
+    raw = grid_tin(tin, like=spec, fit_contours=False, drainage=False).values
+    return raw, spec, cs.coords + cs.origin, cs.levels[cs.line_of_vertex()]
+
+
+def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch):
+    """A fit whose dual system is too large (more than FIT_DUAL_PAIRS pairs of vertices on shared
+    cells) is solved for its cells, component by component, in batches of at most FIT_DIRECT_CELLS
+    cells (exact), and a component larger than that by conjugate gradients (to FIT_CG_RTOL): the
+    dual's answer either way, on a small system forced through them."""
+    import scipy.sparse.linalg
+    from contourdtm.raster import fit
+
+    args = _bowl_fit_args()  # 8 components of the cells, of 169 to 6431 cells
+    calls = {"spsolve": 0, "splu": [], "pcg": []}
+    spsolve, splu, pcg = scipy.sparse.linalg.spsolve, scipy.sparse.linalg.splu, fit._pcg
+
+    def counted_spsolve(*a, **k):
+        calls["spsolve"] += 1
+        return spsolve(*a, **k)
+
+    def counted_splu(m, *a, **k):
+        calls["splu"].append(m.shape[0])
+        return splu(m, *a, **k)
+
+    def counted_pcg(m, *a, **k):
+        calls["pcg"].append(m.shape[0])
+        return pcg(m, *a, **k)
+    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", counted_spsolve)
+    monkeypatch.setattr(scipy.sparse.linalg, "splu", counted_splu)
+    monkeypatch.setattr(fit, "_pcg", counted_pcg)
+
+    used, dual = fit.fit_changes(*args)
+    assert calls["spsolve"] == 1 and not calls["splu"] and not calls["pcg"]  # an ordinary map: the dual
+    monkeypatch.setattr(fit, "FIT_DUAL_PAIRS", -1)
+    used_p, primal = fit.fit_changes(*args)
+    np.testing.assert_array_equal(used_p, used)
+    assert calls["splu"] == [len(used)] and not calls["pcg"]  # one batch
+    np.testing.assert_allclose(primal, dual, rtol=0, atol=1e-9)
+
+    # batches of at most 500 cells: several factorizations, and the largest component by CG
+    calls["splu"].clear()
+    monkeypatch.setattr(fit, "FIT_DIRECT_CELLS", 500)
+    used_b, batched = fit.fit_changes(*args)
+    np.testing.assert_array_equal(used_b, used)
+    assert len(calls["splu"]) > 1 and max(calls["splu"]) <= 500 and calls["pcg"] and min(calls["pcg"]) > 500
+    assert sum(calls["splu"]) + sum(calls["pcg"]) == len(used)
+    np.testing.assert_allclose(batched, dual, rtol=0, atol=1e-7)
+
+
+def test_fit_conjugate_gradients_stop_at_their_tolerance_or_warn(caplog):
+    import scipy.sparse as sp
+    from contourdtm.raster.fit import _pcg
+
+    rng = np.random.default_rng(1)
+    a = sp.random(300, 200, density=0.02, random_state=rng, format="csr")
+    m = (a.T @ a + 0.01 * sp.identity(200)).tocsr()
+    b = rng.normal(size=200)
+    x = _pcg(m, b, 1e-12, 10_000)
+    assert np.linalg.norm(b - m @ x) <= 1e-12 * np.linalg.norm(b)
+    np.testing.assert_allclose(x, np.linalg.solve(m.toarray(), b), rtol=0, atol=1e-8 * np.abs(x).max())
+    assert not _pcg(m, np.zeros(200), 1e-12, 10).any()
+    with caplog.at_level("WARNING", logger="contourdtm"):
+        _pcg(m, b, 1e-12, 2)
+    assert "stopped after 2 iterations" in caplog.text
+
+
+def test_fit_out_of_memory_names_the_contour_fit(monkeypatch):
+    import scipy.sparse.linalg
+    from contourdtm.raster import fit
+
+    args = _bowl_fit_args()
+
+    def no_memory(*a, **k):
+        raise MemoryError()
+    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", no_memory)
+    with pytest.raises(MemoryError, match=r"out of memory in the contour fit \(\d+ unknowns\)"):
+        fit.fit_changes(*args)
+    monkeypatch.setattr(scipy.sparse.linalg, "splu", no_memory)
+    monkeypatch.setattr(fit, "FIT_DUAL_PAIRS", -1)
+    with pytest.raises(MemoryError, match="contour fit"):
+        fit.fit_changes(*args)
