@@ -333,7 +333,7 @@ def write_geotiff_tiles(path: PathLike, spec: GridSpec, tiles: Iterable[tuple[tu
     Parameters
     ----------
     tiles : iterable of ((row, col, rows, cols), ndarray)
-        The windows (as :func:`contourdtm.tiles.grid_tiles` yields them).
+        The windows (as :func:`contourdtm.raster.tiles.grid_tiles` yields them).
     cog : bool
         A Cloud-Optimized GeoTIFF: the file is then copied by GDAL's COG
         driver (512 x 512 blocks, overviews by averaging, down to one block),

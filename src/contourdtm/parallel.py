@@ -1,7 +1,7 @@
 """Where the independent tasks run: here, a process pool, or a Dask cluster.
 
 The per-face refinement (:func:`contourdtm.faces.decompose`) and the per-tile
-gridding (:func:`contourdtm.tiles.grid_tiles`) are independent tasks: pure
+gridding (:func:`contourdtm.raster.tiles.grid_tiles`) are independent tasks: pure
 functions of the data they carry, whose results are put together in a fixed
 order. Any executor with ``submit(fn, arg) -> future`` runs them (a
 :class:`concurrent.futures.Executor`, or a ``dask.distributed.Client``); the

@@ -16,7 +16,7 @@ from .contours import (KEPT_AS_VERTEX, MERGE_TOL, ContourSet, clip_contours, det
                        from_lines, refine_samples, sample_contours, separate_touches, snap_gaps)
 from .faces import Faces, close_beyond_frame, decompose
 from .errors import InputError
-from .grid import Grid, GridSpec
+from .gridspec import Grid, GridSpec
 from .heights import TOP_CAP, axis_heights
 from .repair import move_apart, rebuild_levels, thin, untangle
 from .smooth import half_height_breaks
@@ -482,7 +482,8 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
     >>> bool(130 < grid.values.max() < 140)  # a top inside the 130 ring, below the next level
     True
     """
-    from .grid import grid_tin, spec_from_bounds
+    from .gridspec import spec_from_bounds
+    from .raster.gridding import grid_tin
 
     cs = contours if isinstance(contours, ContourSet) else from_lines(contours, levels, field=field)
     if like is not None:

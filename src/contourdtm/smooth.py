@@ -30,7 +30,7 @@ smoothed in that direction. Hence:
 
 The breaks are kept per side of each triangle (``TIN.breaks``, made by
 :func:`half_height_breaks`): the gridding evaluates each triangle's four in
-place (:func:`contourdtm.grid.rasterize`), four times fewer triangles to bin,
+place (:func:`contourdtm.raster.sample.rasterize`), four times fewer triangles to bin,
 cut into tiles and visit, and 2.5 times less memory for the TIN;
 :func:`split_four` makes the four triangles and the break vertices, for the
 TIN files.
@@ -270,7 +270,7 @@ def half_height_breaks(tin: TIN) -> TIN:
     -------
     TIN
         ``tin`` with ``breaks`` set: each triangle stands for its four. The
-        gridding evaluates them as they are (:func:`contourdtm.grid.rasterize`);
+        gridding evaluates them as they are (:func:`contourdtm.raster.sample.rasterize`);
         :func:`split_four` makes them. ``stats`` counts the TIN they make
         (``n_triangles``, ``n_vertices``, ``n_breaks``: one per edge).
     """

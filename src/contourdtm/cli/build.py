@@ -39,11 +39,11 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     from ..errors import InputError
     from ..checks import check_faces
     from ..contours import clip_contours
-    from ..grid import NODATA, Grid, spec_from_bounds
+    from ..gridspec import NODATA, Grid, spec_from_bounds
     from ..pipeline import _like_spec as like_spec
     from ..pipeline import build_tin, prepare_contours, ring_spots
     from ..repair import classes_of
-    from ..tiles import TILE, grid_tiles, tile_windows
+    from ..raster.tiles import TILE, grid_tiles, tile_windows
 
     outs = [p for p in (output, tin_path, axis_path, offsets_path) if p is not None]
     if len(set(map(str, outs))) != len(outs):
@@ -174,7 +174,7 @@ class ProgressLines:
 
 def _in_flight(memory_limit, tin, n_tiles, tile):
     """How many tiles may be in flight beside the TIN within the memory limit (at least one)."""
-    from ..tiles import tile_bytes
+    from ..raster.tiles import tile_bytes
 
     limit = memory_limit if memory_limit is not None else default_memory_limit()
     tin_bytes = sum(a.nbytes for a in (tin.xy, tin.z, tin.triangles, tin.faces.points, tin.faces.simplices,

@@ -153,7 +153,7 @@ def _grid(cs, like, resolution):
     import numpy as np
 
     from ..errors import InputError
-    from ..grid import spec_from_bounds
+    from ..gridspec import spec_from_bounds
     from ..pipeline import _like_spec as like_spec
 
     if like is not None:

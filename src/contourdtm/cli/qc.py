@@ -35,7 +35,7 @@ def read_raster(path, what="raster"):
     from rasterio.errors import RasterioIOError
 
     from ..errors import InputError
-    from ..grid import GridSpec
+    from ..gridspec import GridSpec
 
     p = os.fspath(path)
     if not os.path.exists(p):
