@@ -55,8 +55,19 @@ nav:
       - heights: api/heights.md
       - tin: api/tin.md
       - smooth: api/smooth.md
-      - grid: api/grid.md
-      - tiles: api/tiles.md
+      - gridspec: api/gridspec.md
+      - raster:
+          - Overview: api/raster/index.md
+          - gridding: api/raster/gridding.md
+          - tiles: api/raster/tiles.md
+          - window: api/raster/window.md
+          - sample: api/raster/sample.md
+          - ranges: api/raster/ranges.md
+          - fit: api/raster/fit.md
+          - burn: api/raster/burn.md
+          - drainage: api/raster/drainage.md
+      - grid (former module): api/grid.md
+      - tiles (former module): api/tiles.md
       - pipeline: api/pipeline.md
       - spots: api/spots.md
       - checks: api/checks.md
