@@ -13,7 +13,7 @@ from contourdtm.checks import FATAL, check_contours
 from contourdtm.contours import from_lines
 from contourdtm.errors import InputError
 from contourdtm.pipeline import prepare_contours
-from contourdtm.repair import CUT, classes_of, rebuild_levels, thin
+from contourdtm.repair import CUT, classes_of, rebuild_levels, thin, untangle
 
 FRAME = (0.0, 0.0, 100.0, 100.0)
 
@@ -238,3 +238,27 @@ def test_across_a_gap_beyond_the_tolerance_the_surface_is_continuous_and_within_
     assert np.abs(v[in_gap & (np.abs(r - 25) < 1)] - 20).max() < 3.5  # measured 2.3
     step = np.abs(np.diff(v, axis=1))
     assert step[in_gap[:, 1:]].max() <= 2 * step[band[:, 1:] & ~in_gap[:, 1:]].max()  # measured 1.4 vs 0.8
+
+
+def test_a_near_miss_of_two_levels_is_moved_apart():
+    """A vertex of one contour a micrometre from another of another level: shapely sees no crossing,
+    the triangulation, in its own coordinates, may. They are moved a hair apart."""
+    inner = shapely.get_coordinates(ring(50, 50, 20, n=32))
+    inner[0] = (50 + 30 - 1e-6, 50.0)  # on the 30 ring, a micrometre inside it
+    cs = from_lines([ring(50, 50, 30, n=64), shapely.LineString(np.vstack([inner[:-1], inner[:1]]))], [10.0, 20.0])
+    out = untangle(cs, 4.0)
+    cross = [r for r in out.log if r.kind == "cross"]
+    assert cross and abs(cross[0].x - 80) < 1e-3 and abs(cross[0].y - 50) < 1e-3
+    g = out.geometries()
+    assert shapely.distance(shapely.union_all(g[out.levels == 10]), shapely.union_all(g[out.levels == 20])) > 1e-5
+
+
+def test_lines_of_two_levels_along_the_frame_keep_the_longer():
+    """Two lines of different levels drawn along the frame's edge, one on the other there (a tracer's
+    lines in the outer half cell, generalised): the shorter one's stretch on the frame is dropped."""
+    a = shapely.LineString([(0, 100), (60, 100), (60, 40)])
+    b = shapely.LineString([(10, 100), (30, 100)])
+    cs = untangle(from_lines([a, b], [10.0, 20.0]), 4.0, frame=FRAME)
+    (r,) = [r for r in cs.log if r.kind == "cross"]
+    assert "on the frame for 20" in r.message and r.fid == 1
+    assert cs.n_lines == 1 and cs.levels[0] == 10.0

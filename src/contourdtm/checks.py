@@ -135,8 +135,9 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
 PIECE = 8
 
 
-def intersecting_lines(geoms):
-    """The pairs (i < j, sorted) of lines that intersect, found piece by piece: pieces of
+def intersecting_lines(geoms, distance: float = 0.0):
+    """The pairs (i < j, sorted) of lines that intersect (with ``distance``: that come within it of
+    each other), found piece by piece: pieces of
     :data:`PIECE` segments of the lines in an STRtree (nested contours have nested bounding boxes,
     so a tree of whole lines tests nearly every pair; on benchmarks/speed.py's 1e6-vertex contours:
     21 s; by single segments 2.0 s, of which 1.4 s to make a million geometries; by pieces 0.6 s,
@@ -158,10 +159,16 @@ def intersecting_lines(geoms):
     line = idx[s]
     # the pairs whose boxes meet, of two lines (most are a line's own consecutive pieces, which touch),
     # then those that intersect: the same pairs as the query with the predicate, 3 times faster
-    si, sj = shapely.STRtree(pieces).query(pieces)
-    keep = line[si] < line[sj]
-    si, sj = si[keep], sj[keep]
-    hit = _halves(shapely.intersects, pieces[si], pieces[sj])
+    if distance > 0:
+        si, sj = shapely.STRtree(pieces).query(pieces, predicate="dwithin", distance=distance)
+        keep = line[si] < line[sj]
+        si, sj = si[keep], sj[keep]
+        hit = np.ones(len(si), bool)
+    else:
+        si, sj = shapely.STRtree(pieces).query(pieces)
+        keep = line[si] < line[sj]
+        si, sj = si[keep], sj[keep]
+        hit = _halves(shapely.intersects, pieces[si], pieces[sj])
     li, lj = line[si[hit]], line[sj[hit]]
     pairs = np.unique(np.column_stack([li, lj]), axis=0) if len(li) else np.zeros((0, 2), np.int64)
     return pairs[:, 0], pairs[:, 1]

@@ -205,20 +205,21 @@ def _nudged(m, m_closed, g, g_closed, right, delta, eps):
     return new
 
 
-def _pairs(geoms, among=None):
-    """The pairs (i < j) of lines that intersect: all (:func:`contourdtm.checks.intersecting_lines`),
-    or those with one of the lines ``among`` (the lines a round changed, which :func:`_rebuilt` puts
-    last)."""
+def _pairs(geoms, eps, among=None):
+    """The pairs (i < j) of lines that intersect or come within ``eps`` of each other (the
+    triangulation, in its own coordinates, takes such a near miss for a crossing): all
+    (:func:`contourdtm.checks.intersecting_lines`), or those with one of the lines ``among`` (the
+    lines a round changed, which :func:`contourdtm.repair.common.rebuilt` puts last)."""
     if among is None:
-        return intersecting_lines(geoms)
-    qi, qj = shapely.STRtree(geoms).query(geoms[among], predicate="intersects")
+        return intersecting_lines(geoms, distance=eps)
+    qi, qj = shapely.STRtree(geoms).query(geoms[among], predicate="dwithin", distance=eps)
     a, b = among[qi], qj
     keep = a != b
     pairs = np.unique(np.sort(np.column_stack([a[keep], b[keep]]), axis=1), axis=0).reshape(-1, 2)
     return pairs[:, 0], pairs[:, 1]
 
 
-def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
+def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
     """Untangle contours of different levels that cross (class ``cross`` of the module).
 
     Two lines that cross swap sides over a stretch: between two crossings each lies on the side of the
@@ -228,7 +229,10 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
     side (``shapely.offset_curve``); a stretch at an open line's end is cut off. The surface across it
     then stays between the two levels. A third line that the moved stretch meets is mended in the next
     round (:data:`ROUNDS` at most); what is left crossing is cut at the crossings
-    (:func:`_cut_crossings`).
+    (:func:`_cut_crossings`). Lines that come within the merge tolerance of each other without
+    crossing are moved apart by the same hair. A line drawn on another of another level over most of
+    its length is a contradiction, left to refuse, unless the two run along the ``frame`` (map
+    coordinates), where the shorter one's stretch is dropped.
 
     Returns
     -------
@@ -238,9 +242,13 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
     """
     cs = contours
     among = None
+    edge = None  # the frame's outline (map coordinates), within the merge tolerance
+    if frame is not None:
+        edge = shapely.box(*frame).exterior.buffer(MERGE_TOL * max(1.0, diagonal(cs)))
     for _ in range(ROUNDS):
         geoms = cs.geometries()
-        i, j = _pairs(geoms, among)
+        eps = MERGE_TOL * max(1.0, diagonal(cs))
+        i, j = _pairs(geoms, eps, among)
         diff = cs.levels[i] != cs.levels[j]
         i, j = i[diff], j[diff]
         if not len(i):
@@ -251,17 +259,31 @@ def untangle(contours: ContourSet, tolerance: float) -> ContourSet:
         pieces: dict = {}
         records = []
         delta = SEPARATION * tolerance
-        eps = MERGE_TOL * max(1.0, diagonal(cs))
         for a, b in zip(i, j):
             a, b = int(a), int(b)
             ga, gb = (shapely.LineString(np.vstack([coords[k], coords[k][:1]]) if cs.closed[k] else coords[k])
                       for k in (a, b))
             inter = shapely.intersection(ga, gb)
             pts = shapely.get_coordinates(inter)
-            if not len(pts):
-                continue
+            if not len(pts):  # a near miss: where they come closest
+                pts = shapely.get_coordinates(shapely.shortest_line(ga, gb))
             if shapely.length(inter) > LOCAL * min(shapely.length(ga), shapely.length(gb)):
-                continue  # one drawn on the other, at another level: a contradiction, left to refuse
+                # one drawn on the other, at another level: a contradiction, left to refuse; but along
+                # the frame, which closes the faces there anyway, the shorter one's stretch goes
+                if edge is None or a in pieces or b in pieces or \
+                        shapely.length(shapely.intersection(inter, edge)) < (1 - 1e-6) * shapely.length(inter):
+                    continue
+                la, lb = shapely.length(ga), shapely.length(gb)
+                m, g = (a, b) if la <= lb else (b, a)
+                rest = shapely.get_parts(shapely.difference(ga if m == a else gb, inter.buffer(delta)))
+                pieces[m] = [shapely.get_coordinates(p) for p in rest
+                             if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 0]
+                changed[m] = None
+                records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *pts[0], float(cs.levels[m]),
+                                      f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} ran along each "
+                                      f"other on the frame for {shapely.length(inter):.3g}: that stretch of feature "
+                                      f"{cs.fids[m]} dropped", float(shapely.length(inter))))
+                continue
             plans, sides, clear = [], {}, []
             for m, g in ((a, b), (b, a)):
                 exc, right, _, L = _excursions(coords[m], cs.closed[m], coords[g], cs.closed[g], pts)
