@@ -319,8 +319,19 @@ def test_qgis_qc_writes_the_report(qgis, built, tmp_path):
 
 
 @needs_qgis
+def drawn_twice(path):
+    """A contour drawn twice, at levels 100 and 110, inside a 90 ring: a contradiction no repair mends
+    (build repairs crossings by default, issue 31)."""
+    x0, y0 = 500000.0, 5200000.0
+    line = shapely.LineString([(x0 + 200, y0 + 500), (x0 + 800, y0 + 520)])
+    g = [shapely.Point(x0 + 500, y0 + 500).buffer(450).exterior, line, line]
+    pyogrio.raw.write(str(path), shapely.to_wkb(np.array(g, dtype=object)), [np.array([90.0, 100.0, 110.0])],
+                      ["ELEV"], layer="contour", driver="GPKG", crs="EPSG:32633", geometry_type="LineString")
+    return path
+
+
 def test_qgis_bad_input_fails_with_the_command_s_error(qgis, tmp_path):
-    bad, out = crossing(tmp_path / "cross.gpkg"), tmp_path / "dtm.tif"
+    bad, out = drawn_twice(tmp_path / "twice.gpkg"), tmp_path / "dtm.tif"
     status, _, text = run_alg(qgis, "build", INPUT=bad, RESOLUTION=10, OUTPUT=out)
     assert status != 0
     _, _, err = cli("build", bad, "-o", tmp_path / "cli.tif", "--resolution", 10)

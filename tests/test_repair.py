@@ -262,3 +262,11 @@ def test_lines_of_two_levels_along_the_frame_keep_the_longer():
     (r,) = [r for r in cs.log if r.kind == "cross"]
     assert "on the frame for 20" in r.message and r.fid == 1
     assert cs.n_lines == 1 and cs.levels[0] == 10.0
+
+
+def test_a_line_drawn_twice_at_two_levels_is_refused_located():
+    """No local change mends a contour given twice with two levels: refused, where, which features."""
+    line = shapely.LineString([(20, 50), (80, 52)])
+    cs = from_lines([ring(50, 50, 45), line, line], [90.0, 100.0, 110.0])
+    with pytest.raises(InputError, match=r"^cross: contours of levels 100 and 110 .*feature 1 and 2, at \(20\.000, "):
+        prepare_contours(cs, FRAME, snap_tolerance=1.0)

@@ -378,6 +378,10 @@ def move_apart(contours: ContourSet, points, tolerance: float) -> ContourSet:
         near = np.sort(tree.query(shapely.Point(p), predicate="dwithin", distance=max(eps, delta)))
         for x in range(len(near)):
             for y in range(x + 1, len(near)):
+                a, b = geoms[near[x]], geoms[near[y]]
+                if cs.levels[near[x]] != cs.levels[near[y]] and \
+                        shapely.length(shapely.intersection(a, b)) > LOCAL * min(shapely.length(a), shapely.length(b)):
+                    continue  # one drawn on the other (untangle): a contradiction, left to refuse
                 for m, g in ((int(near[x]), int(near[y])), (int(near[y]), int(near[x]))):
                     cm = coords.get(m, cs.coords[o[m]:o[m + 1]] + cs.origin)
                     cg = coords.get(g, cs.coords[o[g]:o[g + 1]] + cs.origin)
