@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike
 
 from ._sorting import extent, group
 from .errors import InputError
+from .fields import check_crs, first_xy, is_number, pick_field
 
 __all__ = ["ContourSet", "Repair", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
            "extend_to_frame", "separate_touches", "snap_gaps"]
@@ -348,15 +349,13 @@ def _is_geopandas(obj) -> bool:
 
 def _from_geopandas(obj, levels, fids, crs, field):
     """(geometries, levels, fids, crs) of a GeoDataFrame or GeoSeries, for :func:`from_lines`."""
-    from .io import _check_crs, _first_xy, _is_number, _pick_field
-
     what = "the GeoDataFrame" if hasattr(obj, "columns") else "the GeoSeries"
     geoms = np.asarray(obj.geometry.array, dtype=object)
     if fids is None:
         fids = obj.index.to_numpy() if obj.index.dtype.kind in "iu" else np.arange(len(obj))
     fids = np.asarray(fids)
     if crs is None and obj.crs is not None:
-        crs = _check_crs(obj.crs, what, shapely.to_wkb(geoms[:1000]))
+        crs = check_crs(obj.crs, what, shapely.to_wkb(geoms[:1000]))
     if not hasattr(obj, "columns"):
         if field is not None:
             raise TypeError("a GeoSeries has no columns: give its levels with levels=")
@@ -366,15 +365,15 @@ def _from_geopandas(obj, levels, fids, crs, field):
     else:
         cols = [c for c in obj.columns if c != obj.geometry.name]
         info = {"fields": [str(c) for c in cols], "dtypes": [str(obj[c].dtype).lower() for c in cols]}
-        name = _pick_field(info, field, what, None, option="field=")
+        name = pick_field(info, field, what, None, option="field=")
         if name is not None:
             col = obj[cols[info["fields"].index(name)]]
             try:
                 levels = col.to_numpy(dtype=np.float64, na_value=np.nan)
             except (TypeError, ValueError):
-                bad = next(i for i, v in enumerate(col) if not _is_number(v))
+                bad = next(i for i, v in enumerate(col) if not is_number(v))
                 raise InputError(f"elevation field {name!r} is not numeric ({col.iloc[bad]!r})", fid=fids[bad],
-                                 xy=_first_xy(geoms[bad])) from None
+                                 xy=first_xy(geoms[bad])) from None
     return geoms, levels, fids, crs
 
 

@@ -20,6 +20,11 @@ import shapely
 from .contours import ContourSet, from_lines
 from .spots import SpotHeights, from_points
 from .errors import InputError
+from .fields import ELEVATION_NAMES
+from .fields import check_crs as _check_crs
+from .fields import first_xy as _first_xy
+from .fields import is_number as _is_number
+from .fields import pick_field as _pick_field
 from .gridspec import NODATA, Grid, GridSpec
 
 if TYPE_CHECKING:
@@ -34,11 +39,6 @@ __all__ = ["read_contours", "read_spot_heights", "read_grid_spec", "write_geotif
            "repairs_path", "MULTI_LAYER", "REPAIRS_LAYER"]
 
 log = logging.getLogger(__name__)
-
-#: Field names taken for the elevation when ``field`` is not given (case-insensitive).
-ELEVATION_NAMES = ("elev", "elevation", "z", "height", "contour", "propertyvalue", "level", "alt", "altitude",
-                   "hoehe", "elev_m", "height_m", "value")
-
 
 def _open_layer(path, layer, want):
     """Pick the layer: the one given, or the only layer whose geometry is `want`."""
@@ -65,29 +65,6 @@ def _open_layer(path, layer, want):
     if len(fits) == 1:
         return p, str(fits[0])
     raise InputError(f"{p}: several layers ({', '.join(names)}); choose one with --layer")
-
-
-def _pick_field(info, field, path, layer, option="--field"):
-    """The elevation field: ``field`` (exact, else case-insensitive), or the
-    one numeric field named like an elevation (:data:`ELEVATION_NAMES`), or
-    None. ``info`` has the ``fields`` and their ``dtypes`` (as
-    ``pyogrio.read_info`` gives them); ``path`` and ``layer`` (None: no layer)
-    name the source in messages, ``option`` what chooses the field."""
-    fields = [str(f) for f in info["fields"]]
-    dtypes = [str(d) for d in info["dtypes"]]
-    numeric = [f for f, d in zip(fields, dtypes) if d.startswith(("int", "float", "uint"))]
-    if field is not None:
-        match = [f for f in fields if f == field] or [f for f in fields if f.lower() == str(field).lower()]
-        if not match:
-            where = f"{path}: layer {layer!r}" if layer is not None else str(path)
-            raise InputError(f"{where} has no field {field!r} (fields: {', '.join(fields) or 'none'})")
-        return match[0]
-    cands = [f for f in numeric if f.lower() in ELEVATION_NAMES]
-    if len(cands) == 1:
-        return cands[0]
-    if len(cands) > 1:
-        raise InputError(f"{path}: several elevation fields ({', '.join(cands)}); choose one with {option}")
-    return None
 
 
 def _read_layer(path, field, layer, want, what, type_ids, option):
@@ -199,51 +176,6 @@ def read_spot_heights(path: PathLike, field: str | None = None, layer: str | Non
     sp = from_points(g, values, fids=fids, crs=crs)
     log.info("read %d spot heights from %s layer %s, elevation %s", len(sp), p, lyr, fname or "from Z")
     return sp
-
-
-def _is_number(v):
-    try:
-        float(v)
-        return True
-    except (TypeError, ValueError):
-        return False
-
-
-def _first_xy(geom):
-    try:
-        return shapely.get_coordinates(geom)[0]
-    except Exception:  # noqa: BLE001
-        return None
-
-
-def _check_crs(crs, path, geoms):
-    """Refuse geographic CRSs (degrees), suggesting the UTM zone."""
-    if not crs:
-        log.warning("%s has no CRS: coordinates are taken as metres", path)
-        return None
-    from pyproj import CRS
-
-    c = CRS.from_user_input(crs)
-    if c.is_geographic:
-        sugg = ""
-        try:
-            g = shapely.from_wkb(geoms[:1000])
-            xy = shapely.get_coordinates(g)
-            lon, lat = xy.mean(axis=0)
-            if (np.abs(xy[:, 0]) > 180).any() or (np.abs(xy[:, 1]) > 90).any():
-                x, y = xy[np.argmax(np.abs(xy).max(axis=1))]
-                raise InputError(f"{path}: the CRS ({c.name}) is geographic, but coordinates such as ({x:.3f}, {y:.3f}) "
-                                 "are not degrees: the file's CRS is wrong; assign the right one, e.g. with "
-                                 "ogr2ogr -a_srs")
-            zone = int((lon + 180) // 6) + 1
-            sugg = f" such as EPSG:{(32600 if lat >= 0 else 32700) + zone} (UTM zone {zone})"
-        except InputError:
-            raise
-        except Exception:  # noqa: BLE001
-            pass
-        raise InputError(f"{path}: the CRS ({c.name}) is geographic (degrees); reproject the contours to a "
-                         f"projected CRS{sugg}, e.g. with ogr2ogr -t_srs")
-    return c
 
 
 def read_grid_spec(path: PathLike) -> GridSpec:
@@ -560,7 +492,7 @@ def _write_landxml(f, xyz, faces, crs, name):
     import datetime
     from xml.sax.saxutils import quoteattr
 
-    from . import __version__
+    from ._version import __version__
 
     unit = "metre"
     if crs is not None:
