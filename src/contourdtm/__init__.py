@@ -16,6 +16,7 @@ From contours (a file's, shapely lines, a GeoDataFrame) to the grid in one
 call: :func:`~contourdtm.pipeline.build`; the grid as an xarray DataArray:
 :func:`~contourdtm.xr.to_xarray`.
 """
+from ._version import __version__
 from .contours import ContourSet, detect_interval, from_lines
 from .errors import ContourDTMError, InputError
 from .grid import grid_tin
@@ -26,8 +27,6 @@ from .spots import SpotHeights
 from .spots import from_points as spot_heights
 from .tin import TIN
 from .xr import to_xarray
-
-__version__ = "0.1.0"
 
 __all__ = ["ContourSet", "from_lines", "detect_interval", "build", "build_tin", "TIN", "Grid", "GridSpec", "grid_tin",
            "rasterize", "spec_from_bounds", "read_contours", "read_spot_heights", "read_grid_spec", "write_geotiff",

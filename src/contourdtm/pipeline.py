@@ -489,7 +489,7 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
     if like is not None:
         if resolution is not None or bounds is not None:
             raise TypeError("give like= or resolution= (with bounds=), not both")
-        spec = _like_spec(like, cs.crs)
+        spec = like_spec(like, cs.crs)
     elif resolution is not None:
         spec = spec_from_bounds(bounds if bounds is not None else cs.bounds(), resolution, cs.crs)
     else:
@@ -504,7 +504,7 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
     return grid_tin(tin, like=spec, fit_contours=fit_contours, drainage=drainage)
 
 
-def _like_spec(like, crs) -> GridSpec:
+def like_spec(like, crs) -> GridSpec:
     """The grid of ``like`` (a GridSpec or a raster's path) in the contours' CRS ``crs``."""
     from pyproj import CRS
 

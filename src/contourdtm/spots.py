@@ -31,6 +31,8 @@ from numpy.typing import ArrayLike
 
 from .contours import ContourSet
 from .errors import InputError
+from .faces import SPOT
+from .heights import one_level_sign
 
 if TYPE_CHECKING:
     from .faces import Faces
@@ -176,9 +178,6 @@ def contradictions(faces: Faces, contours: ContourSet, interval: float) -> list[
     list of (int, str)
         (rank among the spot heights of ``faces``, reason), in rank order.
     """
-    from .faces import SPOT
-    from .heights import one_level_sign
-
     sp = np.flatnonzero(faces.line == SPOT)
     if not len(sp):
         return []

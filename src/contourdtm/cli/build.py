@@ -40,7 +40,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     from ..checks import check_faces
     from ..contours import clip_contours
     from ..gridspec import NODATA, Grid, spec_from_bounds
-    from ..pipeline import _like_spec as like_spec
+    from ..pipeline import like_spec
     from ..pipeline import build_tin, prepare_contours, ring_spots
     from ..repair import classes_of
     from ..raster.tiles import TILE, grid_tiles, tile_windows

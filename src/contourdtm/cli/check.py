@@ -154,7 +154,7 @@ def _grid(cs, like, resolution):
 
     from ..errors import InputError
     from ..gridspec import spec_from_bounds
-    from ..pipeline import _like_spec as like_spec
+    from ..pipeline import like_spec
 
     if like is not None:
         spec = like_spec(like, cs.crs)
