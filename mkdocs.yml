@@ -47,6 +47,7 @@ nav:
   - Install: install.md
   - Command line: cli.md
   - Repairs: repairs.md
+  - Architecture: architecture.md
   - Python API:
       - Overview: api/index.md
       - contours: api/contours.md
