@@ -270,3 +270,14 @@ def test_a_line_drawn_twice_at_two_levels_is_refused_located():
     cs = from_lines([ring(50, 50, 45), line, line], [90.0, 100.0, 110.0])
     with pytest.raises(InputError, match=r"^cross: contours of levels 100 and 110 .*feature 1 and 2, at \(20\.000, "):
         prepare_contours(cs, FRAME, snap_tolerance=1.0)
+
+
+def test_a_short_line_lying_wholly_on_a_long_one_of_another_level_is_dropped():
+    """A piece of a 20 line lying on the 10 ring (a generalised cliff): it says nothing the ring does
+    not, and is dropped, named; the ring stays whole."""
+    outer = ring(50, 50, 40, n=64)
+    piece = shapely.LineString(shapely.get_coordinates(outer)[5:9])
+    cs = untangle(from_lines([outer, ring(50, 50, 20), piece], [10.0, 30.0, 20.0]), 4.0, frame=FRAME)
+    (r,) = [r for r in cs.log if r.kind == "cross"]
+    assert r.fid == 2 and r.other == 0 and "dropped" in r.message
+    assert cs.n_lines == 2 and sorted(cs.levels) == [10.0, 30.0]

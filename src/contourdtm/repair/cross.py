@@ -177,7 +177,8 @@ def _cut_out(m, m_closed, exc, L, delta):
         pos = max(pos, b + delta)
     if pos < end:
         keep.append((pos, end))
-    return [c for c in (_cut(mm, s, t) for s, t in keep) if len(c) >= 2 and extent(c) > 0]
+    # a stub shorter than the gap beside it says nothing the gap does not: dropped with the stretch
+    return [c for c in (_cut(mm, s, t) for s, t in keep) if len(c) >= 2 and extent(c) > 2 * delta]
 
 
 def _nudged(m, m_closed, g, g_closed, right, delta, eps):
@@ -268,10 +269,15 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
             if not len(pts):  # a near miss: where they come closest
                 pts = shapely.get_coordinates(shapely.shortest_line(ga, gb))
             if shapely.length(inter) > LOCAL * min(shapely.length(ga), shapely.length(gb)):
-                # one drawn on the other, at another level: a contradiction, left to refuse; but along
-                # the frame, which closes the faces there anyway, the shorter one's stretch goes
-                if edge is None or a in pieces or b in pieces or \
-                        shapely.length(shapely.intersection(inter, edge)) < (1 - 1e-6) * shapely.length(inter):
+                # one drawn on the other, at another level: a contradiction, left to refuse; but a short
+                # line lying wholly on a long one is dropped (it says nothing the long one does not), and
+                # along the frame, which closes the faces there anyway, the shorter one's stretch goes
+                short = min(shapely.length(ga), shapely.length(gb))
+                whole = shapely.length(inter) >= (1 - 1e-9) * short and \
+                    shapely.length(inter) <= LOCAL * max(shapely.length(ga), shapely.length(gb))
+                on_frame = edge is not None and \
+                    shapely.length(shapely.intersection(inter, edge)) >= (1 - 1e-6) * shapely.length(inter)
+                if a in pieces or b in pieces or not (whole or on_frame):
                     continue
                 la, lb = shapely.length(ga), shapely.length(gb)
                 m, g = (a, b) if la <= lb else (b, a)
@@ -279,9 +285,10 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                 pieces[m] = [shapely.get_coordinates(p) for p in rest
                              if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 0]
                 changed[m] = None
+                where = " on the frame" if on_frame else ""
                 records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *pts[0], float(cs.levels[m]),
                                       f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} ran along each "
-                                      f"other on the frame for {shapely.length(inter):.3g}: that stretch of feature "
+                                      f"other{where} for {shapely.length(inter):.3g}: that stretch of feature "
                                       f"{cs.fids[m]} dropped", float(shapely.length(inter))))
                 continue
             plans, sides, clear = [], {}, []
@@ -443,7 +450,7 @@ def _cut_crossings(cs: ContourSet, tolerance: float) -> ContourSet:
             # crossing stretch out of both lines", the stretch being the crossing itself
             for k, other in ((m, g), (g, m)) if not _has_side(cs, m, g, pts, tolerance) else ((m, g),):
                 rest = shapely.get_parts(shapely.difference(geoms[k], hole))
-                cut[k] = [p for p in rest if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 0]
+                cut[k] = [p for p in rest if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 2 * r * tolerance]
                 records.append(Repair("cross", int(cs.fids[k]), int(cs.fids[other]), *pts[0],
                                       float(cs.levels[k]), f"contours of levels {cs.levels[k]:g} and "
                                       f"{cs.levels[other]:g} crossed at {len(pts)} point{'s' if len(pts) > 1 else ''}: feature {cs.fids[k]} "
