@@ -20,12 +20,10 @@ one-line message.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import shapely
 
-from .contours import ContourSet, detect_interval
+from .contours import ContourSet, Problem, detect_interval
 
 __all__ = ["Problem", "check_contours", "check_faces", "intersecting_lines", "KINDS", "FATAL"]
 
@@ -33,23 +31,6 @@ KINDS = ("cross", "self", "overlap", "touch", "gap", "dangle", "off-interval", "
 
 #: Problems that make a map unusable: ``build`` stops on them.
 FATAL = ("cross", "self", "overlap", "touch")
-
-
-@dataclass(frozen=True)
-class Problem:
-    """One problem of a contour map, in map coordinates."""
-
-    kind: str
-    fid: int
-    other: int | None
-    x: float
-    y: float
-    level: float
-    message: str
-
-    def __str__(self):
-        return f"{self.kind}: {self.message}, feature {self.fid}" + (
-            f" and {self.other}" if self.other is not None else "") + f", at ({self.x:.3f}, {self.y:.3f})"
 
 
 def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0, interval=None) -> list:

@@ -27,7 +27,7 @@ from ._sorting import extent, group
 from .errors import InputError
 from .fields import check_crs, first_xy, is_number, pick_field
 
-__all__ = ["ContourSet", "Repair", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
+__all__ = ["ContourSet", "Problem", "Repair", "Samples", "from_lines", "detect_interval", "sample_contours", "refine_samples", "clip_contours",
            "extend_to_frame", "separate_touches", "snap_gaps"]
 
 log = logging.getLogger(__name__)
@@ -41,26 +41,21 @@ MERGE_TOL = 1e-7
 
 
 @dataclass(frozen=True)
-class Repair:
-    """One repair of a contour map, located (map coordinates).
+class Problem:
+    """One problem of a contour map, in map coordinates (:func:`contourdtm.checks.check_contours`).
 
     Attributes
     ----------
     kind : str
-        The class of the repair (:data:`contourdtm.repair.CLASSES`): ``self``,
-        ``touch``, ``overlap``, ``join``, ``cross``, ``gap``, ``frame``,
-        ``ring`` or ``vertex``.
+        What is wrong (:data:`contourdtm.checks.KINDS`).
     fid, other : int, int or None
-        The feature repaired, and the other one involved.
+        The feature, and the other one involved.
     x, y : float
         Where.
     level : float
         The level of ``fid``.
     message : str
-        What was wrong and what changed, with by how much.
-    change : float
-        How far the map moved there, in map units (the largest distance of a
-        removed or moved piece of line from the repaired line; 0 for a join).
+        What is wrong, in a few words.
     """
 
     kind: str
@@ -70,11 +65,28 @@ class Repair:
     y: float
     level: float
     message: str
-    change: float = 0.0
 
     def __str__(self):
         other = "" if self.other is None else " (two of its pieces)" if self.other == self.fid else f" and {self.other}"
         return f"{self.kind}: {self.message}, feature {self.fid}{other}, at ({self.x:.3f}, {self.y:.3f})"
+
+
+@dataclass(frozen=True)
+class Repair(Problem):
+    """One repair of a contour map: a :class:`Problem` that was mended, with by how much.
+
+    ``kind`` is the class of the repair (:data:`contourdtm.repair.CLASSES`): ``self``, ``touch``,
+    ``overlap``, ``join``, ``cross``, ``gap``, ``frame``, ``ring`` or ``vertex``; ``message`` says
+    what was wrong and what changed.
+
+    Attributes
+    ----------
+    change : float
+        How far the map moved there, in map units (the largest distance of a
+        removed or moved piece of line from the repaired line; 0 for a join).
+    """
+
+    change: float = 0.0
 
 
 @dataclass(frozen=True)
