@@ -161,3 +161,14 @@ def test_intersecting_lines_by_pieces_equal_whole_lines(seed, n):
     want = sorted(set(zip(i[i < j].tolist(), j[i < j].tolist())))
     a, b = intersecting_lines(g)
     assert list(zip(a.tolist(), b.tolist())) == want
+
+
+def test_contours_of_different_levels_a_rounding_apart_cross():
+    """Nearer than a rounding of the map's coordinates the triangulation may take two levels for
+    crossing (topobathy, Douglas-Peucker of a cell: 4e-12 apart after the repairs): a cross, located.
+    Lines of one level as near stay fine (gdal_contour's saddles are micrometres apart)."""
+    a = shapely.LineString([(0, 50), (100, 50)])
+    b = shapely.LineString([(0, 40), (50, 50 - 1e-12), (100, 40)])
+    (p,) = check_contours(from_lines([a, b], [10.0, 20.0]), frame=(0, 0, 100, 100))
+    assert p.kind == "cross" and "come within" in p.message and (p.x, p.y) == pytest.approx((50, 50))
+    assert check_contours(from_lines([a, b], [10.0, 10.0]), frame=(0, 0, 100, 100)) == []

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 import contourdtm
 from contourdtm import InputError, detect_interval, from_lines
 from contourdtm.contours import clip_contours, extend_to_frame, refine_samples, sample_contours, snap_gaps
+from contourdtm.contours.types import SLIT_WIDTH
 from contourdtm.contours.sampling import _any_within, _feature_size, _subdivide
 
 MERGED = "duplicate or near-duplicate consecutive vertices merged"
@@ -164,19 +165,32 @@ def test_empty_lines_are_skipped_and_a_line_of_one_point_is_kept_as_a_vertex(pkg
     assert cs.n_lines == 1
     np.testing.assert_array_equal(cs.fids, [2])
     np.testing.assert_array_equal(cs.levels, [3.0])
-    assert cs.repairs == {"empty geometries skipped": 2, "rings kept as a line or a vertex at their level": 1}
+    assert cs.repairs == {"empty geometries skipped": 2, "rings kept as a thin ring or a vertex at their level": 1}
     (r,) = cs.log
     assert (r.kind, r.fid, r.x, r.y, r.level) == ("ring", 3, 3.0, 3.0, 4.0)
     warned = [r.getMessage() for r in pkg_log.records if r.levelno == logging.WARNING]
-    assert any("kept as a vertex or a segment" in m and "3" in m for m in warned), warned
+    assert any("kept as a vertex or a thin ring" in m and "3" in m for m in warned), warned
 
 
-def test_a_ring_collapsed_to_a_segment_is_kept_as_that_line():
+def test_a_ring_collapsed_to_a_segment_is_kept_as_a_thin_ring_around_it():
     sliver = shapely.LineString([(0, 0), (0, 50), (1e-9, 50), (1e-9, 0), (0, 0)])
     cs = from_lines([sliver, shapely.LineString([(-10, -10), (10, -10)])], [5.0, 0.0])
-    assert cs.n_lines == 2 and not cs.closed.any()
-    assert [r.kind for r in cs.log] == ["ring"]
-    assert np.ptp(cs.coords[cs.offsets[0]:cs.offsets[1], 1]) == 50
+    assert cs.n_lines == 2 and cs.closed.tolist() == [True, False]
+    (r,) = cs.log
+    assert r.kind == "ring" and r.change == pytest.approx(2 * SLIT_WIDTH * 50)
+    ring = shapely.Polygon(cs.coords[cs.offsets[0]:cs.offsets[1]] + cs.origin)
+    assert ring.is_valid and ring.area > 0
+    assert shapely.hausdorff_distance(ring.boundary, shapely.LineString([(0, 0), (0, 50)])) <= SLIT_WIDTH * 50 + 1e-9
+
+
+def test_a_slit_within_another_slit_stays_within_it():
+    """Generalisation collapsed two nested rings of different levels onto one line (topobathy,
+    Douglas-Peucker of a cell): the thin rings are nested, apart, not crossing."""
+    inner = shapely.LineString([(0, 20), (0, 45), (0, 20)])
+    outer = shapely.LineString([(0, 5), (0, 53), (0, 5)])
+    cs = from_lines([outer, inner], [400.0, 300.0])
+    a, b = (shapely.Polygon(cs.coords[cs.offsets[k]:cs.offsets[k + 1]]) for k in (0, 1))
+    assert cs.closed.all() and a.contains(b) and shapely.distance(a.boundary, b.boundary) > 0
 
 
 # ----------------------------------------------------------- detect_interval

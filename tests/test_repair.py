@@ -13,7 +13,7 @@ from contourdtm.checks import FATAL, check_contours
 from contourdtm.contours import from_lines
 from contourdtm.errors import InputError
 from contourdtm.pipeline import prepare_contours
-from contourdtm.repair import CUT, classes_of, rebuild_levels, thin, untangle
+from contourdtm.repair import CUT, classes_of, cut_apart, rebuild_levels, thin, untangle
 
 FRAME = (0.0, 0.0, 100.0, 100.0)
 
@@ -330,3 +330,33 @@ def test_two_jittered_copies_of_one_line_that_meet_many_times_are_mended_everywh
     g = cs.geometries()
     tens = [k for k in range(cs.n_lines) if cs.levels[k] == 10.0]
     assert all(shapely.distance(g[p], g[q]) > 0 for p in tens for q in tens if p < q)
+
+
+def test_lines_of_two_levels_at_a_small_angle_are_cut_where_they_come_near():
+    """The last resort (cut_apart): two levels crossing at a small angle, where a gap at the point
+    only moves the crossing along. Each is cut where it comes within CUT of the tolerance of the other,
+    around the point; the rest of both stays, and nothing crosses."""
+    a = shapely.LineString([(0, 50), (100, 50)])
+    b = shapely.LineString([(0, 49), (100, 51)])  # 1.1 degrees: within 0.2 of a over 20
+    tol = 4.0
+    cs = cut_apart(from_lines([a, b], [10.0, 20.0]), [(50.0, 50.0)], tol)
+    assert not [p for p in check_contours(cs, frame=FRAME) if p.kind in FATAL]
+    rec = [r for r in cs.log if r.kind == "cross"]
+    assert sorted(r.fid for r in rec) == [0, 1]
+    near = 2 * CUT * tol / 0.02  # the stretch within CUT * tol of the other, either side of the point
+    for r in rec:
+        assert near * 0.9 <= r.change <= near * 1.1 + 1
+    kept = shapely.length(cs.geometries()).sum()
+    assert kept >= shapely.length(a) + shapely.length(b) - 2 * (near * 1.1 + 1)
+
+
+def test_a_slit_ring_near_the_frame_is_not_extended_to_it():
+    """A ring that generalisation collapsed to a segment near the frame (topobathy DP 1 cell) has no
+    open ends: it stays a thin ring and is not extended to the frame or snapped to another line."""
+    slit = shapely.LineString([(50, 20), (50, 95), (50, 20)])
+    low = shapely.LineString([(0, 5), (100, 5)])
+    cs = prepare_contours(from_lines([low, slit], [10.0, 20.0]), FRAME, snap_tolerance=8.0)
+    (k,) = np.flatnonzero(cs.levels == 20.0)
+    assert cs.closed[k]
+    assert shapely.get_coordinates(cs.geometries()[k])[:, 1].max() == pytest.approx(95)
+    assert not [r for r in cs.log if r.kind in ("frame", "gap")]

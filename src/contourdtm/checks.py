@@ -3,7 +3,9 @@
 The paper assumes that "all the contours are assumed distinct and without gaps"
 (section "Preprocessing of contours"). These checks say where a map is not:
 
-* ``cross`` — contours of different levels that cross or touch;
+* ``cross`` — contours of different levels that cross or touch, or come within a rounding
+  (:data:`ROUNDING` of the map's diagonal) of each other: the triangulation, in coordinates
+  relative to an origin, may take them for crossing;
 * ``self`` — a contour that crosses itself;
 * ``overlap`` — two contours of one level that run along each other (duplicates);
 * ``touch`` — two contours of one level that touch at a point (not end to end);
@@ -28,6 +30,10 @@ from .contours import ContourSet, Problem, detect_interval
 __all__ = ["Problem", "check_contours", "check_faces", "intersecting_lines", "KINDS", "FATAL"]
 
 KINDS = ("cross", "self", "overlap", "touch", "gap", "dangle", "off-interval", "jump")
+
+#: Contours of different levels nearer than this fraction of the map's diagonal are a ``cross``:
+#: a few units in the last place of map coordinates (1e-15 relative), with room to spare.
+ROUNDING = 1e-9
 
 #: Problems that make a map unusable: ``build`` stops on them.
 FATAL = ("cross", "self", "overlap", "touch")
@@ -55,9 +61,19 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
     levels = contours.levels
     fids = contours.fids
     out = []
-    i, j = intersecting_lines(geoms)
+    x0, y0, x1, y1 = frame if frame is not None else contours.bounds()
+    near = ROUNDING * float(np.hypot(x1 - x0, y1 - y0))
+    i, j = intersecting_lines(geoms, distance=near)
     for a, b in zip(i, j):
         inter = shapely.intersection(geoms[a], geoms[b])
+        if shapely.is_empty(inter):  # a near miss: a problem only between levels
+            if levels[a] != levels[b]:
+                p = shapely.get_coordinates(shapely.shortest_line(geoms[a], geoms[b]))[0]
+                d = float(shapely.distance(geoms[a], geoms[b]))
+                out.append(Problem("cross", int(fids[a]), int(fids[b]), *p, float(levels[a]),
+                                   f"contours of levels {levels[a]:g} and {levels[b]:g} come within {d:.3g} "
+                                   f"of each other (a rounding: taken for touching)"))
+            continue
         # two parts of one MultiLineString (one level) that overlap or touch: a problem of that feature
         other, parts = (None, " (two parts of one feature)") if fids[a] == fids[b] else (int(fids[b]), "")
         if levels[a] != levels[b]:
@@ -81,7 +97,6 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
         o = contours.offsets
         ends = np.vstack([contours.coords[o[op]], contours.coords[o[op + 1] - 1]]) + contours.origin
         owner = np.r_[op, op]
-        x0, y0, x1, y1 = frame if frame is not None else contours.bounds()
         tol = 1e-7 * np.hypot(x1 - x0, y1 - y0)
         # on the frame, or beyond it (the build clips the line there)
         on_frame = ((ends[:, 0] <= x0 + tol) | (ends[:, 0] >= x1 - tol) |

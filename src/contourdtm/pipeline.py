@@ -18,7 +18,7 @@ from .faces import Faces, close_beyond_frame, decompose
 from .errors import InputError
 from .gridspec import Grid, GridSpec
 from .heights import TOP_CAP, axis_heights
-from .repair import meeting_points, move_apart, rebuild_levels, thin, untangle
+from .repair import cut_apart, meeting_points, move_apart, rebuild_levels, thin, untangle
 from .smooth import half_height_breaks
 from .spots import SpotHeights, contradictions
 from .spots import prepare as prepare_spots
@@ -336,13 +336,16 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
         cs = extend_to_frame(snap_gaps(cs, snap_tolerance, frame=frame), snap_tolerance, frame)
         cs = thin(cs, thin_tolerance)
         problems = check_contours(cs, frame=frame, interval=interval)
-        for k in range(6):  # a pair of lines may touch again where a round moved them apart
+        for k in range(8):  # a pair of lines may touch again where a round moved them apart
             # the checks give one point per pair of lines: the repairs get every point where they meet
             touches = meeting_points(cs, [(p.x, p.y) for p in problems if p.kind == "touch"])
             moved = separate_touches(cs, touches) if len(touches) else cs
-            if moved is cs:  # not at a vertex of both, or touching again: moved apart there
-                near = meeting_points(cs, [(p.x, p.y) for p in problems if p.kind in ("touch", "cross")])
-                moved = move_apart(cs, near, rtol) if len(near) and k < 5 else cs
+            if moved is cs or k >= 3:  # not at a vertex of both, or touching again: moved apart there
+                near = meeting_points(moved, [(p.x, p.y) for p in problems if p.kind in ("touch", "cross", "overlap")])
+                apart = move_apart(moved, near, rtol) if len(near) and k < 4 else moved
+                if apart is moved and len(near):  # moving did not part them: cut (different levels)
+                    apart = cut_apart(moved, near, rtol)
+                moved = apart
             if moved is cs:
                 break
             cs = moved

@@ -15,7 +15,7 @@ from ..errors import InputError
 from ..fields import check_crs, first_xy, is_number, pick_field
 from .cleaning import clean
 from .common import count, diagonal, log, report
-from .types import KEPT_AS_VERTEX, MERGE_TOL, ContourSet, Repair
+from .types import KEPT_AS_VERTEX, MERGE_TOL, SLIT_WIDTH, ContourSet, Repair
 
 
 def from_lines(geoms: Any, levels: ArrayLike | None = None, fids: ArrayLike | None = None, crs: Any = None,
@@ -154,25 +154,42 @@ def from_lines(geoms: Any, levels: ArrayLike | None = None, fids: ArrayLike | No
         if len(at):
             report(what, fids[src[at[:, 0].astype(np.int64)]], at[:, 1:] + origin)
     nv = np.bincount(cidx, minlength=npart)
-    # a ring of two distinct vertices is a slit at its level: kept as a line of its two vertices
-    slit = closed & (nv == 2)
-    closed = closed & ~slit
+    # a ring of two distinct vertices (generalisation took its area) is a ring still: a thin one around
+    # its segment, as wide as SLIT_WIDTH of its length, so that nested slits stay nested. As a line it
+    # would have open ends that the gap rules snap to other lines or extend to the frame.
+    pair = np.flatnonzero((closed & (nv == 2))[cidx]).reshape(-1, 2)
+    seg = local[pair[:, 1]] - local[pair[:, 0]]
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    wide = SLIT_WIDTH * length > 10 * tol  # a thinner ring would be rounding: its first vertex stands for it
+    slit = np.zeros(npart, bool)
+    slit[cidx[pair[wide, 0]]] = True
+    nv[cidx[pair[~wide, 0]]] = 1
+    size = np.full(npart, tol)
+    size[cidx[pair[~wide, 0]]] = 10 * tol / SLIT_WIDTH
+    a, b = local[pair[:, 0]], local[pair[:, 1]]
+    side = SLIT_WIDTH * np.column_stack([-seg[:, 1], seg[:, 0]])
+    ring = np.stack([a, (a + b) / 2 + side, b, (a + b) / 2 - side], axis=1)[wide].reshape(-1, 2)
+    rest = np.ones(len(cidx), bool)
+    rest[pair.ravel()] = False
+    new_c = np.r_[cidx[rest], np.repeat(cidx[pair[wide, 0]], 4), cidx[pair[~wide, 0]]]
+    order = np.argsort(new_c, kind="stable")
+    local, cidx = np.vstack([local[rest], ring, a[~wide]])[order], new_c[order]
+    nv[slit] = 4
     records = []
-    for p in np.flatnonzero(slit):
-        a = local[cidx == p]
-        records.append(Repair("ring", int(fids[src[p]]), None, *(a[0] + origin), float(part_level[p]),
-                              f"a ring of level {part_level[p]:g} collapsed to a segment of "
-                              f"{float(np.hypot(*(a[1] - a[0]))):g}: kept as that line"))
+    for p, xy, d in zip(np.flatnonzero(slit), a[wide], length[wide]):  # (the parts in order, as the pairs)
+        records.append(Repair("ring", int(fids[src[p]]), None, *(xy + origin), float(part_level[p]),
+                              f"a ring of level {part_level[p]:g} collapsed to a segment of {d:g}: "
+                              f"kept as a ring {2 * SLIT_WIDTH * d:g} wide around it", 2 * SLIT_WIDTH * d))
     # a line of one distinct vertex (a ring around one cell that is at the level): a top or a pit of the
     # data, kept as a vertex at its level (the pipeline makes it a spot height)
     short = nv < 2
     for p in np.flatnonzero(short):
         records.append(Repair("ring", int(fids[src[p]]), None, *(part_xy[p] + origin), float(part_level[p]),
                               f"a {'ring' if closed[p] else 'line'} of level {part_level[p]:g} smaller than "
-                              f"{tol:g}: {KEPT_AS_VERTEX}"))
-    count(repairs, "rings kept as a line or a vertex at their level", len(records))
+                              f"{size[p]:g}: {KEPT_AS_VERTEX}"))
+    count(repairs, "rings kept as a thin ring or a vertex at their level", len(records))
     if records:
-        log.warning("contours: %d rings or lines too small to triangulate kept as a vertex or a segment at their "
+        log.warning("contours: %d rings or lines too small to triangulate kept as a vertex or a thin ring at their "
                     "level (features %s%s; e.g. at (%.3f, %.3f))", len(records),
                     ", ".join(str(r.fid) for r in records[:10]), ", ..." if len(records) > 10 else "",
                     records[0].x, records[0].y)

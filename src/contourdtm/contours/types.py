@@ -13,6 +13,11 @@ from .._sorting import extent
 #: The end of the message of a ring kept as a vertex at its level (:func:`from_lines`).
 KEPT_AS_VERTEX = "kept as a vertex at its level"
 
+#: A ring that generalisation collapsed to a segment is kept as a thin ring around it, this
+#: fraction of the segment's length to either side (:func:`from_lines`); a width in proportion to the
+#: length keeps a slit that lies within another one within it.
+SLIT_WIDTH = 0.01
+
 #: Consecutive vertices of a line closer than this fraction of the map's
 #: diagonal are merged (and the merge is reported).
 MERGE_TOL = 1e-7

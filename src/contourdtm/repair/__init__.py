@@ -32,8 +32,9 @@ gap        line ends of one level within the snap tolerance: joined
            (:func:`contourdtm.contours.snap_gaps`)
 frame      line ends within the snap tolerance of the frame: extended to it
            (:func:`contourdtm.contours.extend_to_frame`)
-ring       a ring too small to triangulate: kept as a vertex (or a segment)
-           at its level (:func:`contourdtm.contours.from_lines`)
+ring       a ring too small to triangulate: kept as a vertex at its level;
+           one collapsed to a segment: kept as a thin ring around it
+           (:func:`contourdtm.contours.from_lines`)
 vertex     consecutive vertices within the merge tolerance, spikes: merged
            (:func:`contourdtm.contours.from_lines`; one warning for all)
 =========  ====================================================================
@@ -48,9 +49,9 @@ taken. The result does not depend on the order of the features.
 from __future__ import annotations
 
 from .common import CLASSES, CUT, LOCAL, LOCAL_TOLERANCES, PULL_BACK, ROUNDS, SEPARATION, classes_of, meeting_points
-from .cross import move_apart, untangle
+from .cross import cut_apart, move_apart, untangle
 from .levels import rebuild_levels
 from .thin import thin
 
 __all__ = ["CLASSES", "SEPARATION", "PULL_BACK", "LOCAL", "LOCAL_TOLERANCES", "CUT", "ROUNDS", "rebuild_levels",
-           "untangle", "move_apart", "thin", "classes_of", "meeting_points"]
+           "untangle", "move_apart", "cut_apart", "thin", "classes_of", "meeting_points"]

@@ -9,7 +9,11 @@ from ..checks import intersecting_lines
 from ..contours import MERGE_TOL, ContourSet, Repair
 from .common import CUT, LOCAL, LOCAL_TOLERANCES, ROUNDS, SEPARATION, extent, merge_distance, rebuilt, say
 
-__all__ = ["untangle", "move_apart"]
+__all__ = ["untangle", "move_apart", "cut_apart"]
+
+
+#: A pair of features that touch again after this many hairs (:func:`untangle`) is left to the cuts.
+NUDGES = 3
 
 
 def _cum(c):
@@ -260,6 +264,7 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
     edge = None  # the frame's outline (map coordinates), within the merge tolerance
     if frame is not None:
         edge = shapely.box(*frame).exterior.buffer(merge_distance(cs))
+    nudges: dict = {}  # (feature, feature): how often moved apart by a hair
     for _ in range(ROUNDS):
         geoms = cs.geometries()
         eps = merge_distance(cs)
@@ -321,6 +326,10 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
             if not plans:  # one lies on one side of the other, and touches it (an end on it, a tangent),
                 # or they run along each other: moved apart by a hair
                 for m, g in clear:
+                    key = (int(cs.fids[m]), int(cs.fids[g]))
+                    if nudges.get(key, 0) >= NUDGES:  # it came back each time: left to the cuts
+                        continue
+                    nudges[key] = nudges.get(key, 0) + 1
                     new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps)
                     if new is not None:
                         changed[m] = coords[m] = new
@@ -426,6 +435,76 @@ def move_apart(contours: ContourSet, points, tolerance: float) -> ContourSet:
     say(records)
     new_g = [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c) for k, c in coords.items()]
     return rebuilt(cs, list(coords), new_g, cs.levels[list(coords)], cs.fids[list(coords)], records)
+
+
+def cut_apart(contours: ContourSet, points, tolerance: float) -> ContourSet:
+    """The last resort for lines that still cross or touch at ``points`` (map coordinates, as the
+    checks report them) when neither moving (:func:`untangle`, :func:`move_apart`,
+    :func:`contourdtm.contours.separate_touches`) nor cutting the shorter line
+    (:func:`_cut_crossings`) parted them: the issue's "cutting the crossing stretch out of both
+    lines". Where two lines run along each other, the shorter one's shared stretch is cut out (the
+    other keeps it); where lines of different levels meet at a point, each is cut where it comes
+    within :data:`CUT` of ``tolerance`` of the other around the point (at a small angle, that is a
+    long stretch), and where two of one level meet, the shorter is (class ``cross``, or ``touch``
+    for one level). A feature that lies wholly on another of another level (a contour
+    drawn twice with two levels: no stretch of it says which it is) is left as it is, to refuse.
+
+    Returns
+    -------
+    ContourSet
+        ``contours`` itself when nothing was cut; else a new set with one record per line cut.
+    """
+    cs = contours
+    pts = np.unique(np.asarray(points, dtype=np.float64).reshape(-1, 2), axis=0)
+    if not len(pts) or not cs.n_lines:
+        return cs
+    geoms = cs.geometries()
+    eps = max(merge_distance(cs), SEPARATION * tolerance)
+    r = CUT * tolerance
+    length = shapely.length(geoms)
+    feature_length = {f: float(length[cs.fids == f].sum()) for f in np.unique(cs.fids)}
+    tree = shapely.STRtree(geoms)
+    holes: dict = {}
+    records = []
+    for p in pts:
+        near = np.sort(tree.query(shapely.Point(p), predicate="dwithin", distance=eps))
+        for x in range(len(near)):
+            for y in range(x + 1, len(near)):
+                a, b = int(near[x]), int(near[y])
+                same = cs.levels[a] == cs.levels[b]
+                m, g = (a, b) if (length[a], a) <= (length[b], b) else (b, a)
+                inter = shapely.intersection(geoms[a], geoms[b])
+                run = float(shapely.length(inter))
+                if run > 0:  # along each other: the shorter line's stretch goes
+                    if not same and run >= (1 - 1e-9) * feature_length[cs.fids[m]]:
+                        continue  # the whole feature on the other: a contradiction, left to refuse
+                    cuts = [(m, g, inter.buffer(eps), f"ran along each other for {run:.3g}: that stretch "
+                             f"cut out of feature {cs.fids[m]}", run)]
+                else:  # the stretch of each within CUT of the other, around the point (two lines at a
+                    # small angle come near over a long stretch: a gap at the point only moves the crossing)
+                    cuts = []
+                    for k, o in ((m, g),) if same else ((m, g), (g, m)):
+                        zone = shapely.get_parts(shapely.intersection(geoms[k], shapely.buffer(geoms[o], r)))
+                        zone = zone[shapely.dwithin(zone, shapely.Point(p), eps)]
+                        hole = shapely.union_all(np.r_[shapely.buffer(zone, eps), shapely.Point(p).buffer(r)])
+                        cut = float(shapely.length(shapely.intersection(geoms[k], hole)))
+                        cuts.append((k, o, hole, f"still met: feature {cs.fids[k]} cut there over {cut:.3g}, "
+                                     f"where it is within {r:.3g} of the other", cut))
+                for k, o, hole, how, change in cuts:
+                    holes[k] = shapely.union(holes[k], hole) if k in holes else hole
+                    records.append(Repair("touch" if same else "cross", int(cs.fids[k]), int(cs.fids[o]), *p,
+                                          float(cs.levels[k]), f"contours of levels {cs.levels[k]:g} and "
+                                          f"{cs.levels[o]:g} {how}", change))
+    if not holes:
+        return cs
+    say(records)
+    keys = list(holes)
+    pieces = {k: [q for q in shapely.get_parts(shapely.difference(geoms[k], holes[k]))
+                  if shapely.get_type_id(q) in (1, 2) and shapely.length(q) > r] for k in keys}
+    new_g = [q for k in keys for q in pieces[k]]
+    new_l = [cs.levels[k] for k in keys for _ in pieces[k]]
+    new_f = [cs.fids[k] for k in keys for _ in pieces[k]]
+    return rebuilt(cs, keys, new_g, new_l, new_f, records)
 
 
 def _has_side(cs, a, b, pts, tolerance) -> bool:
