@@ -190,11 +190,25 @@ def _lakes(X, Y):
     return z
 
 
+def _saddles(X, Y):
+    """Gaussian hills and pits on a tilted plane (issue 33): on the 5 km map, hills and pits 200 to 550 m
+    across (four standard deviations), one to five intervals high, with passes between them; a fixed
+    seed."""
+    rng = np.random.default_rng(33)
+    z = 0.10 * X + 0.06 * Y
+    for _ in range(50):
+        x, y = rng.uniform(0.05, 0.95, 2)
+        s = rng.uniform(200.0, 550.0) / 4 / 5000.0
+        z = z + rng.choice([-1.0, 1.0]) * rng.uniform(0.01, 0.03) * _gauss(X, Y, x, y, s)
+    return z
+
+
 #: Synthetic surfaces on the unit square: (cells a side, z(X, Y)), and optionally a step applied after
 #: the scaling to 100..400 m (flats at exact levels). plane, plane_cone and franke are the harness's
 #: (same size, same formula). ``lakes``: closed basins on a tilted plane flooded to flat lakes, and a
 #: lowland plain; ``plateaus``: hills levelled off to flat tops, beside one dome left round: one-level
-#: faces (inside the lowest or highest ring, or beyond the last contour) whose answer is known exactly.
+#: faces (inside the lowest or highest ring, or beyond the last contour) whose answer is known exactly;
+#: ``saddles``: hills and pits on a trend, with the passes between them (benchmarks/fidelity.py).
 SURFACES = {
     "plane": (200, lambda X, Y: 0.6 * X + 0.3 * Y),
     "plane_cone": (500, lambda X, Y: 0.30 * X + 0.15 * Y - np.hypot(X - 0.55, Y - 0.45)),
@@ -204,6 +218,7 @@ SURFACES = {
     "pit": (300, lambda X, Y: 0.3 * X + 0.2 * Y - 0.6 * _gauss(X, Y, 0.5, 0.5, 0.12)),
     "franke": (500, _franke),
     "lakes": (400, _lakes, _lakes_post),
+    "saddles": (500, _saddles),
     "plateaus": (400, lambda X, Y: 0.30 * X + 0.20 * Y + 0.20 * _gauss(X, Y, 0.30, 0.62, 0.10)
                  + 0.16 * _gauss(X, Y, 0.70, 0.38, 0.08) + 0.08 * _gauss(X, Y, 0.62, 0.82, 0.05)
                  + 0.10 * _gauss(X, Y, 0.25, 0.22, 0.06),
@@ -354,11 +369,11 @@ def contour_truth(truth_tif, gpkg, z, spec, epsg, interval):
             if len(ln) >= 2:
                 lines.append(shapely.linestrings(ln))
                 levels.append(lev)
-    _write_lines(gpkg, lines, levels, epsg)
+    write_lines(gpkg, lines, levels, epsg)
     return "contourpy"
 
 
-def _write_lines(gpkg, lines, levels, epsg):
+def write_lines(gpkg, lines, levels, epsg):
     """Lines in the methods' layout: layer ``contour``, LineString, float field ELEV."""
     import pyogrio
     import shapely
@@ -377,7 +392,7 @@ def convert_given(src, layer, fld, gpkg, epsg):
     keep = ~shapely.is_empty(parts)
     if gpkg.exists():
         gpkg.unlink()
-    _write_lines(gpkg, parts[keep], np.asarray(fields[0], dtype=np.float64)[idx[keep]], epsg)
+    write_lines(gpkg, parts[keep], np.asarray(fields[0], dtype=np.float64)[idx[keep]], epsg)
 
 
 def prepare(name, interval, out, loaded):

@@ -490,7 +490,7 @@ def run_variant(case, variant, clean, args, notes):
             gpkg = vdir / "contours.gpkg"
             if gpkg.exists():
                 gpkg.unlink()
-            accuracy._write_lines(gpkg, vl, vz, case.epsg)
+            accuracy.write_lines(gpkg, vl, vz, case.epsg)
         except Exception as e:  # noqa: BLE001 - a maker's failure is a row, not the end of the run
             rec.update(status="not made", error=f"{type(e).__name__}: {e}")
             return rec

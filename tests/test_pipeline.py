@@ -27,6 +27,9 @@ L, IV, N, SPACING, CELL = 1000.0, 10.0, 100, 5.0, 10.0
 K_MARGIN = 3.0
 #: ... to within this fraction of the interval
 TOL = 0.01
+#: Issue 33, goal 6: beyond this many band widths from the new frame, the clipped run equals the full
+#: one to a p99 and a max of these fractions of the interval
+GOAL_MARGIN, GOAL_P99, GOAL_MAX = 5.0, 0.01, 0.05
 
 
 def tilted_hills(X, Y):
@@ -130,7 +133,20 @@ def _profile(err, dist, bw):
     return "; ".join(out)
 
 
+def test_clipped_frame_equals_full_run_beyond_five_band_widths(clipped_case):
+    """Issue 33, goal 6, on every case, the clips through saddle faces too."""
+    c = clipped_case
+    err = np.abs(c["g_part"] - c["g_full"]) / IV
+    far = _distance_to_new_sides(c["X"], c["Y"], c["clip"]) > GOAL_MARGIN * c["bw"]
+    if far.sum() < 200:  # the 1 km map is only a few band widths wide here
+        pytest.skip(f"{far.sum()} cells beyond {GOAL_MARGIN:g} band widths: the three-band-width test holds it")
+    assert np.isfinite(err[far]).all()
+    assert np.percentile(err[far], 99) <= GOAL_P99 and err[far].max() <= GOAL_MAX, (
+        f"{c['name']}: p99 {np.percentile(err[far], 99):.4f}, max {err[far].max():.4f} of the interval")
+
+
 def test_clipped_frame_equals_full_run_away_from_the_new_frame(clipped_case, request):
+    """Stricter than the goal: to a hundredth of the interval, from three band widths on."""
     c = clipped_case
     if c["name"] in FACE_CUT:
         request.applymarker(pytest.mark.xfail(reason=FACE_CUT[c["name"]], strict=True))
