@@ -15,7 +15,7 @@ from contourdtm import from_lines
 from contourdtm.axis import BRANCH, DEPRESSION, HAIR, LEVEL, MAIN, TOP, medial_axis
 from contourdtm.contours import sample_contours
 from contourdtm.faces import FRAME, decompose
-from contourdtm.heights import TOP_CAP, axis_heights
+from contourdtm.heights import TOP_CAP, axis_heights, expected_relief
 from contourdtm.tin import FRAME_VERTEX
 
 FRAME100 = (0, 0, 100, 100)
@@ -173,9 +173,94 @@ def test_depression():
     assert (tin.axis_kind[inside] == DEPRESSION).all()
     bottom = tin.axis_z[inside].min()
     assert 90 < bottom < 100
+    # the band's slope (10 m over about 25 m) carried 15 m in, 6 m: within the cap, nothing says the
+    # terrain turns, and the depression is the cone, as a top
     assert bottom == pytest.approx(100 - 6.0, abs=0.6)
+    d = contour_distance(tin, tin.axis.xy[inside])
+    np.testing.assert_allclose(100 - tin.axis_z[inside], (100 - bottom) * d / d.max(), atol=1e-9)
     out = (tin.axis.face == face_of(tin, 110, 110)[0]) & (tin.axis_kind != HAIR)
     assert (tin.axis_kind[out] == TOP).all()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0, 50), st.floats(0.1, 100))
+def test_expected_relief_is_the_mean_of_the_slope_truncated_at_a_uniform_floor(x, interval):
+    """expected_relief(x, I) = E[min(x, D)] for D uniform on (0, I): the expected surface of a
+    depression whose floor lies anywhere within one interval below its ring."""
+    D = (np.arange(20000) + 0.5) / 20000 * interval
+    g = float(expected_relief(x, interval))
+    assert g == pytest.approx(np.minimum(x, D).mean(), abs=1e-6 * interval)
+    assert 0 <= g <= min(x, 0.5 * interval) + 1e-12
+    assert float(expected_relief(x, interval, cap_z=0.2 * interval)) <= 0.2 * interval
+    assert float(expected_relief(x + 0.1, interval)) >= g  # deeper the farther from the ring
+
+
+def test_expected_relief_without_an_interval_is_flat():
+    np.testing.assert_array_equal(expected_relief([0.0, 3.0], np.nan), 0.0)
+
+
+def _bowl(floor, a=0.01, levels=(95.0, 100.0, 105.0), c=(50.0, 50.0), sign=1.0):
+    """Rings of the paraboloid z = floor + sign * a * r**2 (a bowl, or with sign -1 a dome), cut at
+    ``levels``, and its grid truth (1 m cells over FRAME100)."""
+    rings, lv = [], []
+    for L in levels:
+        r2 = (L - floor) / (sign * a)
+        if r2 > 0 and np.sqrt(r2) < 48:
+            rings.append(ring(*c, np.sqrt(r2), n=120))
+            lv.append(L)
+    return rings, lv, lambda X, Y: floor + sign * a * ((X - c[0]) ** 2 + (Y - c[1]) ** 2)
+
+
+@pytest.mark.slow
+def test_bowl_floors_are_expected_inside_their_interval_and_nearer_than_their_ring():
+    """Paraboloid bowls cut by contours every 5 m, no spot height: the lowest ring (95) is a
+    depression whose floor lies anywhere in (90, 95), here at three depths spread over the interval.
+    Inside it the grid stays within (90, 95) (the contours are replicated: no 90 contour appears); over
+    the three it is nearer the truth than the ring's level, inside the ring and at the floor."""
+    sq_est, sq_ring, floor_est, floor_ring = [], [], [], []
+    for floor in (90.6, 92.5, 94.4):
+        rings, lv, z = _bowl(floor)
+        tin = contourdtm.build_tin(rings, lv, frame=FRAME100, spacing=1.0, interval=5.0)
+        g = tin.grid(resolution=1.0, bounds=FRAME100)
+        X, Y = np.meshgrid(*g.spec.centres())
+        m = shapely.contains_xy(shapely.Polygon(rings[0]), X, Y)
+        v, t = g.values[m], z(X, Y)[m]
+        assert ((v > 90) & (v <= 95 + 1e-9)).all()
+        sq_est.append(np.mean((v - t) ** 2))
+        sq_ring.append(np.mean((95 - t) ** 2))
+        floor_est.append(abs(v.min() - floor))
+        floor_ring.append(95 - floor)
+    assert np.mean(sq_est) < 0.5 * np.mean(sq_ring)
+    assert np.mean(floor_est) < np.mean(floor_ring)
+
+
+@pytest.mark.slow
+def test_large_compact_lake_is_below_its_shore_at_its_expected_floor():
+    """A lake: a wide basin inside the 95 ring, with steep shores (bands 5 m over 3 m), no spot
+    height. The band's slope carried on would be 0.9 interval down within a few metres; the floor lies
+    anywhere in (90, 95), so the expected surface is flat at 92.5 a few metres in from the shore. The
+    TIN of a round face is a fan from the contour to the axis at its centre: the rule gives the fan the
+    expected surface's mean, so the lake comes out below its shore, at 92.5 on the whole, within
+    (90, 95): not at the shore's level, and not a cone as deep as the cap."""
+    rings = [ring(50, 50, r, n=160) for r in (30.0, 33.0, 36.0)]
+    tin = contourdtm.build_tin(rings, [95.0, 100.0, 105.0], frame=FRAME100, spacing=1.0, interval=5.0)
+    g = tin.grid(resolution=1.0, bounds=FRAME100)
+    X, Y = np.meshgrid(*g.spec.centres())
+    v = g.values[np.hypot(X - 50, Y - 50) < 29.5]
+    assert ((v > 90) & (v < 95)).all()
+    assert v.mean() == pytest.approx(92.5, abs=0.3)
+    assert np.mean(v < 94) > 0.8
+
+
+def test_plateau_keeps_the_bands_slope_to_its_summit(top):
+    """A top keeps the paper's rule, the band's slope carried to the summit (capped): measured on the
+    harness's real cases, a summit levelled off at the expected half interval above its ring was the
+    worse estimate on every one (see the module docstring)."""
+    f = face_of(top, 110, 110)[0]
+    inside = top.axis.face == f
+    d = contour_distance(top, top.axis.xy[inside])
+    z = top.axis_z[inside]
+    assert z.max() - 110 > expected_relief(0.4 * d.max(), 10.0) + 1.0
 
 
 @pytest.mark.parametrize("cap", [0.5, TOP_CAP])

@@ -23,20 +23,49 @@ between.
 Faces bounded by one level only (section "Tops and Depressions"): a top or a
 depression is decided by the neighbouring faces (the next contour outside is
 lower: a top), and the slope of those neighbouring bands is "extracted and then
-applied" inside: inside the map ``z = L ± H * d / d_max`` with ``d`` the
-distance to the contour, ``H = min(slope * d_max, cap * interval)``, so that the
-summit never reaches the next level (a summit that did would have had its own
-contour). The slope is that of the band along the contour shared with the
-face, inside the map. A one-level face that reaches the frame carries on,
-``z = L ± slope * d``, the slope of the band at the contour nearest to the
-face's farthest point in the map, lowered if need be so that this point stays
-within the cap. Neither depends on the contours beyond the frame, nor on where
-the frame is unless it cuts off that farthest point. With no evidence either
-way the face stays flat and a warning says where. A one-level face with spot
-heights on one side of its level is a top or a depression by them (and tells
-its neighbours so); its axis runs between the contour and the spot heights and
-takes the main-line and branch rules above, like a band's (see
-:mod:`contourdtm.spots`).
+applied" inside, with ``d`` the distance to the contour and ``slope`` that of
+the band along the contour shared with the face, inside the map:
+
+* a top inside the map is a cone on its axis, ``z = L + H * d / d_max``,
+  ``H = min(slope * d_max, cap * interval)``, so that the summit never reaches
+  the next level (a summit that did would have had its own contour);
+* a depression inside the map is that cone too (``z = L - H * d / d_max``)
+  where the band's slope carried to its centre stays within the cap: nothing
+  says the terrain turns. Where it would not, the terrain must turn inside the
+  face, and the depression takes its *expected surface* (rule **expected
+  truncated slope**, :func:`expected_relief`): the band's slope carried on
+  until the terrain turns at a floor somewhere in ``(L - I, L)``, which the
+  map says nothing more of, so uniform there; in expectation
+  ``z = L - (x - x**2 / (2 I))`` with ``x = slope * d < I``, flat at
+  ``L - I / 2`` beyond. The TIN is linear between its vertices, so the axis
+  vertices take the heights whose TIN fits that surface best (its L2
+  projection, :func:`_projected_relief`), not its values at the vertices: a
+  large depression (a lake, a flat-floored basin) comes out below its shore at
+  the expected floor on the whole (flat where its axis reaches across it; a
+  round face, whose axis is one vertex, is a fan to it with the floor's mean),
+  not at the shore's level and not as a cone to the cap; a small one keeps
+  nearly the band's slope. Tops keep the cone: measured on the evaluation harness's four
+  real cases, the same expected surface for tops (a plateau levelled off half
+  an interval up) made the error inside tops larger on every one, while for
+  depressions it made it smaller on every one (floors are levelled by water
+  and sediment, summits are where the slopes meet).
+
+A one-level face that reaches the frame carries on, ``z = L ± slope * d``, the
+slope of the band at the contour nearest to the face's farthest point in the
+map, lowered if need be so that this point stays within the cap (a lowland
+beyond the last contour too: the expected surface there, the deeper of it and
+this ramp, was measured to add closed depressions where the truth drains out
+of the map). Where no turn is needed, a face inside the map and one cut by the
+frame take the same surface, the band's slope carried on, so a frame that cuts
+a face changes it little. Neither depends on the contours beyond the frame, nor
+on where the frame is unless it cuts off that farthest point. With no evidence
+either way the face stays flat, at its level, which is the expected surface
+when a top and a depression are equally likely, and a warning says where. A
+one-level face with spot heights on one side of its level is a top or a
+depression by them (and tells its neighbours so); its axis runs between the
+contour and the spot heights and takes the main-line and branch rules above,
+like a band's (see :mod:`contourdtm.spots`): spot heights decide wherever there
+are any.
 
 The map frame has no elevation. Along the frame between the ends of two
 contours of different levels the height varies linearly (the ruled surface met
@@ -61,7 +90,7 @@ from .contours import ContourSet
 from .faces import FRAME, SPOT, Faces, frame_ring
 from .faces.segments import segment_index
 
-__all__ = ["Heights", "axis_heights", "one_level_sign", "TOP_CAP"]
+__all__ = ["TOP_CAP", "Heights", "axis_heights", "expected_relief", "one_level_sign"]
 
 log = logging.getLogger(__name__)
 
@@ -166,9 +195,6 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
         typical = np.nanmedian(slope) if np.isfinite(slope).any() else (
             interval / max(float(np.median(dmax[one])) if one.any() else 1.0, 1e-9) if np.isfinite(interval) else 0.0)
         slope = np.where(np.isfinite(slope), slope, typical)
-    # a face inside the map (a top, a depression) is a cone on its axis whose
-    # summit is the slope carried to the face's centre, capped
-    H = np.minimum(slope * dmax, cap_z)
     inner = ~faces.face_frame
     # a face that reaches the frame carries the slope on linearly (so that the
     # large triangles beyond the map interpolate it exactly): the slope of the
@@ -194,13 +220,31 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     with np.errstate(invalid="ignore", divide="ignore"):
         slope_out = np.where(slope_fr * dmap > cap_z, cap_z / np.where(dmap > 0, dmap, 1), slope_fr)
 
+    # a face inside the map where the band's slope carried to its centre would cross the cap: the
+    # terrain turns inside the face
+    turned_in = slope * dmax > cap_z
+
     def extrapolate(f, d):
+        # a top inside the map: a cone on its axis whose summit is the band's slope carried to the
+        # face's centre, capped
         safe = np.where(dmax[f] > 0, dmax[f], 1.0)
-        return lo_f[f] + sign[f] * np.where(inner[f], H[f] * d / safe,
-                                            np.where(dmap[f] > 0, slope_out[f] * d, np.minimum(slope[f] * d, cap_z)))
+        cone = np.minimum(slope[f] * dmax[f], cap_z) * d / safe
+        # a depression inside the map: the band's slope carried on, turned at a floor anywhere within
+        # the interval, in expectation (expected_relief)
+        rel = np.where((sign[f] < 0) & turned_in[f], expected_relief(slope[f] * d, interval, cap_z), cone)
+        # a face that reaches the frame: the slope carried on linearly, lowered to keep the map within
+        # the cap
+        lin = np.where(dmap[f] > 0, slope_out[f] * d, np.minimum(slope[f] * d, cap_z))
+        return lo_f[f] + sign[f] * np.where(inner[f], rel, lin)
 
     f_ax = axis.face[in_one]
     z[in_one] = extrapolate(f_ax, d_ax)
+    # the depressions inside the map: the TIN's heights that fit the expected surface best
+    dep = one & inner & (sign < 0) & turned_in
+    if dep.any() and np.isfinite(interval):
+        v = np.flatnonzero(dep[axis.face])
+        z[v] = lo_f[axis.face[v]] - _projected_relief(faces, axis, tree, v, slope, interval, cap_z,
+                                                      lo_f[axis.face[v]] - z[v])
     zp = np.full(len(faces.points), np.nan)
     isc = faces.line >= 0
     zp[isc] = faces.level[isc]
@@ -245,6 +289,115 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     fp = fpts[np.isnan(zp[fpts])]
     zp[fp] = 0.5 * (lo_f[pface[fp]] + hi_f[pface[fp]])
     return Heights(points=zp, axis=z, kind=kind, face_sign=sign.astype(np.int8))
+
+
+def expected_relief(x, interval, cap_z=np.inf):
+    """The expected depth of a depression below its contour, at ``x`` = the neighbouring band's slope
+    times the distance to the contour: rule *expected truncated slope*.
+
+    The terrain goes on at the band's slope (section "Tops and Depressions": "slopes can be
+    extracted and then applied") until it turns at a floor ``D`` below the contour. All the map says
+    of ``D`` is that it lies within one interval (``0 < D < I``: a floor below the next level would
+    have had its own contour), and with contour levels placed independently of the terrain an
+    extreme's level is uniform within the interval it falls in (the uniform quantisation error of a
+    value read to a grid of levels). The expected surface, the least-squares estimate, is then
+    ``E[min(x, D)] = x - x**2 / (2 I)`` for ``x < I`` and ``I / 2`` beyond: the band's slope at the
+    contour, levelling off to a flat floor half an interval below it. Half an interval beyond the
+    last contour is also the map reader's rule for the height of an unmarked hilltop or pit. Also
+    bounded by ``cap_z``. :func:`axis_heights` gives a depression's axis vertices the heights whose
+    TIN fits this surface best (:func:`_projected_relief`).
+
+    Parameters
+    ----------
+    x : array_like
+        Slope times distance (>= 0).
+    interval : float
+        The contour interval ``I`` (not finite: 0, no relief).
+    cap_z : float
+        An upper bound (the cap of :func:`axis_heights`, times the interval).
+
+    Returns
+    -------
+    ndarray
+        The expected relief, in ``[0, min(I / 2, cap_z)]``.
+
+    Examples
+    --------
+    >>> expected_relief([0.0, 5.0, 10.0, 30.0], 10.0).tolist()
+    [0.0, 3.75, 5.0, 5.0]
+    """
+    x = np.maximum(np.asarray(x, dtype=np.float64), 0.0)
+    if not np.isfinite(interval) or interval <= 0:
+        return np.zeros_like(x)
+    return np.minimum(np.where(x < interval, x - x * x / (2 * interval), 0.5 * interval), cap_z)
+
+
+def _projected_relief(faces, axis, tree, v, slope, interval, cap_z, point_value):
+    """The depths of the axis vertices ``v`` (all the vertices of some one-level faces) that make the
+    TIN's surface in their faces fit the expected surface (:func:`expected_relief` of the face's
+    ``slope`` times the distance to the contour) best in the least-squares sense: its L2 projection on
+    the piecewise-linear surfaces of the TIN, with the contour points at depth 0.
+
+    The expected surface is the least-squares estimate of the terrain, and the TIN can only be linear
+    between its vertices, so the vertices' heights that minimise the expected squared error of the
+    TIN are those of the projection, not the expected surface's values at the vertices: a compact face
+    whose axis is about one vertex is a fan of triangles from the contour to it, and its vertex then
+    goes deeper than the expected floor, to give the fan the floor's mean. The triangles are the
+    paper's, as :func:`contourdtm.tin.assemble` makes them (contour segment to the axis vertex of its
+    triangle, two axis vertices across an edge to each end of it), without its neck and merge cases;
+    the integrals by the edge-midpoint rule (exact for quadratics). A small weight on
+    ``point_value`` (the expected surface at the vertices) keeps vertices at one place determined.
+    Returned within ``[0, cap_z]``."""
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    npts = len(faces.points)
+    n = len(v)
+    loc = np.full(axis.n, -1, dtype=np.int64)
+    loc[v] = np.arange(n)
+    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
+    vid[axis.tri] = np.arange(axis.n)
+    t = axis.tri[v]
+    S, N, C = faces.simplices[t], faces.neighbors[t], faces.constrained[t]
+    own = npts + v
+    tris, wts = [], []
+    for k in range(3):
+        a, b = S[:, (k + 1) % 3], S[:, (k + 2) % 3]
+        nb = N[:, k]
+        vn = np.where(nb >= 0, vid[np.maximum(nb, 0)], -1)
+        across = (vn >= 0) & ~C[:, k]
+        across[across] = loc[vn[across]] >= 0
+        tris.append(np.column_stack([a, b, own])[~across])
+        wts.append(np.ones((~across).sum()))
+        for e in (a, b):  # each of these is seen from both of its axis vertices: half each time
+            tris.append(np.column_stack([own, npts + vn, e])[across])
+            wts.append(np.full(across.sum(), 0.5))
+    tri, w = np.concatenate(tris), np.concatenate(wts)
+    xy = np.vstack([faces.points, axis.xy])
+    P = xy[tri]  # (m, 3, 2)
+    area = 0.5 * np.abs((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1]) -
+                        (P[:, 2, 0] - P[:, 0, 0]) * (P[:, 1, 1] - P[:, 0, 1])) * w
+    # the expected depth at the midpoints of the edges (i, j): column k is the edge opposite corner k
+    mid = 0.5 * (P[:, [1, 2, 0]] + P[:, [2, 0, 1]])
+    s_tri = slope[axis.face[tri[:, 0] - npts]]  # corner 0 is always an axis vertex
+    R = expected_relief(np.repeat(s_tri, 3) * tree.query(mid.reshape(-1, 2), workers=-1)[0], interval,
+                        cap_z).reshape(-1, 3)
+    unk = np.where(tri >= npts, loc[np.maximum(tri - npts, 0)], -1)  # the unknown of each corner, or -1
+    rows, cols, vals = [], [], []
+    rhs = np.zeros(n)
+    for i in range(3):
+        ok = unk[:, i] >= 0
+        # the integral of phi_i R: a third of the area times the mean of phi_i over the midpoints
+        np.add.at(rhs, unk[ok, i], area[ok] / 6 * (R[ok, (i + 1) % 3] + R[ok, (i + 2) % 3]))
+        for j in range(3):
+            ok2 = ok & (unk[:, j] >= 0)
+            rows.append(unk[ok2, i])
+            cols.append(unk[ok2, j])
+            vals.append(area[ok2] / 12 * (2.0 if i == j else 1.0))
+    M = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    reg = 1e-3 * np.maximum(M.diagonal(), 1e-12 * max(float(M.diagonal().max()), 1e-300))
+    h = spsolve(M + sparse.diags(reg), rhs + reg * point_value)
+    return np.clip(np.nan_to_num(h, nan=0.0), 0.0, cap_z)
 
 
 def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame):
