@@ -53,7 +53,10 @@ environment in the work folder, ``pip install``-s this checkout into it (with it
 sources), and times there, each in a new empty folder: the first ``contourdtm demo`` (it compiles
 and caches the kernels the demo needs), the second, and then, median of three each, a tiny build
 (four rings, 100 x 100 cells; the fixed cost of a run) and the bare imports of contourdtm's heavy
-dependencies (numpy, scipy, shapely, rasterio, pyogrio), and their difference.
+dependencies (numpy, scipy, shapely, rasterio, pyogrio), and their difference. The first demo runs
+with a listener of numba's compile events (:data:`COMPILE_TIMES`): a second table gives the
+kernels that took longest to compile, each one's own time (less that of the kernels and numba's
+own overloads compiled within it) and with them, and how many type variants it compiled.
 """
 from __future__ import annotations
 
@@ -456,6 +459,34 @@ pyogrio.raw.write(sys.argv[1], shapely.to_wkb(geoms), [np.array([10.0, 20.0, 30.
 """
 
 
+#: The command line run with each numba dispatcher's compile time recorded (its ``numba:compile`` events;
+#: own: less the dispatchers compiled within it), written as JSON to argv[1] at exit; argv[2:]: the
+#: command's arguments. (Cache loads are not compiles: they are not counted.)
+COMPILE_TIMES = """\
+import atexit, json, sys, time
+from numba.core import event
+own, total, variants, stack = {}, {}, {}, []
+class Listener(event.Listener):
+    def on_start(self, ev):
+        f = ev.data["dispatcher"].py_func
+        stack.append([f.__module__ + "." + f.__qualname__, time.perf_counter(), 0.0])
+    def on_end(self, ev):
+        name, t0, inner = stack.pop()
+        dt = time.perf_counter() - t0
+        own[name] = own.get(name, 0.0) + dt - inner
+        total[name] = total.get(name, 0.0) + dt
+        variants[name] = variants.get(name, 0) + 1
+        if stack:
+            stack[-1][2] += dt
+event.register("numba:compile", Listener())
+out = sys.argv[1]
+atexit.register(lambda: open(out, "w").write(json.dumps(dict(own=own, total=total, variants=variants))))
+sys.argv = ["contourdtm"] + sys.argv[2:]
+from contourdtm.cli.main import cli
+cli(prog_name="contourdtm")
+"""
+
+
 def first_run(out: Path, timeout, repeat=3):
     """A new user's first contact (``--first-run``): records of the install and the runs in a new venv."""
     repo = HERE.parent.parent
@@ -479,7 +510,10 @@ def first_run(out: Path, timeout, repeat=3):
 
     timed("python -m venv", [sys.executable, "-m", "venv", venv], cwd=out)
     timed("pip install . (the checkout, into the new venv)", [py, "-m", "pip", "install", "-q", repo], cwd=out)
-    timed("first contourdtm demo", [exe, "demo", "-q"])
+    compiles = (out / "first-demo-compiles.json").resolve()
+    rec = timed("first contourdtm demo", [py, "-c", COMPILE_TIMES, compiles, "demo", "-q"])
+    if compiles.exists():
+        rec["compiles"] = json.loads(compiles.read_text())
     timed("second contourdtm demo", [exe, "demo", "-q"])
     rings = out / "rings.gpkg"
     timed("(the tiny map: four rings)", [py, "-c", TINY_RINGS, rings], cwd=out)
@@ -492,7 +526,7 @@ def first_run(out: Path, timeout, repeat=3):
     return recs
 
 
-def first_run_table(recs, markdown):
+def first_run_table(recs, markdown, top_kernels=12):
     """The first-contact table: each step's wall and CPU time (the medians of the repeated ones), and
     the tiny build above the bare imports."""
     by = {}
@@ -506,7 +540,19 @@ def first_run_table(recs, markdown):
     if tiny and bare:
         rows.append(("fixed cost: tiny build above the bare imports",
                      *(fmt_s(median(x[k] for x in tiny[0]) - median(x[k] for x in bare[0])) for k in (0, 1)), ""))
-    return _render(["first contact, in a new venv", "wall s", "cpu s", "runs"], rows, markdown)
+    lines = _render(["first contact, in a new venv", "wall s", "cpu s", "runs"], rows, markdown)
+    comp = next((r["compiles"] for r in recs if "compiles" in r), None)
+    if comp:
+        own = comp["own"]
+        mine = sum(v for k, v in own.items() if k.startswith("contourdtm."))
+        top = sorted(own.items(), key=lambda kv: -kv[1])[:top_kernels]
+        lines += ["", f"the first demo's compiles: {len(own)} dispatchers, {sum(comp['variants'].values())} "
+                      f"compiles, {sum(own.values()):.1f} s (contourdtm's kernels {mine:.1f} s, numba's "
+                      "overloads the rest); the longest:"]
+        lines += _render(["kernel", "own s", "with the ones within s", "variants"],
+                         [(k, f"{v:.2f}", f"{comp['total'][k]:.2f}", str(comp["variants"][k])) for k, v in top],
+                         markdown)
+    return lines
 
 
 # --------------------------------------------------------------------------- machine, versions, report

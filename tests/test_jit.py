@@ -49,3 +49,54 @@ def test_parallel_kernels_give_the_serial_result(monkeypatch):
     for a in ("xy", "z", "triangles", "vertex_kind", "vertex_line", "axis_z", "axis_kind", "breaks"):
         np.testing.assert_array_equal(getattr(tin1, a), getattr(tin2, a))
     np.testing.assert_array_equal(grid1.values, grid2.values)
+
+
+def _run(code):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+
+
+def test_numba_is_imported_at_the_first_kernel_call():
+    """The modules with kernels import numba's stand-in and defer their kernels; the first call imports
+    numba and puts the dispatchers (and numba) in the modules' globals, where a kernel that calls a
+    deferred helper finds it (group calls _group). (contourdtm.heights still imports numba itself.)"""
+    out = _run("import sys, numpy as np\n"
+               "from contourdtm import _sorting\n"
+               "print(type(_sorting.group).__name__, type(_sorting.numba).__name__)\n"
+               "order, start = _sorting.group(np.array([2, 0, 1, 0]), 3)\n"
+               "print(type(_sorting.group).__name__, type(_sorting.numba).__name__, order.tolist() == [1, 3, 2, 0])\n")
+    assert out == ["_Deferred", "_Numba", "CPUDispatcher", "module", "True"]
+
+
+def test_deferred_kernels_look_like_their_functions():
+    from contourdtm import _sorting
+    assert _sorting.group.__name__ == "group" and _sorting.group.__doc__.startswith("A stable counting sort")
+    assert callable(_sorting.group.py_func)  # the dispatcher's attribute, through the deferred one
+
+
+def test_speed_first_run_records_the_compiles(tmp_path):
+    """benchmarks/speed.py --first-run's first demo runs under COMPILE_TIMES: here a command with no kernel
+    to compile (``--help``), and a kernel compiled outside the cache, which it records."""
+    import importlib.util
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("speed_for_test", bench / "speed.py")
+        speed = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(speed)
+    finally:
+        sys.path.remove(str(bench))
+    out = tmp_path / "c.json"
+    subprocess.run([sys.executable, "-c", speed.COMPILE_TIMES, out, "--help"], check=True, capture_output=True)
+    assert json.loads(out.read_text()) == {"own": {}, "total": {}, "variants": {}}
+    code = speed.COMPILE_TIMES.replace("from contourdtm.cli.main import cli\ncli(prog_name=\"contourdtm\")\n",
+                                       "import numba\nnumba.njit(lambda a: a + 1)(1.5)\n")
+    subprocess.run([sys.executable, "-c", code, out], check=True, capture_output=True)
+    rec = json.loads(out.read_text())
+    assert any(k.endswith("<lambda>") for k in rec["own"]) and rec["variants"]

@@ -27,10 +27,9 @@ this one module (numba's cache sees changes to the file of a kernel only).
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-from ._jit import inline_in_parallel, kernel
+from ._jit import inline_in_parallel, kernel, numba
 from ._sorting import group
 from .gridspec import GridSpec
 

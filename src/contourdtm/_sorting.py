@@ -2,19 +2,12 @@
 Z-order (Morton) order of points or elements on the map, made with it; and the extent of points."""
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-from ._jit import kernel
+from ._jit import kernel, numba
 
 #: Keys from which :func:`group` sorts in two chunks in parallel (a count per key and chunk: 16 bytes a key).
 PARALLEL_KEYS = 1 << 20
-
-# numba starts its threads at the first parallel kernel called from Python (or at get_num_threads, which
-# does it and nothing else); a parallel kernel reached first from a serial compiled one (as group's is, from
-# the kernels that call it) would find none and crash the process. 21 ms, once.
-numba.get_num_threads()
-
 
 @numba.njit(cache=True, nogil=True)
 def group(keys, n):

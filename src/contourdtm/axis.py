@@ -29,12 +29,11 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ._jit import inline_in_parallel, kernel
+from ._jit import inline_in_parallel, kernel, numba
 from ._sorting import group
 from .faces import FRAME, Faces
 

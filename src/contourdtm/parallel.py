@@ -14,8 +14,9 @@ import logging
 import os
 import warnings
 
-import numba
 import numpy as np
+
+from ._jit import numba
 
 log = logging.getLogger(__name__)
 

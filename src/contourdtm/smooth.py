@@ -47,10 +47,9 @@ from __future__ import annotations
 
 import dataclasses
 
-import numba
 import numpy as np
 
-from ._jit import inline_in_parallel, kernel
+from ._jit import inline_in_parallel, kernel, numba
 from ._sorting import group, spatial_order
 from .tin import BREAK_VERTEX, TIN
 

@@ -33,10 +33,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import numba
 import numpy as np
 
-from ._jit import inline_in_parallel, kernel
+from ._jit import inline_in_parallel, kernel, numba
 from ._sorting import extent, group, spatial_order
 from .axis import MedialAxis
 from .faces import SPOT, Faces

@@ -2,8 +2,9 @@
 vertex where the line turns back on itself) removed (:func:`clean`)."""
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from .._jit import numba
 
 
 def clean(local, cidx, closed, tol, max_rounds=10):

@@ -4,11 +4,10 @@ sample of another stretch of contour (:func:`refine_samples`), with the nearest-
 behind it (a uniform grid of the samples, numba kernels)."""
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._jit import inline_in_parallel, kernel
+from .._jit import inline_in_parallel, kernel, numba
 from .._sorting import extent, group
 from .types import ContourSet, Samples
 

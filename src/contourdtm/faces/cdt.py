@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import re
 
-import numba
 import numpy as np
 import pythoncdt
 
+from .._jit import numba
 from ..errors import InputError
 from .segments import segment_index
 

@@ -12,11 +12,10 @@ import concurrent.futures
 import functools
 import logging
 
-import numba
 import numpy as np
 import shapely
 
-from .._jit import kernel
+from .._jit import kernel, numba
 from .._sorting import spatial_order
 from ..contours import ContourSet, Samples
 from .cdt import check_duplicates, crossing_error, triangulate

@@ -16,10 +16,9 @@ from __future__ import annotations
 import concurrent.futures
 import os
 
-import numba
 import numpy as np
 
-from .._jit import kernel
+from .._jit import kernel, numba
 from .._sorting import group, unique
 from ..parallel import kernels_thread_safe, map_ordered
 from .cdt import triangulate

@@ -5,9 +5,9 @@ Shared by the triangulation (:mod:`contourdtm.faces.cdt`), the refinement
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from .._jit import numba
 from .._sorting import group
 
 __all__ = ["segment_index", "side_segments"]

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from .._jit import numba
 
 __all__ = ["Faces", "FRAME", "SPOT"]
 

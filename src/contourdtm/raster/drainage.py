@@ -13,9 +13,9 @@ from __future__ import annotations
 import logging
 import time
 
-import numba
 import numpy as np
 
+from .._jit import numba
 from ..gridspec import Grid
 from .burn import spot_cells
 from .fit import bilinear_support

@@ -10,9 +10,9 @@ its outlets.
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from .._jit import numba
 from ..axis import DEPRESSION, TOP
 from ..gridspec import GridSpec
 from .sample import footprint_range

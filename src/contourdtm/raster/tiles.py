@@ -30,11 +30,10 @@ import logging
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 
-import numba
 from affine import Affine
 import numpy as np
 
-from .._jit import kernel
+from .._jit import kernel, numba
 from .._sorting import extent
 from ..axis import DEPRESSION, TOP
 from ..gridspec import GridSpec
