@@ -78,11 +78,10 @@ import concurrent.futures
 import logging
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._jit import inline_in_parallel, kernel
+from ._jit import inline_in_parallel, kernel, numba
 from ._rasterize import rasterize
 from ._sorting import isin
 from .axis import DEPRESSION, HAIR, LEVEL, MAIN, TOP, MedialAxis
@@ -360,7 +359,7 @@ def _projected_relief(faces, axis, tree, v, slope, interval, cap_z, point_value)
     t = axis.tri[v]
     S, N, C = faces.simplices[t], faces.neighbors[t], faces.constrained[t]
     own = npts + v
-    tris, wts = [], []
+    tris, wts, owner = [], [], []
     for k in range(3):
         a, b = S[:, (k + 1) % 3], S[:, (k + 2) % 3]
         nb = N[:, k]
@@ -369,17 +368,19 @@ def _projected_relief(faces, axis, tree, v, slope, interval, cap_z, point_value)
         across[across] = loc[vn[across]] >= 0
         tris.append(np.column_stack([a, b, own])[~across])
         wts.append(np.ones((~across).sum()))
+        owner.append(v[~across])
         for e in (a, b):  # each of these is seen from both of its axis vertices: half each time
             tris.append(np.column_stack([own, npts + vn, e])[across])
             wts.append(np.full(across.sum(), 0.5))
-    tri, w = np.concatenate(tris), np.concatenate(wts)
+            owner.append(v[across])
+    tri, w, owner = np.concatenate(tris), np.concatenate(wts), np.concatenate(owner)
     xy = np.vstack([faces.points, axis.xy])
     P = xy[tri]  # (m, 3, 2)
     area = 0.5 * np.abs((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1]) -
                         (P[:, 2, 0] - P[:, 0, 0]) * (P[:, 1, 1] - P[:, 0, 1])) * w
     # the expected depth at the midpoints of the edges (i, j): column k is the edge opposite corner k
     mid = 0.5 * (P[:, [1, 2, 0]] + P[:, [2, 0, 1]])
-    s_tri = slope[axis.face[tri[:, 0] - npts]]  # corner 0 is always an axis vertex
+    s_tri = slope[axis.face[owner]]  # the face of the triangle's own axis vertex
     R = expected_relief(np.repeat(s_tri, 3) * tree.query(mid.reshape(-1, 2), workers=-1)[0], interval,
                         cap_z).reshape(-1, 3)
     unk = np.where(tri >= npts, loc[np.maximum(tri - npts, 0)], -1)  # the unknown of each corner, or -1
