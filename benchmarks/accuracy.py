@@ -771,6 +771,29 @@ def table(records, markdown=False):
     return "\n".join(lines[:1] + ["-" * len(lines[0])] + lines[1:])
 
 
+def summary(records):
+    """One markdown row per case and interval: contourdtm (the defaults) against the best peer (the
+    other method with the lowest RMSE): RMSE, their ratio, P95 and the novel depressions, and
+    contourdtm's RMSE inside one-level faces (all in % CI)."""
+    head = ("| case | CI | RMSE contourdtm | best peer | RMSE peer | ratio | P95 contourdtm | P95 peers' best | "
+            "novel depr. contourdtm / peers' fewest | one-level RMSE |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    keys = list(dict.fromkeys((r["case"], r["interval"]) for r in records))
+    for case, ci in keys:
+        rows = [r for r in records if (r["case"], r["interval"]) == (case, ci) and r["status"] == "ok"]
+        ours = next((r for r in rows if r["method"] == "contourdtm"), None)
+        peers = [r for r in rows if not r["method"].startswith("contourdtm") and r.get("rmse_pct") is not None]
+        if ours is None or ours.get("rmse_pct") is None or not peers:
+            continue
+        best = min(peers, key=lambda r: r["rmse_pct"])
+        lines.append(f"| {case} | {ci:g} | {ours['rmse_pct']:.1f} | {best['method']} | {best['rmse_pct']:.1f} | "
+                     f"{ours['rmse_pct'] / best['rmse_pct']:.2f} | {ours['p95_pct']:.1f} | "
+                     f"{min(r['p95_pct'] for r in peers):.1f} | {ours.get('novel_depressions', '–')} / "
+                     f"{min(r.get('novel_depressions', 0) for r in peers)} | "
+                     f"{_num(ours.get('one_level_rmse_pct'), '{:.1f}')} |")
+    return "\n".join(lines)
+
+
 def figure(path, case, preds):
     """The methods' error maps (prediction − truth) side by side, one symmetric
     diverging colour scale (the largest P99.5 of |error| over the methods)."""
@@ -833,6 +856,10 @@ def parse_args(argv=None):
     ap.add_argument("--out", type=Path, help="work folder (default: a new temporary folder); outputs are kept")
     ap.add_argument("--json", type=Path, help="write all records (and the machine, versions, notes) here")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
+    ap.add_argument("--summary", action="store_true",
+                    help="also print the summary, contourdtm against the best peer per case (markdown)")
+    ap.add_argument("--from", dest="from_json", type=Path, metavar="FILE.json",
+                    help="run nothing: print the tables of an earlier run's --json")
     ap.add_argument("--figure", nargs=2, metavar=("PNG", "CASE"),
                     help="draw the error maps of one case (NAME, or NAME:CI; default its first interval)")
     ap.add_argument("--compare", type=Path, metavar="JSONL", help="the shared harness's results.jsonl to compare with")
@@ -859,6 +886,13 @@ def parse_args(argv=None):
 
 def main(argv=None):
     args = parse_args(argv)
+    if args.from_json:
+        run = json.loads(args.from_json.read_text())
+        print(f"machine: {run['meta']['machine']}")
+        print(table(run["records"], args.markdown))
+        if args.summary:
+            print("\n" + summary(run["records"]))
+        return
     logging.basicConfig(level=logging.ERROR)
     out = args.out or Path(tempfile.mkdtemp(prefix="contourdtm-accuracy-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -886,6 +920,8 @@ def main(argv=None):
     meta.update(total_s=time.perf_counter() - t0, notes=notes)
     print()
     print(table(records, args.markdown))
+    if args.summary:
+        print("\n" + summary(records))
     for r in records:
         if r["status"] != "ok" or "tin_error" in r:
             why = f"{r.get('error', '')}{r.get('tin_error', '')}".replace("\n", "\n    ")
