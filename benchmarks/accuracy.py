@@ -760,14 +760,16 @@ COLUMNS = [
 ]
 
 
-def table(records, markdown=False):
-    """The records as a markdown or a plain, aligned text table."""
-    rows = [[c[0] for c in COLUMNS]] + [[f(r) for _, f in COLUMNS] for r in records]
+def table(records, markdown=False, columns=None, left=4):
+    """The records as a markdown or a plain, aligned text table of ``columns`` ((title, function of a
+    record) pairs, default :data:`COLUMNS`), the first ``left`` of them left-aligned."""
+    columns = COLUMNS if columns is None else columns
+    rows = [[c[0] for c in columns]] + [[f(r) for _, f in columns] for r in records]
     if markdown:
         lines = ["| " + " | ".join(row) + " |" for row in rows]
-        return "\n".join(lines[:1] + ["|" + "---|" * len(COLUMNS)] + lines[1:])
-    w = [max(len(row[i]) for row in rows) for i in range(len(COLUMNS))]
-    lines = ["  ".join(v.ljust(w[i]) if i < 4 else v.rjust(w[i]) for i, v in enumerate(row)) for row in rows]
+        return "\n".join(lines[:1] + ["|" + "---|" * len(columns)] + lines[1:])
+    w = [max(len(row[i]) for row in rows) for i in range(len(columns))]
+    lines = ["  ".join(v.ljust(w[i]) if i < left else v.rjust(w[i]) for i, v in enumerate(row)) for row in rows]
     return "\n".join(lines[:1] + ["-" * len(lines[0])] + lines[1:])
 
 

@@ -182,17 +182,6 @@ def judge(r):
     return "FAIL " + ", ".join(miss) if miss else "pass"
 
 
-def table(records, markdown):
-    """The records as a markdown or an aligned text table."""
-    rows = [[c[0] for c in COLUMNS]] + [[f(r) for _, f in COLUMNS] for r in records]
-    if markdown:
-        out = ["| " + " | ".join(row) + " |" for row in rows]
-        return "\n".join(out[:1] + ["|" + "---|" * len(COLUMNS)] + out[1:])
-    w = [max(len(row[i]) for row in rows) for i in range(len(COLUMNS))]
-    out = ["  ".join(v.ljust(w[i]) if i < 2 else v.rjust(w[i]) for i, v in enumerate(row)) for row in rows]
-    return "\n".join(out[:1] + ["-" * len(out[0])] + out[1:])
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", default=",".join(DEFAULT_CASES),
@@ -220,7 +209,7 @@ def main(argv=None):
             records.append(rec)
             print(f"  {case.tag}: {judge(rec)}", file=sys.stderr, flush=True)
     print()
-    print(table(records, args.markdown))
+    print(accuracy.table(records, args.markdown, COLUMNS, left=2))
     for n in notes:
         print(f"note: {n}")
     if args.json:

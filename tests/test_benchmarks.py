@@ -1,5 +1,6 @@
 """benchmarks/speed.py's report of earlier runs (``--from``): the tables of several ``--json`` files
-together, and a clear refusal where two files hold the same size; its probe of the cores."""
+together, and a clear refusal where two files hold the same size; its probe of the cores.
+benchmarks/fidelity.py's saddle points and clipped grid, on exact answers."""
 import json
 import subprocess
 import sys
@@ -112,3 +113,37 @@ def test_probe_line_calls_the_cores_steady_or_uneven(monkeypatch):
     assert "; uneven (the slowest loop 1.30 times the fastest, above 1.25)" in speed.probe_line("end", drift)
     quick = dict(copies=2, alone_s=[1.0, 1.1], together_s=[0.8, 1.1, 0.9, 1.0])
     assert "; uneven (the slowest loop 1.38 times the fastest, above 1.25)" in speed.probe_line("end", quick)
+
+
+def _fidelity():
+    """benchmarks/fidelity.py as a module (its folder on sys.path, as when it runs)."""
+    import importlib
+    sys.path.insert(0, str(SPEED.parent))
+    try:
+        return importlib.import_module("fidelity")
+    finally:
+        sys.path.remove(str(SPEED.parent))
+
+
+def test_fidelity_finds_the_saddle_of_a_quadratic_saddle_and_only_it():
+    """z = x^2 - y^2 (plus a tilt that moves the saddle): one saddle point, where the gradient is 0."""
+    import numpy as np
+    fid = _fidelity()
+    c = (np.arange(101) - 50.0) * 10.0
+    X, Y = np.meshgrid(c, c[::-1])
+    z = (X - 100.0) ** 2 / 1e4 - (Y + 50.0) ** 2 / 1e4  # the saddle at x = 100, y = -50
+    (pt,) = fid.saddle_points(z, 10.0)
+    assert (X[tuple(pt)], Y[tuple(pt)]) == (100.0, -50.0)
+    cells, n = fid.saddle_cells(z, 10.0, 30.0)
+    assert n == 1 and cells.sum() == 29  # the cells within 3 cells of it: 29 centres
+    assert fid.saddle_points(X / 100.0 + Y / 50.0, 10.0).size == 0  # a plane has none
+
+
+def test_fidelity_clip_keeps_the_cells_of_the_whole_grid():
+    from contourdtm import GridSpec
+    from rasterio.transform import from_origin
+    fid = _fidelity()
+    spec = GridSpec(from_origin(1000.0, 5000.0, 10.0, 10.0), (100, 150), None)
+    clip, k = fid.clip_spec(spec, 0.2)
+    assert k == 20 and clip.shape == (60, 110)
+    assert clip.bounds == (1200.0, 4200.0, 2300.0, 4800.0)
