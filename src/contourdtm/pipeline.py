@@ -301,7 +301,9 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
     ``contourdtm check`` (:func:`contourdtm.checks.check_contours`) run;
     contours of one level that still touch at a vertex are moved apart by a
     hair there (:func:`contourdtm.contours.separate_touches`) and checked
-    again. What is still wrong (contours that cross, touch, overlap or cross
+    again; lines that meet again are moved apart
+    (:func:`contourdtm.repair.move_apart`), then cut apart
+    (:func:`contourdtm.repair.cut_apart`). What is still wrong (contours that cross, touch, overlap or cross
     themselves) raises :class:`InputError` with the first one's location; the
     other problems are logged as warnings.
 
@@ -343,7 +345,7 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
             if moved is cs or k >= 3:  # not at a vertex of both, or touching again: moved apart there
                 near = meeting_points(moved, [(p.x, p.y) for p in problems if p.kind in ("touch", "cross", "overlap")])
                 apart = move_apart(moved, near, rtol) if len(near) and k < 4 else moved
-                if apart is moved and len(near):  # moving did not part them: cut (different levels)
+                if apart is moved and len(near):  # moving did not part them: cut them apart
                     apart = cut_apart(moved, near, rtol)
                 moved = apart
             if moved is cs:
