@@ -63,7 +63,7 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
     out = []
     x0, y0, x1, y1 = frame if frame is not None else contours.bounds()
     near = ROUNDING * float(np.hypot(x1 - x0, y1 - y0))
-    i, j = intersecting_lines(geoms, distance=near)
+    i, j = intersecting_lines(geoms, distance=near, near_only=levels)
     for a, b in zip(i, j):
         inter = shapely.intersection(geoms[a], geoms[b])
         if shapely.is_empty(inter):  # a near miss: a problem only between levels
@@ -131,9 +131,10 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
 PIECE = 8
 
 
-def intersecting_lines(geoms, distance: float = 0.0):
+def intersecting_lines(geoms, distance: float = 0.0, near_only=None):
     """The pairs (i < j, sorted) of lines that intersect (with ``distance``: that come within it of
-    each other), found piece by piece: pieces of
+    each other; with ``near_only``, a key per line such as its level, only lines of different keys
+    count as near), found piece by piece: pieces of
     :data:`PIECE` segments of the lines in an STRtree (nested contours have nested bounding boxes,
     so a tree of whole lines tests nearly every pair; on benchmarks/speed.py's 1e6-vertex contours:
     21 s; by single segments 2.0 s, of which 1.4 s to make a million geometries; by pieces 0.6 s,
@@ -155,16 +156,20 @@ def intersecting_lines(geoms, distance: float = 0.0):
     line = idx[s]
     # the pairs whose boxes meet, of two lines (most are a line's own consecutive pieces, which touch),
     # then those that intersect: the same pairs as the query with the predicate, 3 times faster
+    # (with a distance, the boxes grown by it; the distance is tested only where the pieces do not meet,
+    # between the lines of ``near_only`` that differ: at 1e6 vertices 1.2 s, the STRtree's dwithin 2.7 s)
     if distance > 0:
-        si, sj = shapely.STRtree(pieces).query(pieces, predicate="dwithin", distance=distance)
-        keep = line[si] < line[sj]
-        si, sj = si[keep], sj[keep]
-        hit = np.ones(len(si), bool)
+        x0, y0, x1, y1 = shapely.bounds(pieces).T
+        boxes = shapely.box(x0 - distance, y0 - distance, x1 + distance, y1 + distance)
+        si, sj = shapely.STRtree(pieces).query(boxes)
     else:
         si, sj = shapely.STRtree(pieces).query(pieces)
-        keep = line[si] < line[sj]
-        si, sj = si[keep], sj[keep]
-        hit = _halves(shapely.intersects, pieces[si], pieces[sj])
+    keep = line[si] < line[sj]
+    si, sj = si[keep], sj[keep]
+    hit = _halves(shapely.intersects, pieces[si], pieces[sj])
+    if distance > 0:
+        test = ~hit if near_only is None else ~hit & (near_only[line[si]] != near_only[line[sj]])
+        hit[test] = _halves(shapely.dwithin, pieces[si[test]], pieces[sj[test]], np.full(test.sum(), distance))
     li, lj = line[si[hit]], line[sj[hit]]
     pairs = np.unique(np.column_stack([li, lj]), axis=0) if len(li) else np.zeros((0, 2), np.int64)
     return pairs[:, 0], pairs[:, 1]
