@@ -15,6 +15,9 @@ same run, on the same contours and grid template, it times:
   call (the shared harness's command);
 * ``scipy_linear_tin``: ``scipy.interpolate.griddata(method="linear")`` on the deduplicated
   contour vertices at the cell centres, read to write, in a fresh subprocess (``--one scipy``);
+* ``gdal_grid``: ``gdal_grid -a linear:radius=0 -zfield ELEV`` on the same file (every vertex of the
+  lines, GDAL's Delaunay TIN) onto the same grid, issue 34's yardstick; skipped with a note when
+  ``gdal_grid`` is absent;
 * ``grass_r.surf.contour``: the harness's ``grass --tmp-location EPSG:<epsg> --exec`` session
   (``v.in.ogr``, ``g.region`` from numbers, ``v.to.rast use=attr``, ``r.surf.contour``,
   ``r.out.gdal``), skipped with a note when ``grass`` is absent.
@@ -82,7 +85,7 @@ X0, Y0 = 500000.0, 4000000.0  # the harness's invented UTM 33N placement
 CELL = 10.0  # terrain cell, m (the harness's)
 RELIEF = 300.0  # m (the harness's)
 NODATA = -9999.0
-METHODS = ("contourdtm", "contourdtm-cli", "scipy_linear_tin", "grass_r.surf.contour")
+METHODS = ("contourdtm", "contourdtm-cli", "scipy_linear_tin", "gdal_grid", "grass_r.surf.contour")
 
 # The harness's GRASS session (../shared/eval/methods.py), as benchmarks/accuracy.py runs it.
 GRASS_SCRIPT = """\
@@ -422,6 +425,12 @@ def run_method(method, case, timeout):
         exe = shutil.which("contourdtm") or "contourdtm"
         cmd = [exe, "build", case["contours"], "--field", "ELEV", "--like", case["template"], "-o", str(out),
                "--overwrite", "-q"]
+    elif method == "gdal_grid":  # GDAL's Delaunay TIN of the same vertices (issue 34's yardstick)
+        xmin, ymin, xmax, ymax = case["extent"]
+        n = str(case["grid_side"])
+        cmd = ["gdal_grid", "-q", "-a", f"linear:radius=0:nodata={NODATA}", "-zfield", "ELEV", "-txe", repr(xmin),
+               repr(xmax), "-tye", repr(ymax), repr(ymin), "-outsize", n, n, "-ot", "Float32", "-of", "GTiff",
+               case["contours"], str(out)]
     elif method == "grass_r.surf.contour":
         xmin, ymin, xmax, ymax = case["extent"]
         script = d / "grass_r.surf.contour.sh"
@@ -797,6 +806,9 @@ def main(argv=None):
         if m not in METHODS:
             sys.exit(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
     notes = []
+    if "gdal_grid" in methods and shutil.which("gdal_grid") is None:
+        notes.append("GDAL's command-line tools (gdal-bin) are not installed: gdal_grid is skipped")
+        methods.remove("gdal_grid")
     if "grass_r.surf.contour" in methods and shutil.which("grass") is None:
         notes.append("GRASS (grass-core) is not installed: grass_r.surf.contour is skipped")
         methods.remove("grass_r.surf.contour")
