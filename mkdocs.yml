@@ -54,6 +54,7 @@ nav:
       - faces: api/faces.md
       - axis: api/axis.md
       - heights: api/heights.md
+      - relief: api/relief.md
       - tin: api/tin.md
       - smooth: api/smooth.md
       - gridspec: api/gridspec.md
