@@ -33,7 +33,8 @@ from ._jit import inline_in_parallel, kernel, numba
 from ._sorting import group
 from .gridspec import GridSpec
 
-__all__ = ["rasterize", "footprint_range", "strip_order", "breaks_array", "rasterize_strips"]
+__all__ = ["rasterize", "footprint_range", "strip_order", "breaks_array", "rasterize_strips", "centre_window",
+           "CENTRE_EPS"]
 
 _STRIP = 32
 #: Triangles spanning this many rows or more are "long" (those beyond the frame): each strip visits them
@@ -271,22 +272,37 @@ def _piece_value(P, n, l1, l2, l3):
     return (1.0 - 2.0 * l3) * P[3, 2] + (1.0 - 2.0 * l1) * P[4, 2] + (1.0 - 2.0 * l2) * P[5, 2]
 
 
+#: A cell centre within this (in cell indices, in barycentric coordinates) of a triangle is in it.
+CENTRE_EPS = 1e-9
+
+
+@numba.njit(cache=True, inline=inline_in_parallel)
+def centre_window(x1, y1, x2, y2, x3, y3, X0, ax, Y0, ey, rows, cols):
+    """The rows ``i0..i1`` and columns ``j0..j1`` of the grid's cell centres (origin ``X0, Y0``, steps
+    ``ax, ey``) within the triangle's box, and the coefficients ``a1, b1, a2, b2`` of its first two
+    barycentric coordinates about its third corner (``l1 = a1 (x - x3) + b1 (y - y3)``, likewise
+    ``l2``). A degenerate triangle has an empty window (``i0 > i1``)."""
+    d = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3)
+    if d == 0.0:
+        return 0, -1, 0, -1, 0.0, 0.0, 0.0, 0.0
+    eps = CENTRE_EPS
+    va, vb, vc = (y1 - Y0) / ey, (y2 - Y0) / ey, (y3 - Y0) / ey  # the rows of its centres
+    i0 = max(0, int(np.ceil(min(va, vb, vc) - 0.5 - eps)))
+    i1 = min(rows - 1, int(np.floor(max(va, vb, vc) - 0.5 + eps)))
+    j0 = max(0, int(np.ceil((min(x1, x2, x3) - X0) / ax - 0.5 - eps)))
+    j1 = min(cols - 1, int(np.floor((max(x1, x2, x3) - X0) / ax - 0.5 + eps)))
+    return i0, i1, j0, j1, (y2 - y3) / d, (x3 - x2) / d, (y3 - y1) / d, (x1 - x3) / d
+
+
 @numba.njit(cache=True, inline=inline_in_parallel)
 def _raster_element(xy, z, tri, breaks, t, i0, i1, X0, ax, Y0, ey, cols, out, P):
     """Triangle t (its four with breaks, :func:`_piece_value`) at the cell centres of rows i0..i1 it
     holds."""
     n = _nodes(xy, z, tri, breaks, t, P)
     x1, y1, x2, y2, x3, y3 = P[0, 0], P[0, 1], P[1, 0], P[1, 1], P[2, 0], P[2, 1]
-    d = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3)
-    if d == 0.0:
-        return
-    eps = 1e-9
-    va, vb, vc = (y1 - Y0) / ey, (y2 - Y0) / ey, (y3 - Y0) / ey  # the rows of its centres
-    i0 = max(i0, int(np.ceil(min(va, vb, vc) - 0.5 - eps)))
-    i1 = min(i1, int(np.floor(max(va, vb, vc) - 0.5 + eps)))
-    j0 = max(0, int(np.ceil((min(x1, x2, x3) - X0) / ax - 0.5 - eps)))
-    j1 = min(cols - 1, int(np.floor((max(x1, x2, x3) - X0) / ax - 0.5 + eps)))
-    a1, b1, a2, b2 = (y2 - y3) / d, (x3 - x2) / d, (y3 - y1) / d, (x1 - x3) / d
+    w0, w1, j0, j1, a1, b1, a2, b2 = centre_window(x1, y1, x2, y2, x3, y3, X0, ax, Y0, ey, out.shape[0], cols)
+    i0, i1 = max(i0, w0), min(i1, w1)
+    eps = CENTRE_EPS
     for i in range(i0, i1 + 1):
         py = Y0 + ey * (i + 0.5)
         for j in range(j0, j1 + 1):

@@ -15,7 +15,7 @@ import numpy as np
 from .._jit import numba
 from ..axis import DEPRESSION, TOP
 from ..gridspec import GridSpec
-from .sample import footprint_range
+from .sample import CENTRE_EPS, centre_window, footprint_range
 
 __all__ = ["cell_range"]
 
@@ -166,23 +166,13 @@ def _locate(xy, tri, X0, ax, Y0, ey, rows, cols):
     for t in range(len(tri)):
         a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
         x1, y1, x2, y2, x3, y3 = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
-        d = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3)
-        if d == 0.0:
-            continue
-        u0 = (min(x1, x2, x3) - X0) / ax - 0.5
-        u1 = (max(x1, x2, x3) - X0) / ax - 0.5
-        va, vb, vc = (y1 - Y0) / ey - 0.5, (y2 - Y0) / ey - 0.5, (y3 - Y0) / ey - 0.5
-        j0 = max(int(np.ceil(u0 - 1e-9)), 0)
-        j1 = min(int(np.floor(u1 + 1e-9)), cols - 1)
-        i0 = max(int(np.ceil(min(va, vb, vc) - 1e-9)), 0)
-        i1 = min(int(np.floor(max(va, vb, vc) + 1e-9)), rows - 1)
-        a1, b1, a2, b2 = (y2 - y3) / d, (x3 - x2) / d, (y3 - y1) / d, (x1 - x3) / d
+        i0, i1, j0, j1, a1, b1, a2, b2 = centre_window(x1, y1, x2, y2, x3, y3, X0, ax, Y0, ey, rows, cols)
         for i in range(i0, i1 + 1):
             py = Y0 + ey * (i + 0.5)
             for j in range(j0, j1 + 1):
                 px = X0 + ax * (j + 0.5)
                 l1 = a1 * (px - x3) + b1 * (py - y3)
                 l2 = a2 * (px - x3) + b2 * (py - y3)
-                if l1 >= -1e-9 and l2 >= -1e-9 and 1.0 - l1 - l2 >= -1e-9:
+                if l1 >= -CENTRE_EPS and l2 >= -CENTRE_EPS and 1.0 - l1 - l2 >= -CENTRE_EPS:
                     out[i * cols + j] = t
     return out
