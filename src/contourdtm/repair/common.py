@@ -59,6 +59,14 @@ def diagonal(cs: ContourSet) -> float:
     return float(np.hypot(x1 - x0, y1 - y0))
 
 
+def rebuilt_pieces(cs: ContourSet, pieces: dict, records) -> ContourSet:
+    """``cs`` with each line ``k`` of ``pieces`` replaced by the lines ``pieces[k]`` (shapely lines in
+    map coordinates; none: the line goes), which keep its level and feature id (:func:`rebuilt`)."""
+    keys = list(pieces)
+    return rebuilt(cs, keys, [g for k in keys for g in pieces[k]], [cs.levels[k] for k in keys for _ in pieces[k]],
+                   [cs.fids[k] for k in keys for _ in pieces[k]], records)
+
+
 def merge_distance(cs: ContourSet) -> float:
     """:data:`contourdtm.contours.MERGE_TOL` of the map's diagonal (at least of 1), in map units: lines
     nearer each other than this meet for the triangulation, in its own coordinates."""

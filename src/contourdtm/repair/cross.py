@@ -7,7 +7,8 @@ import shapely
 
 from ..checks import intersecting_lines
 from ..contours import MERGE_TOL, ContourSet, Repair
-from .common import CUT, LOCAL, LOCAL_TOLERANCES, ROUNDS, SEPARATION, extent, merge_distance, rebuilt, say
+from .common import (CUT, LOCAL, LOCAL_TOLERANCES, ROUNDS, SEPARATION, extent, merge_distance, rebuilt,
+                     rebuilt_pieces, say)
 
 __all__ = ["untangle", "move_apart", "cut_apart"]
 
@@ -371,15 +372,10 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
         if not changed:
             break
         say(records)
-        new_g, new_l, new_f = [], [], []
-        for k, c in changed.items():
-            lines = [shapely.linestrings(p) for p in pieces[k]] if k in pieces else \
-                [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c)]
-            new_g += lines
-            new_l += [cs.levels[k]] * len(lines)
-            new_f += [cs.fids[k]] * len(lines)
-        cs = rebuilt(cs, list(changed), new_g, new_l, new_f, records)
-        among = np.arange(cs.n_lines - len(new_g), cs.n_lines)  # the next round looks at these only
+        lines = {k: [shapely.linestrings(p) for p in pieces[k]] if k in pieces else
+                 [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c)] for k, c in changed.items()}
+        cs = rebuilt_pieces(cs, lines, records)
+        among = np.arange(cs.n_lines - sum(map(len, lines.values())), cs.n_lines)  # the next round: these only
     return _cut_crossings(cs, tolerance)
 
 
@@ -498,13 +494,9 @@ def cut_apart(contours: ContourSet, points, tolerance: float) -> ContourSet:
     if not holes:
         return cs
     say(records)
-    keys = list(holes)
-    pieces = {k: [q for q in shapely.get_parts(shapely.difference(geoms[k], holes[k]))
-                  if shapely.get_type_id(q) in (1, 2) and shapely.length(q) > r] for k in keys}
-    new_g = [q for k in keys for q in pieces[k]]
-    new_l = [cs.levels[k] for k in keys for _ in pieces[k]]
-    new_f = [cs.fids[k] for k in keys for _ in pieces[k]]
-    return rebuilt(cs, keys, new_g, new_l, new_f, records)
+    return rebuilt_pieces(cs, {k: [q for q in shapely.get_parts(shapely.difference(geoms[k], hole))
+                                   if shapely.get_type_id(q) in (1, 2) and shapely.length(q) > r]
+                               for k, hole in holes.items()}, records)
 
 
 def _has_side(cs, a, b, pts, tolerance) -> bool:
@@ -557,8 +549,5 @@ def _cut_crossings(cs: ContourSet, tolerance: float) -> ContourSet:
         if not cut:
             return cs
         say(records)
-        new_g = [p for k in cut for p in cut[k]]
-        new_l = [cs.levels[k] for k in cut for _ in cut[k]]
-        new_f = [cs.fids[k] for k in cut for _ in cut[k]]
-        cs = rebuilt(cs, list(cut), new_g, new_l, new_f, records)
+        cs = rebuilt_pieces(cs, cut, records)
     return cs
