@@ -148,7 +148,8 @@ def test_intersecting_lines_by_pieces_equal_whole_lines(seed, n):
     """The piece-by-piece search finds exactly the pairs a tree of whole lines finds (crossings,
     touches at a vertex or mid-segment, overlaps, shared end points), for lines of one piece of
     PIECE segments and of several."""
-    from contourdtm.checks import PIECE, intersecting_lines
+    from contourdtm._pieces import PIECE
+    from contourdtm.checks import intersecting_lines
 
     rng = np.random.default_rng(seed)
     lines = []

@@ -360,3 +360,34 @@ def test_a_slit_ring_near_the_frame_is_not_extended_to_it():
     assert cs.closed[k]
     assert shapely.get_coordinates(cs.geometries()[k])[:, 1].max() == pytest.approx(95)
     assert not [r for r in cs.log if r.kind in ("frame", "gap")]
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2 ** 16), n=st.integers(2, 60), m=st.integers(1, 20))
+def test_polyline_measures_equal_geos_linear_referencing(seed, n, m):
+    """The repairs' arc-length measures (:mod:`contourdtm.repair.polyline`) agree with GEOS's
+    ``line_locate_point``, ``line_interpolate_point`` and ``distance`` on random lines, with
+    repeated vertices, and points on, near and far from the line."""
+    from contourdtm.repair.polyline import cumulative, interpolate, locate, stretches
+
+    rng = np.random.default_rng(seed)
+    c = np.round(rng.uniform(0, 10, (n, 2)), 1)
+    c[rng.random(n) < 0.1] = c[0]  # repeated vertices: segments of no length
+    if len(np.unique(c, axis=0)) < 2:
+        c = np.array([[0.0, 0.0], [1.0, 1.0]])
+    line = shapely.LineString(c)
+    pts = np.vstack([rng.uniform(-5, 15, (m, 2)), c[rng.integers(0, n, 3)]])
+    cum = cumulative(c)
+    at, dist = locate(c, pts, cum, distance=True)
+    np.testing.assert_allclose(dist, shapely.distance(line, shapely.points(pts)), atol=1e-9)
+    # where two segments are equally near, the two may pick different ones: compare the points
+    near = shapely.get_coordinates(shapely.line_interpolate_point(line, shapely.line_locate_point(line, shapely.points(pts))))
+    assert np.hypot(*(interpolate(c, cum, at) - pts).T) == pytest.approx(np.hypot(*(near - pts).T), abs=1e-9)
+    d = rng.uniform(0, cum[-1] + 1, m)  # (GEOS measures a negative length from the end; the repairs clip)
+    np.testing.assert_allclose(interpolate(c, cum, d),
+                               shapely.get_coordinates(shapely.line_interpolate_point(line, d)), atol=1e-9)
+    s, t = np.sort(rng.uniform(0, cum[-1], (2, m)), axis=0)
+    for piece, a, b in zip(stretches(c, cum, s, t), s, t):
+        assert shapely.length(shapely.LineString(piece)) == pytest.approx(b - a, abs=1e-9)
+        assert shapely.hausdorff_distance(shapely.LineString(piece), shapely.line_merge(
+            shapely.intersection(line, shapely.LineString(piece).buffer(1e-7)))) < 1e-6 or b - a < 1e-6

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from ._pieces import pieces as cut_in_pieces
 from .contours import ContourSet, Problem, detect_interval
 
 __all__ = ["Problem", "check_contours", "check_faces", "intersecting_lines", "KINDS", "FATAL"]
@@ -127,50 +128,39 @@ def check_contours(contours: ContourSet, frame=None, snap_tolerance: float = 0.0
     return out
 
 
-#: Segments of a piece of line in :func:`intersecting_lines`' tree.
-PIECE = 8
-
-
-def intersecting_lines(geoms, distance: float = 0.0, near_only=None):
+def intersecting_lines(geoms, distance: float = 0.0, near_only=None, among=None):
     """The pairs (i < j, sorted) of lines that intersect (with ``distance``: that come within it of
     each other; with ``near_only``, a key per line such as its level, only lines of different keys
-    count as near), found piece by piece: pieces of
-    :data:`PIECE` segments of the lines in an STRtree (nested contours have nested bounding boxes,
-    so a tree of whole lines tests nearly every pair; on benchmarks/speed.py's 1e6-vertex contours:
-    21 s; by single segments 2.0 s, of which 1.4 s to make a million geometries; by pieces 0.6 s,
-    the same pairs). Two lines intersect if and only if a piece of one meets a piece of the other
-    (the pieces cover each line, consecutive pieces sharing a vertex); GEOS tests the pieces exactly."""
-    xy, idx = shapely.get_coordinates(geoms, return_index=True)
-    n = len(xy)
-    last = np.r_[idx[1:] != idx[:-1], True]  # the last vertex of each line
-    start = np.flatnonzero(np.r_[True, last[:-1]])
-    pos = np.arange(n) - np.repeat(start, np.diff(np.r_[start, n]))
-    s = np.flatnonzero((pos % PIECE == 0) & ~last)  # the pieces' first vertices
-    if not len(s):
+    count as near; with ``among``, indices of lines, only the pairs with one of them), found piece
+    by piece (:mod:`contourdtm._pieces`: by single segments 2.0 s at 10^6 vertices, of which 1.4 s
+    to make a million geometries; by pieces 0.6 s, the same pairs). Two lines intersect if and only
+    if a piece of one meets a piece of the other."""
+    pieces, line = cut_in_pieces(geoms)
+    if not len(pieces):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    ends = np.flatnonzero(last)
-    e = np.minimum(s + PIECE, ends[np.searchsorted(ends, s)])
-    k = e - s + 1
-    vert = np.repeat(s - np.r_[0, np.cumsum(k)[:-1]], k) + np.arange(k.sum())
-    pieces = shapely.linestrings(xy[vert], indices=np.repeat(np.arange(len(s)), k))
-    line = idx[s]
     # the pairs whose boxes meet, of two lines (most are a line's own consecutive pieces, which touch),
     # then those that intersect: the same pairs as the query with the predicate, 3 times faster
     # (with a distance, the boxes grown by it; the distance is tested only where the pieces do not meet,
     # between the lines of ``near_only`` that differ: at 1e6 vertices 1.2 s, the STRtree's dwithin 2.7 s)
+    asked = np.arange(len(pieces)) if among is None else np.flatnonzero(np.isin(line, among))
     if distance > 0:
-        x0, y0, x1, y1 = shapely.bounds(pieces).T
+        x0, y0, x1, y1 = shapely.bounds(pieces[asked]).T
         boxes = shapely.box(x0 - distance, y0 - distance, x1 + distance, y1 + distance)
         si, sj = shapely.STRtree(pieces).query(boxes)
     else:
-        si, sj = shapely.STRtree(pieces).query(pieces)
-    keep = line[si] < line[sj]
+        si, sj = shapely.STRtree(pieces).query(pieces[asked])
+    si = asked[si]
+    if among is None:
+        keep = line[si] < line[sj]
+    else:  # a pair of two lines asked comes twice, once each way: kept once
+        keep = (line[si] != line[sj]) & ~(np.isin(line[sj], among) & (line[si] > line[sj]))
     si, sj = si[keep], sj[keep]
     hit = _halves(shapely.intersects, pieces[si], pieces[sj])
     if distance > 0:
         test = ~hit if near_only is None else ~hit & (near_only[line[si]] != near_only[line[sj]])
         hit[test] = _halves(shapely.dwithin, pieces[si[test]], pieces[sj[test]], np.full(test.sum(), distance))
     li, lj = line[si[hit]], line[sj[hit]]
+    li, lj = np.minimum(li, lj), np.maximum(li, lj)
     pairs = np.unique(np.column_stack([li, lj]), axis=0) if len(li) else np.zeros((0, 2), np.int64)
     return pairs[:, 0], pairs[:, 1]
 

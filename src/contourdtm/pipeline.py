@@ -334,7 +334,9 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
     n0 = len(contours.log)
     with _held(bool(refuse)) as held:  # with refusals, the repairs are said only if none is refused
         # one level, then different levels; a stretch moved may come to touch a line of its own level
-        cs = rebuild_levels(untangle(rebuild_levels(contours, rtol), rtol, frame), rtol)
+        cs = rebuild_levels(contours, rtol)
+        untangled = untangle(cs, rtol, frame)
+        cs = cs if untangled is cs else rebuild_levels(untangled, rtol)
         cs = extend_to_frame(snap_gaps(cs, snap_tolerance, frame=frame), snap_tolerance, frame)
         cs = thin(cs, thin_tolerance)
         problems = check_contours(cs, frame=frame, interval=interval)

@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import shapely
 
+from .._pieces import LineTree
 from .build import merge_per_level
 from .common import count, log
 from .types import MERGE_TOL, ContourSet, Repair
@@ -75,7 +76,11 @@ def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | N
     a, b = a[ok], b[ok]
     d = np.hypot(*(ends[a] - ends[b]).T)
     geoms = cs.geometries()
-    tree = shapely.STRtree(geoms)
+    # the lines each candidate segment meets, all in one query of the lines' pieces (a segment tested
+    # against whole lines costs their length: 1.7 s for 3000 candidates on a digitized map)
+    cand = shapely.linestrings(np.stack([ends[a], ends[b]], axis=1))
+    qi, qj = LineTree(geoms).query(cand)
+    met = np.split(qj, np.searchsorted(qi, np.arange(1, len(cand)))) if len(cand) else []
     used = np.zeros(len(ends), bool)
     segs: list = []
     seg_levels: list = []
@@ -84,8 +89,7 @@ def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | N
         i, j = a[k], b[k]
         if used[i] or used[j]:
             continue
-        seg = shapely.linestrings(ends[[i, j]])
-        hit = tree.query(seg, predicate="intersects")
+        seg, hit = cand[k], met[k]
         own = np.isin(hit, owner[[i, j]])
         # its own lines may only be met at the two ends (DE-9IM: interior of seg x interior, boundary of line)
         if (~own).any() or any(shapely.relate(seg, g)[:2] != "FF" for g in geoms[hit[own]]) or \

@@ -9,6 +9,7 @@ from ..checks import intersecting_lines
 from ..contours import MERGE_TOL, ContourSet, Repair
 from .common import (CUT, LOCAL, LOCAL_TOLERANCES, ROUNDS, SEPARATION, extent, merge_distance, rebuilt,
                      rebuilt_pieces, say)
+from .polyline import between, cumulative, interpolate, lines, locate, stretches
 
 __all__ = ["untangle", "move_apart", "cut_apart"]
 
@@ -17,24 +18,14 @@ __all__ = ["untangle", "move_apart", "cut_apart"]
 NUDGES = 3
 
 
-def _cum(c):
-    return np.r_[0, np.cumsum(np.hypot(*np.diff(c, axis=0).T))]
+def _cut(c, s, t, cum=None):
+    """The polyline ``c`` (vertices) between arc lengths ``s < t`` (``cum``: its cumulative lengths)."""
+    return between(c, cumulative(c) if cum is None else cum, s, t)
 
 
-def _cut(c, s, t):
-    """The polyline ``c`` (vertices) between arc lengths ``s < t``."""
-    cum = _cum(c)
-    inner = c[(cum > s) & (cum < t)]
-    ps = _at(c, cum, s)
-    pt = _at(c, cum, t)
-    return np.vstack([ps, inner, pt])
-
-
-def _at(c, cum, s):
-    k = int(np.clip(np.searchsorted(cum, s, side="right"), 1, len(c) - 1))
-    seg = cum[k] - cum[k - 1]
-    u = (s - cum[k - 1]) / seg if seg > 0 else 0.0
-    return c[k - 1] + u * (c[k] - c[k - 1])
+def _at(c, s):
+    """The point of the polyline ``c`` at arc length ``s``."""
+    return interpolate(c, cumulative(c), s)[0]
 
 
 def _sider(g_coords, g_closed, span):
@@ -55,16 +46,15 @@ def _sider(g_coords, g_closed, span):
     far = 2.0 * (float(span) + float(np.ptp(c, axis=0).max()) + 1.0)
     t0, t1 = c[0] - c[1], c[-1] - c[-2]
     t0, t1 = t0 / max(float(np.hypot(*t0)), 1e-300), t1 / max(float(np.hypot(*t1)), 1e-300)
-    line = shapely.LineString(np.vstack([c[0] + far * t0, c, c[-1] + far * t1]))
-    length = float(shapely.length(line))
+    line = np.vstack([c[0] + far * t0, c, c[-1] + far * t1])
+    cum = cumulative(line)
+    length = float(cum[-1])
     h = 1e-6 * max(length, 1e-12)
 
     def side(pts):
         pts = np.atleast_2d(pts)
-        d = shapely.line_locate_point(line, shapely.points(pts))
-        a = shapely.get_coordinates(shapely.line_interpolate_point(line, np.maximum(d - h, 0)))
-        b = shapely.get_coordinates(shapely.line_interpolate_point(line, np.minimum(d + h, length)))
-        q = shapely.get_coordinates(shapely.line_interpolate_point(line, d))
+        d = locate(line, pts, cum)
+        a, b, q = interpolate(line, cum, np.r_[d - h, d + h, d]).reshape(3, len(d), 2)
         cr = (b[:, 0] - a[:, 0]) * (pts[:, 1] - q[:, 1]) - (b[:, 1] - a[:, 1]) * (pts[:, 0] - q[:, 0])
         on = np.abs(cr) <= on_tol * np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
         return np.where(on, 0, np.sign(cr)).astype(int)
@@ -72,96 +62,127 @@ def _sider(g_coords, g_closed, span):
 
 
 def _span(*coords) -> float:
-    return float(np.ptp(np.vstack(coords), axis=0).max())
+    lo = np.min([c.min(axis=0) for c in coords], axis=0)
+    hi = np.max([c.max(axis=0) for c in coords], axis=0)
+    return float((hi - lo).max())
 
 
-def _excursions(m, m_closed, g, g_closed, pts):
-    """The stretches of the line ``m`` on the wrong side of ``g`` (the side where less of ``m`` lies),
-    between its crossings ``pts`` with ``g``: ((start, end) arc lengths, side wanted, length). The side
-    is 0 when no part of ``m`` is off ``g`` (drawn on it): ``m`` then has no side."""
-    mline = shapely.LineString(np.vstack([m, m[:1]]) if m_closed else m)
-    L = float(shapely.length(mline))
-    s = np.unique(shapely.line_locate_point(mline, shapely.points(pts)))
+def _excursions(m, m_closed, side, pts):
+    """The stretches of the line ``m`` on the wrong side of a line ``g`` (``side``: its side function,
+    :func:`_sider`), the side where less of ``m`` lies, between its crossings ``pts`` with ``g``:
+    ((start, end) arc lengths, side wanted, length). The side is 0 when no part of ``m`` is off ``g``
+    (drawn on it): ``m`` then has no side."""
+    mm = np.vstack([m, m[:1]]) if m_closed else np.asarray(m)
+    cum = cumulative(mm)
+    L = float(cum[-1])
+    s = np.unique(locate(mm, pts, cum))
     if m_closed:
-        lo, hi = s, np.r_[s[1:], s[0] + L]
+        lo, hi = s, np.concatenate([s[1:], s[:1] + L])
     else:
-        lo, hi = np.r_[0.0, s], np.r_[s, L]
+        lo, hi = np.concatenate([[0.0], s]), np.concatenate([s, [L]])
     keep = hi - lo > 0
     lo, hi = lo[keep], hi[keep]
     if not len(lo):
-        return [], 0, mline, L
-    mid = shapely.get_coordinates(shapely.line_interpolate_point(mline, ((lo + hi) / 2) % L if m_closed
-                                                                 else (lo + hi) / 2))
-    side = _sider(g, g_closed, _span(m, g))(mid)
+        return [], 0, L
+    mid = interpolate(mm, cum, ((lo + hi) / 2) % L if m_closed else (lo + hi) / 2)
+    side = side(mid)
     length = hi - lo
     plus, minus = length[side > 0].sum(), length[side < 0].sum()
     if plus == minus == 0:
-        return [], 0, mline, L
+        return [], 0, L
     right = 1 if plus >= minus else -1
     eps = MERGE_TOL * max(1.0, L)
     exc = [(float(a), float(b)) for a, b, sd in zip(lo, hi, side) if sd == -right and b - a > eps]
-    return exc, right, mline, L
+    return exc, right, L
 
 
-def _moved(m, m_closed, g, g_closed, exc, right, L, delta):
+def _offset(paths, d, p):
+    """The offset curves by ``d`` of the polylines ``paths`` (of ``shapely.offset_curve``, the
+    longest part), each from its end nearer its point of ``p`` (k × 2); None where there is none."""
+    parts, idx = shapely.get_parts(shapely.offset_curve(lines(paths), d, quad_segs=2), return_index=True)
+    out = [None] * len(paths)
+    if not len(parts):
+        return out
+    order = np.lexsort((-shapely.length(parts), idx))  # stable: the first of the longest, as argmax
+    first = order[np.r_[True, idx[order][1:] != idx[order][:-1]]]
+    xy, k = shapely.get_coordinates(parts[first], return_index=True)
+    for e, oc in zip(idx[first], np.split(xy, np.searchsorted(k, np.arange(1, len(first))))):
+        if len(oc) < 2:
+            continue
+        out[e] = oc[::-1] if np.hypot(*(oc[0] - p[e])) > np.hypot(*(oc[-1] - p[e])) else oc
+    return out
+
+
+def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
     """``m`` with each excursion replaced by the stretch of ``g`` between its crossings, ``delta`` to the
-    side ``right`` of ``g``; an excursion at an open line's end is cut off, ``delta`` before the
-    crossing (a dangle there). Returns (new vertices, the largest distance moved), or (None, 0)."""
+    side ``right`` of ``g`` (``side``: its side function); an excursion at an open line's end is cut off, ``delta`` before the
+    crossing (a dangle there). Returns (new vertices, the largest distance moved), or (None, 0).
+    The excursions are handled together (a digitized line crosses its neighbour tens of times)."""
     mm = np.vstack([m, m[:1]]) if m_closed else m
     gg = np.vstack([g, g[:1]]) if g_closed else g
-    gline = shapely.LineString(gg)
-    Lg = float(shapely.length(gline))
-    side = _sider(g, g_closed, _span(m, g))
+    cg = cumulative(gg)
+    Lg = float(cg[-1])
     if m_closed:  # start the ring in a stretch on the right side, so that the excursions do not wrap
         start = sorted(exc)[-1][1] % L
         mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
         exc = [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
-    end = float(_cum(mm)[-1])
+    exc = sorted(exc)
+    cm = cumulative(mm)
+    end = float(cm[-1])
     tiny = 1e-9 * end  # shapely's lengths and ours differ in the last bits
-    out, pos, skip, change = [], 0.0, 0, 0.0
-    for a, b in sorted(exc):
-        old = _cut(mm, a, b)
-        if not m_closed and a <= tiny:  # the line's start is on the wrong side: cut off
-            change = max(change, float(np.hypot(*(old - old[-1]).T).max()))
-            pos, skip = min(b + delta, end), 0
-            continue
-        if not m_closed and b >= end - tiny:  # its end is: cut off
-            change = max(change, float(np.hypot(*(old - old[0]).T).max()))
-            if a - delta > pos:
-                out.append(_cut(mm, pos, a - delta)[skip:])
-            pos = end
-            break
-        if a > pos:  # without the crossings at its ends: the new line must not touch g there
-            out.append(_cut(mm, pos, a)[skip:-1])
-        p, q = old[0], old[-1]
-        tp, tq = (float(shapely.line_locate_point(gline, shapely.Point(x))) for x in (p, q))
-        lo, hi = min(tp, tq), max(tp, tq)
-        if g_closed and hi - lo > Lg / 2:  # the shorter way round the ring
-            path = np.vstack([_cut(gg, hi, Lg), _cut(gg, 0, lo)[1:]])
-            path = path if tp > tq else path[::-1]
-        else:
-            path = _cut(gg, lo, hi)
-            path = path[::-1] if tp > tq else path
-        best = None
-        for d in (delta, -delta):
-            parts = shapely.get_parts(shapely.offset_curve(shapely.LineString(path), d, quad_segs=2))
-            if not len(parts):
-                continue
-            oc = shapely.get_coordinates(parts[np.argmax(shapely.length(parts))])
-            if len(oc) < 2:
-                continue
-            if np.hypot(*(oc[0] - p)) > np.hypot(*(oc[-1] - p)):
-                oc = oc[::-1]
-            if side(oc[len(oc) // 2])[0] == right:
-                best = oc
+    pos, skip, change = 0.0, 0, 0.0
+    first = 1 if not m_closed and exc[0][0] <= tiny else 0  # the line's start is on the wrong side: cut off
+    if first:
+        old = _cut(mm, *exc[0], cm)
+        change = float(np.hypot(*(old - old[-1]).T).max())
+        pos = min(exc[0][1] + delta, end)
+    last = next((k for k in range(first, len(exc)) if not m_closed and exc[k][1] >= end - tiny), len(exc))
+    inner = exc[first:last]
+    out = []
+    if inner:
+        a, b = np.array(inner).T
+        olds = stretches(mm, cm, a, b)
+        p = np.array([o[0] for o in olds])
+        tp, tq = locate(gg, np.vstack([p, [o[-1] for o in olds]]), cg).reshape(2, -1)
+        lo, hi = np.minimum(tp, tq), np.maximum(tp, tq)
+        wrap = (hi - lo > Lg / 2) if g_closed else np.zeros(len(inner), bool)  # the shorter way round a ring
+        paths = stretches(gg, cg, np.where(wrap, 0, lo), np.where(wrap, lo, hi))
+        if wrap.any():
+            for k, head in zip(np.flatnonzero(wrap), stretches(gg, cg, hi[wrap], np.full(wrap.sum(), Lg))):
+                paths[k] = np.vstack([head, paths[k][1:]])[::-1]
+        paths = [q[::-1] if t_p > t_q else q for q, t_p, t_q in zip(paths, tp, tq)]
+        best = [None] * len(inner)
+        todo = np.arange(len(inner))
+        for d in (delta, -delta):  # the side ``right`` of g: one of the two offsets
+            cand = _offset([paths[k] for k in todo], d, p[todo])
+            got = [x for x, oc in enumerate(cand) if oc is not None]
+            if got:
+                ok = side(np.array([cand[x][len(cand[x]) // 2] for x in got])) == right
+                for x in np.array(got)[ok]:
+                    best[todo[x]] = cand[x]
+            todo = np.array([k for k in todo if best[k] is None], dtype=np.int64)
+            if not len(todo):
                 break
-        if best is None:
+        if len(todo):
             return None, 0.0
-        change = max(change, float(shapely.hausdorff_distance(shapely.LineString(old), shapely.LineString(best))))
-        out.append(best)
-        pos, skip = b, 1
+        change = max(change, float(shapely.hausdorff_distance(lines(olds), lines(best)).max()))
+        # the stretches of m between them, without the crossings at their ends: the new line must not touch g there
+        starts = np.r_[pos, b[:-1]]
+        gaps = iter(stretches(mm, cm, starts[a > starts], a[a > starts]))
+        for k in range(len(inner)):
+            if a[k] > starts[k]:
+                out.append(next(gaps)[(skip if k == 0 else 1):-1])
+            out.append(best[k])
+        pos, skip = float(b[-1]), 1
+    if last < len(exc):  # its end is on the wrong side: cut off
+        a, b = exc[last]
+        old = _cut(mm, a, b, cm)
+        change = max(change, float(np.hypot(*(old - old[0]).T).max()))
+        if a - delta > pos:
+            out.append(_cut(mm, pos, a - delta, cm)[skip:])
+        pos = end
     if pos < end:
-        out.append(_cut(mm, pos, end)[skip:])
+        out.append(_cut(mm, pos, end, cm)[skip:])
     out = [c for c in out if len(c)]
     if not out:
         return None, 0.0
@@ -179,7 +200,8 @@ def _cut_out(m, m_closed, exc, L, delta):
         start = sorted(exc)[-1][1] % L
         mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
         exc = [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
-    end = float(_cum(mm)[-1])
+    cm = cumulative(mm)
+    end = float(cm[-1])
     keep, pos = [], 0.0
     for a, b in sorted(exc):
         if a - delta > pos:
@@ -188,25 +210,25 @@ def _cut_out(m, m_closed, exc, L, delta):
     if pos < end:
         keep.append((pos, end))
     # a stub shorter than the gap beside it says nothing the gap does not: dropped with the stretch
-    return [c for c in (_cut(mm, s, t) for s, t in keep) if len(c) >= 2 and extent(c) > 2 * delta]
+    return [c for c in (_cut(mm, s, t, cm) for s, t in keep) if len(c) >= 2 and extent(c) > 2 * delta]
 
 
-def _nudged(m, m_closed, g, g_closed, right, delta, eps):
+def _nudged(m, m_closed, g, g_closed, right, delta, eps, side=None):
     """``m`` with its vertices that lie on ``g`` (within ``eps``) moved ``delta`` off it, to the side
-    ``right``: lines of different levels that touch, or run along each other, without crossing. None
+    ``right`` (``side``: the side function of ``g``, if at hand): lines of different levels that touch, or run along each other, without crossing. None
     when no vertex is on ``g``, or when the move would make ``m`` cross itself."""
-    pts = shapely.points(m)
-    gline = shapely.LineString(np.vstack([g, g[:1]]) if g_closed else g)
-    on = np.flatnonzero(shapely.distance(gline, pts) <= eps)
+    gg = np.vstack([g, g[:1]]) if g_closed else np.asarray(g)
+    cg = cumulative(gg)
+    d, dist = locate(gg, m, cg, distance=True)
+    on = np.flatnonzero(dist <= eps)
     if not len(on):
         return None
-    d = shapely.line_locate_point(gline, pts[on])
-    h = 1e-6 * float(shapely.length(gline))
-    a = shapely.get_coordinates(shapely.line_interpolate_point(gline, np.maximum(d - h, 0)))
-    b = shapely.get_coordinates(shapely.line_interpolate_point(gline, np.minimum(d + h, shapely.length(gline))))
+    d = d[on]
+    h = 1e-6 * float(cg[-1])
+    a, b = interpolate(gg, cg, np.concatenate([d - h, d + h])).reshape(2, len(d), 2)
     t = b - a
     n = np.column_stack([-t[:, 1], t[:, 0]]) / np.maximum(np.hypot(*t.T), 1e-300)[:, None]
-    side = _sider(g, g_closed, _span(m, g))
+    side = _sider(g, g_closed, _span(m, g)) if side is None else side
     new = m.copy()
     for k, v, nv in zip(on, m[on], n):
         for sgn in (1, -1):
@@ -223,18 +245,14 @@ def _simple(c, closed) -> bool:
     return bool(shapely.is_simple(shapely.LineString(np.vstack([c, c[:1]]) if closed else c)))
 
 
-def _pairs(geoms, eps, among=None):
-    """The pairs (i < j) of lines that intersect or come within ``eps`` of each other (the
-    triangulation, in its own coordinates, takes such a near miss for a crossing): all
-    (:func:`contourdtm.checks.intersecting_lines`), or those with one of the lines ``among`` (the
-    lines a round changed, which :func:`contourdtm.repair.common.rebuilt` puts last)."""
-    if among is None:
-        return intersecting_lines(geoms, distance=eps)
-    qi, qj = shapely.STRtree(geoms).query(geoms[among], predicate="dwithin", distance=eps)
-    a, b = among[qi], qj
-    keep = a != b
-    pairs = np.unique(np.sort(np.column_stack([a[keep], b[keep]]), axis=1), axis=0).reshape(-1, 2)
-    return pairs[:, 0], pairs[:, 1]
+def _pairs(geoms, levels, eps, among=None):
+    """The pairs (i < j) of lines of different ``levels`` that intersect or come within ``eps`` of
+    each other (the triangulation, in its own coordinates, takes such a near miss for a crossing):
+    all, or those with one of the lines ``among`` (the lines a round changed)
+    (:func:`contourdtm.checks.intersecting_lines`)."""
+    i, j = intersecting_lines(geoms, distance=eps, near_only=levels, among=among)
+    diff = levels[i] != levels[j]
+    return i[diff], j[diff]
 
 
 def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
@@ -269,9 +287,7 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
     for _ in range(ROUNDS):
         geoms = cs.geometries()
         eps = merge_distance(cs)
-        i, j = _pairs(geoms, eps, among)
-        diff = cs.levels[i] != cs.levels[j]
-        i, j = i[diff], j[diff]
+        i, j = _pairs(geoms, cs.levels, eps, among)
         if not len(i):
             break
         o = cs.offsets
@@ -280,10 +296,21 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
         pieces: dict = {}
         records = []
         delta = SEPARATION * tolerance
+        # each line's geometry and side function, made once a round and again when the line moves (a
+        # digitized line crosses tens of others); an open line is continued by the map's extent
+        lines_now, siders = dict(enumerate(geoms)), {}
+        span = _span(cs.coords)
+
+        def sider(k):
+            if k not in siders:
+                siders[k] = _sider(coords[k], cs.closed[k], span)
+            return siders[k]
+
         for a, b in zip(i, j):
             a, b = int(a), int(b)
-            ga, gb = (shapely.LineString(np.vstack([coords[k], coords[k][:1]]) if cs.closed[k] else coords[k])
-                      for k in (a, b))
+            if a in pieces or b in pieces:  # cut this round: the next one sees its pieces
+                continue
+            ga, gb = lines_now[a], lines_now[b]
             inter = shapely.intersection(ga, gb)
             pts = shapely.get_coordinates(inter)
             if not len(pts):  # a near miss: where they come closest
@@ -298,8 +325,6 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                 # shorter one's stretch goes. Elsewhere two lines that run along each other (a cliff,
                 # or generalisation that merged neighbours) are moved apart below, to the side that the
                 # rest of each line is on, like any other touch.
-                if a in pieces or b in pieces:
-                    continue
                 m, g = (a, b) if la <= lb else (b, a)
                 rest = shapely.get_parts(shapely.difference(ga if m == a else gb, inter.buffer(delta)))
                 pieces[m] = [shapely.get_coordinates(p) for p in rest
@@ -313,7 +338,7 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                 continue
             plans, sides, clear = [], {}, []
             for m, g in ((a, b), (b, a)):
-                exc, right, _, L = _excursions(coords[m], cs.closed[m], coords[g], cs.closed[g], pts)
+                exc, right, L = _excursions(coords[m], cs.closed[m], sider(g), pts)
                 sides[m] = right
                 if right == 0:  # drawn on the other all along: no side to move it to
                     continue
@@ -331,19 +356,19 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                     if nudges.get(key, 0) >= NUDGES:  # it came back each time: left to the cuts
                         continue
                     nudges[key] = nudges.get(key, 0) + 1
-                    new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps)
+                    new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps, sider(g))
                     if new is not None:
                         changed[m] = coords[m] = new
+                        lines_now[m] = shapely.linestrings(np.vstack([new, new[:1]]) if cs.closed[m] else new)
+                        siders.pop(m, None)
                         how = f"ran along each other for {run:.3g}" if run > 0 else "touched"
                         records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *pts[0],
                                               float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
                                               f"{cs.levels[g]:g} {how}: moved apart by {delta:.3g}", delta))
                 continue
-            if a in pieces or b in pieces:  # cut this round: the next one sees its pieces
-                continue
             done = False
-            for cost, m, g, exc, right, L in sorted(plans):
-                new, change = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], exc, right, L, delta)
+            for cost, m, g, exc, right, L in sorted(plans, key=lambda plan: plan[:2]):
+                new, change = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], exc, right, L, delta, sider(g))
                 if new is None or len(new) < (3 if cs.closed[m] else 2):
                     continue
                 line = shapely.linestrings(np.vstack([new, new[:1]]) if cs.closed[m] else new)
@@ -351,8 +376,10 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                     continue
                 old = coords[m]
                 changed[m] = coords[m] = new
+                lines_now[m] = line
+                siders.pop(m, None)
                 ring = np.vstack([old, old[:1]]) if cs.closed[m] else old
-                p = _at(ring, _cum(ring), exc[0][0])
+                p = _at(ring, exc[0][0])
                 records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *p, float(cs.levels[m]),
                                       f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed over "
                                       f"{cost:.3g} of line: that stretch moved to the side of feature "
@@ -360,11 +387,11 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                 done = True
                 break
             if not done:  # no move that is simple and clear of the other line: cut the stretches out
-                cost, m, g, exc, right, L = sorted(plans)[0]
+                cost, m, g, exc, right, L = min(plans, key=lambda plan: plan[:2])
                 pieces[m] = _cut_out(coords[m], cs.closed[m], exc, L, delta)
                 changed[m] = None
                 ring = np.vstack([coords[m], coords[m][:1]]) if cs.closed[m] else coords[m]
-                p = _at(ring, _cum(ring), exc[0][0])
+                p = _at(ring, exc[0][0])
                 records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *p, float(cs.levels[m]),
                                       f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed over "
                                       f"{cost:.3g} of line: that stretch cut out of feature {cs.fids[m]}, an open "
@@ -372,10 +399,10 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
         if not changed:
             break
         say(records)
-        lines = {k: [shapely.linestrings(p) for p in pieces[k]] if k in pieces else
-                 [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c)] for k, c in changed.items()}
-        cs = rebuilt_pieces(cs, lines, records)
-        among = np.arange(cs.n_lines - sum(map(len, lines.values())), cs.n_lines)  # the next round: these only
+        replaced = {k: [shapely.linestrings(p) for p in pieces[k]] if k in pieces else
+                      [shapely.linestrings(np.vstack([c, c[:1]]) if cs.closed[k] else c)] for k, c in changed.items()}
+        cs = rebuilt_pieces(cs, replaced, records)
+        among = np.arange(cs.n_lines - sum(map(len, replaced.values())), cs.n_lines)  # the next round: these only
     return _cut_crossings(cs, tolerance)
 
 
@@ -505,7 +532,7 @@ def _has_side(cs, a, b, pts, tolerance) -> bool:
     o = cs.offsets
     for m, g in ((a, b), (b, a)):
         cm, cg = (cs.coords[o[k]:o[k + 1]] + cs.origin for k in (m, g))
-        exc, right, _, L = _excursions(cm, cs.closed[m], cg, cs.closed[g], pts)
+        exc, right, L = _excursions(cm, cs.closed[m], _sider(cg, cs.closed[g], _span(cm, cg)), pts)
         cost = sum(t - s for s, t in exc)
         if right == 0:
             continue

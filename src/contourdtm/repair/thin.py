@@ -7,6 +7,7 @@ import shapely
 from ..checks import intersecting_lines
 from ..contours import ContourSet, from_lines
 from .common import log, merge_distance
+from .polyline import locate
 
 __all__ = ["thin"]
 
@@ -49,8 +50,8 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     for a, b in before:
         for m, g in ((a, b), (b, a)):
             if shapely.get_num_coordinates(thinned[m]) < nv0[m]:
-                near = shapely.dwithin(geoms[g], shapely.points(shapely.get_coordinates(geoms[m])), eps)
-                pins.setdefault(m, set()).update(np.flatnonzero(near).tolist())
+                _, dist = locate(shapely.get_coordinates(geoms[g]), shapely.get_coordinates(geoms[m]), distance=True)
+                pins.setdefault(m, set()).update(np.flatnonzero(dist <= eps).tolist())
     for m, at in pins.items():
         t = _pinned(geoms[m], sorted(at), tolerance)
         thinned[m] = t if shapely.get_num_coordinates(t) >= (4 if cs.closed[m] else 2) else geoms[m]
