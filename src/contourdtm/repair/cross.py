@@ -288,6 +288,8 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
         geoms = cs.geometries()
         eps = merge_distance(cs)
         i, j = _pairs(geoms, cs.levels, eps, among)
+        if not len(i) and among is None:  # nothing crosses, nor comes near: nothing to cut either
+            return cs
         if not len(i):
             break
         o = cs.offsets

@@ -40,11 +40,15 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     thinned = np.where(ok, thinned, geoms)
     if not (shapely.get_num_coordinates(thinned) < nv0).any():
         return cs
-    was_simple = shapely.is_simple(geoms)
+    # only the lines thinned can come to meet another, or cross themselves: the searches are theirs
+    # (at 10^6 vertices, a fifth of the lines)
+    cand = np.flatnonzero(shapely.get_num_coordinates(thinned) < nv0)
+    was_simple = np.ones(len(geoms), bool)
+    was_simple[cand] = shapely.is_simple(geoms[cand])
     eps = merge_distance(cs)  # nearer than this, the triangulation sees lines meet
     # lines that meet or nearly meet (a saddle's two lines, micrometres apart) keep the vertices where
     # they do: thinning must not straighten a line under the other's vertex
-    ni, nj = intersecting_lines(geoms, distance=eps)
+    ni, nj = intersecting_lines(geoms, distance=eps, among=cand)
     before = set(zip(ni.tolist(), nj.tolist()))
     pins: dict = {}
     for a, b in before:
@@ -58,10 +62,12 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     for _ in range(4):
         # a line that comes to meet another (or nearer than eps), or meets it more, only by the thinning
         # keeps all its vertices
-        i, j = intersecting_lines(thinned, distance=eps)
+        moved = np.flatnonzero(shapely.get_num_coordinates(thinned) < nv0)
+        i, j = intersecting_lines(thinned, distance=eps, among=moved)
         new_pair = np.array([(a, b) not in before or (a in pins or b in pins) and _nearer(geoms, thinned, a, b, eps)
                              for a, b in zip(i.tolist(), j.tolist())], dtype=bool)
-        new = list(i[new_pair]) + list(j[new_pair]) + list(np.flatnonzero(was_simple & ~shapely.is_simple(thinned)))
+        new = list(i[new_pair]) + list(j[new_pair]) + \
+            list(moved[was_simple[moved] & ~shapely.is_simple(thinned[moved])])
         back = np.unique(np.array(new, dtype=np.int64))
         back = back[shapely.get_num_coordinates(thinned[back]) < nv0[back]]
         if not len(back):
