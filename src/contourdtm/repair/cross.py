@@ -54,7 +54,7 @@ def _sider(g_coords, g_closed, span):
     def side(pts):
         pts = np.atleast_2d(pts)
         d = locate(line, pts, cum)
-        a, b, q = interpolate(line, cum, np.r_[d - h, d + h, d]).reshape(3, len(d), 2)
+        a, b, q = interpolate(line, cum, np.concatenate([d - h, d + h, d])).reshape(3, len(d), 2)
         cr = (b[:, 0] - a[:, 0]) * (pts[:, 1] - q[:, 1]) - (b[:, 1] - a[:, 1]) * (pts[:, 0] - q[:, 0])
         on = np.abs(cr) <= on_tol * np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
         return np.where(on, 0, np.sign(cr)).astype(int)
@@ -104,7 +104,7 @@ def _offset(paths, d, p):
     if not len(parts):
         return out
     order = np.lexsort((-shapely.length(parts), idx))  # stable: the first of the longest, as argmax
-    first = order[np.r_[True, idx[order][1:] != idx[order][:-1]]]
+    first = order[np.concatenate([[True], idx[order][1:] != idx[order][:-1]])]
     xy, k = shapely.get_coordinates(parts[first], return_index=True)
     for e, oc in zip(idx[first], np.split(xy, np.searchsorted(k, np.arange(1, len(first))))):
         if len(oc) < 2:
@@ -167,7 +167,7 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
             return None, 0.0
         change = max(change, float(shapely.hausdorff_distance(lines(olds), lines(best)).max()))
         # the stretches of m between them, without the crossings at their ends: the new line must not touch g there
-        starts = np.r_[pos, b[:-1]]
+        starts = np.concatenate([[pos], b[:-1]])
         gaps = iter(stretches(mm, cm, starts[a > starts], a[a > starts]))
         for k in range(len(inner)):
             if a[k] > starts[k]:

@@ -22,8 +22,31 @@ __all__ = ["cumulative", "locate", "interpolate", "stretches", "between", "lines
 
 def cumulative(c) -> np.ndarray:
     """The arc length at each vertex of the polyline ``c`` (n × 2), from 0."""
-    d = np.diff(np.asarray(c, dtype=np.float64), axis=0)
-    return np.r_[0.0, np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))]
+    c = np.ascontiguousarray(c, dtype=np.float64)
+    out = np.zeros(len(c))
+    _cumulative(c, out)
+    return out
+
+
+# The two below are called some 10^5 times on a digitized map, with a few points or lengths each:
+# numpy's overheads for small arrays (ten calls at a few microseconds each) were most of their time.
+@numba.njit(cache=True, nogil=True)
+def _cumulative(c, out):  # pragma: no cover - compiled
+    for k in range(1, c.shape[0]):
+        dx, dy = c[k, 0] - c[k - 1, 0], c[k, 1] - c[k - 1, 1]
+        out[k] = out[k - 1] + np.sqrt(dx * dx + dy * dy)  # sequential, as numpy's cumsum
+
+
+@numba.njit(cache=True, nogil=True)
+def _interpolate(c, cum, d, out):  # pragma: no cover - compiled
+    n = c.shape[0]
+    for i in range(d.shape[0]):
+        x = min(max(d[i], 0.0), cum[n - 1])
+        k = min(max(np.searchsorted(cum, x, side="right") - 1, 0), n - 2)
+        seg = cum[k + 1] - cum[k]
+        u = (x - cum[k]) / seg if seg > 0.0 else 0.0
+        out[i, 0] = c[k, 0] + u * (c[k + 1, 0] - c[k, 0])
+        out[i, 1] = c[k, 1] + u * (c[k + 1, 1] - c[k, 1])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -65,16 +88,13 @@ def locate(c, pts, cum=None, distance=False):
 def interpolate(c, cum, d) -> np.ndarray:
     """The points (m × 2) of the polyline ``c`` at arc lengths ``d`` (clipped to the line), as
     ``shapely.line_interpolate_point``; ``cum``: :func:`cumulative` of ``c``."""
-    # called some 10^5 times on a digitized map, with a few lengths each: numpy's small-array
-    # overheads (np.clip's is the largest) are most of its time
-    d = np.minimum(np.maximum(np.asarray(d, dtype=np.float64).reshape(-1), 0.0), cum[-1])
+    c = np.ascontiguousarray(c, dtype=np.float64)
+    d = np.ascontiguousarray(d, dtype=np.float64).reshape(-1)
     if len(c) < 2:
-        return np.repeat(np.asarray(c, dtype=np.float64)[:1], len(d), axis=0)
-    k = np.minimum(np.maximum(np.searchsorted(cum, d, side="right") - 1, 0), len(c) - 2)
-    lo, seg = cum[k], cum[k + 1] - cum[k]
-    u = np.divide(d - lo, seg, out=np.zeros_like(d), where=seg > 0)
-    p = c[k]
-    return p + u[:, None] * (c[k + 1] - p)
+        return np.repeat(c[:1], len(d), axis=0)
+    out = np.empty((len(d), 2))
+    _interpolate(c, cum, d, out)
+    return out
 
 
 def stretches(c, cum, s, t) -> list:
