@@ -57,9 +57,23 @@ def test_a_noise_loop_smaller_than_the_tolerance_is_dropped_and_reported():
 def test_lines_of_one_level_that_touch_inside_segments_are_re_paired_and_moved_apart():
     cs = prepared([ring(50, 50, 45), ring(35, 50, 10, n=4), ring(55, 50, 10, n=4)], [10.0, 20.0, 20.0])
     touch = [r for r in cs.log if r.kind == "touch"]
-    assert touch[0].x == pytest.approx(45.0) and touch[0].y == pytest.approx(50.0)
-    assert {touch[0].fid, touch[0].other} == {1, 2}
+    assert all(r.x == pytest.approx(45.0) and r.y == pytest.approx(50.0) for r in touch)
+    assert {r.fid for r in touch} | {r.other for r in touch} - {None} == {1, 2}
+    # the rings touch at a vertex where they are paired already: moved apart, not re-paired
+    assert not [r for r in touch if "re-paired" in r.message]
     assert (cs.levels == 20).sum() == 2
+
+
+def test_rebuilding_the_levels_again_changes_nothing_and_says_nothing():
+    """Lines of one level left touching where they are paired (a saddle's two lines) come out of the
+    rebuild as they went in: no record, the same set, however often it runs."""
+    two = from_lines([ring(50, 50, 45), ring(35, 50, 10, n=4), ring(55, 50, 10, n=4)], [10.0, 20.0, 20.0])
+    once = rebuild_levels(two, 4.0)
+    assert once is two and not once.log
+    eight = from_lines([ring(50, 50, 45), figure_eight()], [10.0, 20.0])
+    once = rebuild_levels(eight, 4.0)
+    assert once is not eight and once.log
+    assert rebuild_levels(once, 4.0) is once
 
 
 def test_a_stretch_shared_by_two_lines_of_one_level_is_kept_once():

@@ -184,11 +184,12 @@ def rebuild_levels(contours: ContourSet, tolerance: float) -> ContourSet:
     bad = np.union1d(np.union1d(i, j), np.flatnonzero(~simple)).astype(np.int64)
     if not len(bad):
         return cs
-    records = _pair_records(cs, geoms, i, j)
     eps = merge_distance(cs)
-    new_g, new_l, new_f = [], [], []
+    new_g, new_l, new_f, records = [], [], [], []
+    kept = []  # the levels whose lines come out as they went in (touching where they are paired)
     for lv in np.unique(cs.levels[bad]):
         sel = bad[cs.levels[bad] == lv]
+        made = len(new_g)  # this level's lines start here
         edges = list(shapely.get_parts(_node(geoms[sel], eps)))
         ec = [shapely.get_coordinates(e) for e in edges]
         # which of the lines each edge lies on (several where they overlap)
@@ -258,6 +259,13 @@ def rebuild_levels(contours: ContourSet, tolerance: float) -> ContourSet:
             new_g.append(shapely.linestrings(np.vstack([c, c[:1]]) if ring and (c[0] != c[-1]).any() else c))
             new_l.append(lv)
             new_f.append(min(int(cs.fids[s]) for s in src))
+        if sorted(map(_key, new_g[made:])) == sorted(map(_key, geoms[sel])) and \
+                sorted(new_f[made:]) == sorted(int(f) for f in cs.fids[sel]):
+            # nothing changed (lines that touch at a vertex where they are paired): no repair, and the
+            # rebuild is idempotent (the pipeline runs it again after untangling)
+            kept.append(lv)
+            del new_g[made:], new_l[made:], new_f[made:]
+            records = [r for r in records if r.level != lv]
     for k in np.flatnonzero(~simple):
         g = geoms[k]
         parts = shapely.get_parts(_node([g], eps))
@@ -267,6 +275,26 @@ def rebuild_levels(contours: ContourSet, tolerance: float) -> ContourSet:
             records.append(Repair("self", int(cs.fids[k]), None, *p, float(cs.levels[k]),
                                   f"the contour of level {cs.levels[k]:g} touched or crossed itself: split there "
                                   "into simple lines or rings", 0.0))
+    bad = bad[~np.isin(cs.levels[bad], kept)]
+    if not len(bad):
+        return cs
+    changed = ~np.isin(cs.levels[i], kept)
+    records = _pair_records(cs, geoms, i[changed], j[changed]) + records
     records.sort(key=lambda r: (CLASSES.index(r.kind), r.fid, r.x, r.y))
     say(records)
     return rebuilt(cs, bad, new_g, new_l, new_f, records)
+
+
+def _key(line) -> bytes:
+    """A line's vertices in a form that does not depend on where a ring starts or which way a line
+    runs: the same key, the same line."""
+    c = shapely.get_coordinates(line)
+    if len(c) > 3 and (c[0] == c[-1]).all():  # a ring: from its least vertex, the lesser way round
+        c = c[:-1]
+        k = np.lexsort((c[:, 1], c[:, 0]))[0]
+        c = np.roll(c, -k, axis=0)
+        back = np.roll(c[::-1], 1, axis=0)
+        c = min(c, back, key=lambda v: v.tobytes())
+    else:
+        c = min(c, c[::-1], key=lambda v: v.tobytes())
+    return c.tobytes()
