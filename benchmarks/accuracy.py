@@ -649,14 +649,20 @@ def one_level_errors(values, case, cells):
 
 def tin_checks(method, case, cs, values=None):
     """qc's TIN checks on the TIN ``contourdtm build`` makes, built in-process with
-    the CLI's own ``run_build`` (same options as the timed run); with a truth and
+    the CLI's own ``run_build`` (same options as the timed run), against the contours the
+    TIN was fitted to: ``cs`` as ``build`` repairs and thins them (the variants take the default
+    tolerances). Against the source lines, a thinned vertex is up to the thinning tolerance off
+    the TIN's contour edge, and an edge may cross the source line there. With a truth and
     ``values``, also the error inside one-level faces (:func:`one_level_errors`)."""
     from contourdtm.cli.build import run_build
+    from contourdtm.cli.options import repair_kwargs
+    from contourdtm.pipeline import prepare_contours
     tin, _, _ = run_build(str(case.contours), str(case.dir / "tin_check.tif"), field="ELEV", like=str(case.template),
                           overwrite=True, progress=False, **contourdtm_options(method, case)[1])
     tri = tin.triangles_in_frame()
     xyz = np.concatenate([tin.xy[tri] + tin.origin, tin.z[tri][:, :, None]], axis=2)  # with z, as qc reads --tin
-    s = qc.tin_checks(xyz, clip_contours(cs, case.spec.bounds)).summary()
+    prepared = prepare_contours(cs, case.spec.bounds, **repair_kwargs(min(case.spec.resolution)))
+    s = qc.tin_checks(xyz, clip_contours(prepared, case.spec.bounds)).summary()
     r = dict(tin_triangles=s["triangles"], tin_on_one_contour=s["triangles_on_one_contour"],
              tin_crossing_edges=s["edges_crossing_contours"])
     if case.truth is not None and values is not None:
