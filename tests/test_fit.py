@@ -54,6 +54,30 @@ def test_fit_to_contours_replicates_them_and_changes_only_cells_next_to_them():
     assert ((fit >= lo - 1e-12) & (fit <= hi + 1e-12)).all()
 
 
+def test_the_robust_fit_replicates_consistent_contours_and_gives_way_to_noise():
+    """With its tolerance, the fit still gives back the bowl's contours (their vertices agree with
+    each other at the grid's scale); fitted to the same vertices moved by noise of a third of the
+    cell, the robust fit leaves the grid nearer the true bowl than least squares does (issue 31)."""
+    from contourdtm.raster.fit import FIT_TOLERANCE, fit_to_contours
+
+    cs, tin, spec = _bowl_case()
+    raw = grid_tin(tin, like=spec, fit_contours=False, drainage=False).values
+    xy, lv = cs.coords + cs.origin, cs.levels[cs.line_of_vertex()]
+    robust = fit_to_contours(raw, spec, xy, lv, tolerance=FIT_TOLERANCE * 10)
+    after = _vertex_misfit(robust, spec, cs)
+    assert np.mean(after[np.isfinite(after)] > 0.005 * 10) < 0.01
+    noisy = xy + np.random.default_rng(5).normal(0, 10.0 / 3, xy.shape)
+    t = spec.transform
+    X, Y = np.meshgrid(t.c + (np.arange(spec.shape[1]) + 0.5) * t.a, t.f + (np.arange(spec.shape[0]) + 0.5) * t.e)
+    truth = ((X - 503.0) ** 2 + (Y - 497.0) ** 2) / 1500.0
+
+    def rmse(v):
+        return float(np.sqrt(np.nanmean((v - truth) ** 2)))
+    plain = fit_to_contours(raw, spec, noisy, lv)
+    robust = fit_to_contours(raw, spec, noisy, lv, tolerance=FIT_TOLERANCE * 10)
+    assert rmse(robust) < 0.9 * rmse(plain)
+
+
 def _bowl_fit_args():
     """What :func:`contourdtm.raster.fit.fit_changes` takes, on the bowl."""
     cs, tin, spec = _bowl_case()

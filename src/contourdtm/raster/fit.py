@@ -6,7 +6,9 @@ the contours, within the ranges of :func:`contourdtm.raster.ranges.cell_range`,
 so that the grid read the way GIS software reads it (bilinear interpolation
 between cell centres) gives back every contour vertex at its level: damped
 least squares, solved through its dual system or, where the vertices are many
-times denser than the cells, through its primal one, component by component.
+times denser than the cells, through its primal one, component by component;
+robust (reweighted) where the vertices contradict each other at the scale of a
+cell.
 """
 from __future__ import annotations
 
@@ -17,13 +19,23 @@ import numpy as np
 from ..gridspec import GridSpec
 
 __all__ = ["fit_to_contours", "fit_changes", "with_changes", "bilinear_support", "FIT_DAMP", "FIT_DUAL_PAIRS",
-           "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER"]
+           "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
 
 log = logging.getLogger(__name__)
 
 
 #: Damping of :func:`fit_to_contours` (changes against misfit; the bilinear weights sum to 1).
 FIT_DAMP = 0.1
+#: A contour vertex is given back when the grid's bilinear value there is within this fraction of the
+#: contour interval of its level (the evaluation harness's test of contour replication, the paper's
+#: "Quality control"): the scale of the robust fit (:func:`fit_changes`).
+FIT_TOLERANCE = 0.035
+#: Reweighted solves of the robust fit after the first: on jacksboro's contours jittered by a third of
+#: the cell, RMSE 9.13 m with none, 7.74 m with 1, 7.55 m with 2, 7.51 m with 3 or 8.
+FIT_ROBUST_ROUNDS = 2
+#: Relative residual at which the robust fit's conjugate gradients stop: tight enough that tiles give
+#: the whole grid's values to 1e-6 m (at 1e-6, 1.2e-5 m apart), looser than :data:`FIT_CG_RTOL`.
+FIT_ROBUST_RTOL = 1e-10
 #: Most pairs of equations sharing a cell (the sum over the cells of the square of the number of contour
 #: vertices that lean on each; at least the nonzeros of ``AA'``) for which :func:`fit_to_contours` solves
 #: its dual system (one unknown per vertex) directly, as it always did. SuperLU's factors of the dual grow
@@ -51,7 +63,8 @@ FIT_CG_RTOL = 1e-12
 FIT_CG_MAXITER = 20_000
 
 
-def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAMP, bounds=None):
+def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAMP, bounds=None,
+                    tolerance: float | None = None):
     """Adjust the cells next to the contours so that the grid, read the way
     GIS software reads a grid (bilinear interpolation between cell centres),
     gives back every contour vertex at its level.
@@ -99,13 +112,15 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
         to 1); must be positive (the normal equations are then regular).
     bounds : (ndarray, ndarray), optional
         Lower and upper limits per cell.
+    tolerance : float, optional
+        The scale of the robust fit (see :func:`fit_changes`; default: none, least squares).
 
     Returns
     -------
     ndarray
         The adjusted grid (a new array).
     """
-    return with_changes(values, *fit_changes(values, spec, xy, levels, damp), bounds=bounds)
+    return with_changes(values, *fit_changes(values, spec, xy, levels, damp, tolerance), bounds=bounds)
 
 
 def with_changes(values, used, z, bounds=None):
@@ -134,8 +149,19 @@ def with_changes(values, used, z, bounds=None):
     return out
 
 
-def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
+def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP, tolerance: float | None = None):
     """:func:`fit_to_contours` before the bounds: the cells it changes and their new values.
+
+    With a ``tolerance`` (map units of height; the grid takes ``FIT_TOLERANCE`` of the interval), the
+    fit is robust: after the least-squares solution, each equation is weighted ``1 / (1 + (e / t)^2)``
+    by its misfit ``e`` and the fit solved again, :data:`FIT_ROBUST_ROUNDS` times
+    (:func:`_reweighted`; iteratively reweighted least squares with Cauchy's loss; Holland and
+    Welsch, "Robust regression using iteratively reweighted least-squares", 1977). Vertices that the grid can give back keep their
+    weight; where it cannot, because the lines wiggle at the scale of a cell or below (digitizing
+    noise, a line drawn across its neighbours' places), the equations contradict each other, the
+    least-squares compromise between them is noise in the cells, and they lose weight. On
+    ``benchmarks/realworld.py``'s jitter variants of jacksboro (a third and an eighth of the cell),
+    RMSE 9.13 -> 7.55 m and 4.50 -> 4.19 m; on the clean map 2.628 -> 2.630 m.
 
     Pure numpy and scipy (SuperLU lets the GIL go): it runs in a thread beside
     the numba kernels of :func:`contourdtm.raster.ranges.cell_range` (see
@@ -143,7 +169,7 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
 
     Parameters
     ----------
-    values, spec, xy, levels, damp
+    values, spec, xy, levels, damp, tolerance
         As for :func:`fit_to_contours`.
 
     Returns
@@ -189,7 +215,26 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP):
     r = lv - (fv[:, 0] * w[:, 0] + fv[:, 1] * w[:, 1] + fv[:, 2] * w[:, 2] + fv[:, 3] * w[:, 3])
     if not damp > 0:
         raise ValueError(f"damp must be positive, not {damp!r}")
-    return used, flat[used] + _fit_solve(a, r, damp)
+    dz = _fit_solve(a, r, damp)
+    if tolerance is not None and tolerance > 0:
+        dz = _reweighted(a, r, dz, damp, tolerance)
+    return used, flat[used] + dz
+
+
+def _reweighted(a, r, dz, damp, tolerance):
+    """The robust fit's rounds (:func:`fit_changes`): ``(A'WA + damp^2 I) dz = A'Wr`` with Cauchy's
+    weights ``W`` of the last solution's misfits, by conjugate gradients from it (a factorization a
+    round cost jacksboro's clean build a third more time; the rounds change little, and the
+    gradients converge in tens of iterations)."""
+    import scipy.sparse as sp
+
+    at = a.T.tocsr()
+    damping = damp ** 2 * sp.identity(a.shape[1], format="csr")
+    for _ in range(FIT_ROBUST_ROUNDS):
+        w = 1.0 / (1.0 + ((r - a @ dz) / tolerance) ** 2)
+        dz = _pcg((at @ sp.diags(w, format="csr") @ a + damping).tocsr(), at @ (w * r), FIT_ROBUST_RTOL,
+                  FIT_CG_MAXITER, x0=dz)
+    return dz
 
 
 def bilinear_support(spec: GridSpec, xy):
@@ -300,16 +345,16 @@ def _fit_primal(a, r, damp):
     return dz
 
 
-def _pcg(m, b, rtol, maxiter):
+def _pcg(m, b, rtol, maxiter, x0=None):
     """Conjugate gradients with the Jacobi preconditioner (Saad, "Iterative
     Methods for Sparse Linear Systems", algorithm 9.1, ``M = diag(m)``) for
-    the symmetric positive definite ``m x = b``, from ``x = 0``, until
+    the symmetric positive definite ``m x = b``, from ``x0`` (default 0), until
     ``||b - m x|| <= rtol ||b||``. Past ``maxiter`` iterations a warning,
     and the last iterate. (scipy's ``cg`` names its tolerance ``tol`` or
     ``rtol`` depending on its version.)"""
     dinv = 1.0 / m.diagonal()
-    x = np.zeros_like(b)
-    res = b.copy()
+    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=np.float64)
+    res = b.copy() if x0 is None else b - m @ x
     stop = rtol * np.linalg.norm(b)
     if not np.linalg.norm(res) > stop:
         return x

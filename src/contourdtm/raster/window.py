@@ -14,7 +14,7 @@ import numpy as np
 from ..gridspec import Grid, GridSpec
 from .burn import burn_spots
 from .drainage import enforce_drainage
-from .fit import fit_changes, with_changes
+from .fit import FIT_DAMP, FIT_TOLERANCE, fit_changes, with_changes
 from .ranges import cell_range
 from .sample import breaks_array, rasterize_strips, strip_order
 
@@ -88,7 +88,10 @@ def sampled(tin, spec: GridSpec, fit_contours: bool = True, drainage: bool = Tru
     with concurrent.futures.ThreadPoolExecutor(1) as ex:
         # the fit's solve (serial, the GIL let go) beside the cell ranges (the kernels let it go too)
         n = tin.n_input
-        fit = ex.submit(fit_changes, vals, spec, tin.xy[:n] + tin.origin, tin.z[:n]) if fit_contours else None
+        iv = float(tin.stats.get("interval", np.nan))
+        tolerance = FIT_TOLERANCE * iv if np.isfinite(iv) and iv > 0 else None
+        fit = ex.submit(fit_changes, vals, spec, tin.xy[:n] + tin.origin, tin.z[:n], FIT_DAMP,
+                        tolerance) if fit_contours else None
         ranges = cell_range(tin, spec, strips=strips) if (fit_contours or drainage) else None
         if fit is not None:
             vals = with_changes(vals, *fit.result(), bounds=ranges[:2])
