@@ -395,7 +395,8 @@ def test_polyline_measures_equal_geos_linear_referencing(seed, n, m):
     at, dist = locate(c, pts, cum, distance=True)
     np.testing.assert_allclose(dist, shapely.distance(line, shapely.points(pts)), atol=1e-9)
     # where two segments are equally near, the two may pick different ones: compare the points
-    near = shapely.get_coordinates(shapely.line_interpolate_point(line, shapely.line_locate_point(line, shapely.points(pts))))
+    near = shapely.get_coordinates(shapely.line_interpolate_point(line, shapely.line_locate_point(line,
+                                                                                      shapely.points(pts))))
     assert np.hypot(*(interpolate(c, cum, at) - pts).T) == pytest.approx(np.hypot(*(near - pts).T), abs=1e-9)
     d = rng.uniform(0, cum[-1] + 1, m)  # (GEOS measures a negative length from the end; the repairs clip)
     np.testing.assert_allclose(interpolate(c, cum, d),

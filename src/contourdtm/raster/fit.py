@@ -156,10 +156,11 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP, tole
     fit is robust: after the least-squares solution, each equation is weighted ``1 / (1 + (e / t)^2)``
     by its misfit ``e`` and the fit solved again, :data:`FIT_ROBUST_ROUNDS` times
     (:func:`_reweighted`; iteratively reweighted least squares with Cauchy's loss; Holland and
-    Welsch, "Robust regression using iteratively reweighted least-squares", 1977). Vertices that the grid can give back keep their
-    weight; where it cannot, because the lines wiggle at the scale of a cell or below (digitizing
-    noise, a line drawn across its neighbours' places), the equations contradict each other, the
-    least-squares compromise between them is noise in the cells, and they lose weight. On
+    Welsch, "Robust regression using iteratively reweighted least-squares", 1977). Vertices that
+    the grid can give back keep their weight; where it cannot, because the lines wiggle at the
+    scale of a cell or below (digitizing noise, a line drawn across its neighbours' places), the
+    equations contradict each other, the least-squares compromise between them is noise in the
+    cells, and they lose weight. On
     ``benchmarks/realworld.py``'s jitter variants of jacksboro (a third and an eighth of the cell),
     RMSE 9.13 -> 7.55 m and 4.50 -> 4.19 m; on the clean map 2.628 -> 2.630 m.
 

@@ -84,15 +84,14 @@ def _excursions(m, m_closed, side, pts):
     lo, hi = lo[keep], hi[keep]
     if not len(lo):
         return [], 0, L
-    mid = interpolate(mm, cum, ((lo + hi) / 2) % L if m_closed else (lo + hi) / 2)
-    side = side(mid)
+    sides = side(interpolate(mm, cum, ((lo + hi) / 2) % L if m_closed else (lo + hi) / 2))
     length = hi - lo
-    plus, minus = length[side > 0].sum(), length[side < 0].sum()
+    plus, minus = length[sides > 0].sum(), length[sides < 0].sum()
     if plus == minus == 0:
         return [], 0, L
     right = 1 if plus >= minus else -1
     eps = MERGE_TOL * max(1.0, L)
-    exc = [(float(a), float(b)) for a, b, sd in zip(lo, hi, side) if sd == -right and b - a > eps]
+    exc = [(float(a), float(b)) for a, b, sd in zip(lo, hi, sides) if sd == -right and b - a > eps]
     return exc, right, L
 
 
@@ -115,9 +114,10 @@ def _offset(paths, d, p):
 
 def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
     """``m`` with each excursion replaced by the stretch of ``g`` between its crossings, ``delta`` to the
-    side ``right`` of ``g`` (``side``: its side function); an excursion at an open line's end is cut off, ``delta`` before the
-    crossing (a dangle there). Returns (new vertices, the largest distance moved), or (None, 0).
-    The excursions are handled together (a digitized line crosses its neighbour tens of times)."""
+    side ``right`` of ``g`` (``side``: its side function); an excursion at an open line's end is cut
+    off, ``delta`` before the crossing (a dangle there). Returns (new vertices, the largest distance
+    moved), or (None, 0). The excursions are handled together (a digitized line crosses its
+    neighbour tens of times)."""
     mm = np.vstack([m, m[:1]]) if m_closed else m
     gg = np.vstack([g, g[:1]]) if g_closed else g
     cg = cumulative(gg)
@@ -166,7 +166,8 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
         if len(todo):
             return None, 0.0
         change = max(change, float(shapely.hausdorff_distance(lines(olds), lines(best)).max()))
-        # the stretches of m between them, without the crossings at their ends: the new line must not touch g there
+        # the stretches of m between them, without the crossings at their ends (the new line must not
+        # touch g there)
         starts = np.concatenate([[pos], b[:-1]])
         gaps = iter(stretches(mm, cm, starts[a > starts], a[a > starts]))
         for k in range(len(inner)):
@@ -215,8 +216,9 @@ def _cut_out(m, m_closed, exc, L, delta):
 
 def _nudged(m, m_closed, g, g_closed, right, delta, eps, side=None):
     """``m`` with its vertices that lie on ``g`` (within ``eps``) moved ``delta`` off it, to the side
-    ``right`` (``side``: the side function of ``g``, if at hand): lines of different levels that touch, or run along each other, without crossing. None
-    when no vertex is on ``g``, or when the move would make ``m`` cross itself."""
+    ``right`` (``side``: the side function of ``g``, if at hand): lines of different levels that
+    touch, or run along each other, without crossing. None when no vertex is on ``g``, or when the
+    move would make ``m`` cross itself."""
     gg = np.vstack([g, g[:1]]) if g_closed else np.asarray(g)
     cg = cumulative(gg)
     d, dist = locate(gg, m, cg, distance=True)
