@@ -162,7 +162,7 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP, tole
     equations contradict each other, the least-squares compromise between them is noise in the
     cells, and they lose weight. On
     ``benchmarks/realworld.py``'s jitter variants of jacksboro (a third and an eighth of the cell),
-    RMSE 9.13 -> 7.55 m and 4.50 -> 4.19 m; on the clean map 2.628 -> 2.630 m.
+    RMSE 9.13 -> 7.55 m and 4.50 -> 4.17 m; on the clean map 2.594 -> 2.598 m.
 
     Pure numpy and scipy (SuperLU lets the GIL go): it runs in a thread beside
     the numba kernels of :func:`contourdtm.raster.ranges.cell_range` (see
