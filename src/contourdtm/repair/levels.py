@@ -170,8 +170,10 @@ def rebuild_levels(contours: ContourSet, tolerance: float) -> ContourSet:
     Returns
     -------
     ContourSet
-        ``contours`` itself when nothing was wrong; else a new set, the lines rebuilt after the others,
-        each keeping the smallest feature id of the lines it is made of, with the records in ``log``.
+        ``contours`` itself when nothing was wrong, or the rebuild changes nothing (lines of one level
+        that touch where they are paired: a saddle's two lines); else a new set, the lines rebuilt
+        after the others, each keeping the smallest feature id of the lines it is made of, with the
+        records in ``log``.
     """
     cs = contours
     if cs.n_lines == 0:
