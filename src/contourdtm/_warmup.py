@@ -1,4 +1,5 @@
-"""numba's caches of the demo's kernels, built at install time (``setup.py``'s build step) and shipped.
+"""numba's caches of the demo's kernels and the repairs', built at install time (``setup.py``'s build
+step) and shipped.
 
 ``setup.py`` runs :func:`main` in a subprocess with the build's lib directory first on the path: it
 runs ``contourdtm demo`` into a temporary folder, so that numba compiles the kernels the demo calls
@@ -19,7 +20,7 @@ import os
 import pickle
 import sys
 
-__all__ = ["main", "check_indexes"]
+__all__ = ["main", "check_indexes", "repair_kernels"]
 
 _HERE = os.path.dirname(os.path.abspath(__file__))  # the package's folder
 
@@ -48,15 +49,31 @@ def check_indexes(package=_HERE):
     return kept
 
 
+def repair_kernels():
+    """Call the repairs' kernels (:mod:`contourdtm.repair.polyline`) once, with the argument types the
+    repairs give them: the demo's clean map needs no repair, and a user's first digitized map would
+    otherwise compile them."""
+    import numpy as np
+
+    from .repair.polyline import cumulative, interpolate, locate
+
+    c = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    cum = cumulative(c)
+    locate(c, c, cum, distance=True)
+    interpolate(c, cum, np.array([0.5]))
+
+
 def main(argv=None):
-    """``python -c "from contourdtm._warmup import main; main()" OUTDIR``: the demo into OUTDIR, then the
-    indexes of the caches it made checked (:func:`check_indexes`); returns their number."""
+    """``python -c "from contourdtm._warmup import main; main()" OUTDIR``: the demo into OUTDIR and the
+    repairs' kernels (:func:`repair_kernels`), then the indexes of the caches they made checked
+    (:func:`check_indexes`); returns their number."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:
         raise SystemExit("usage: contourdtm._warmup OUTDIR")
     from .cli.main import cli
 
     cli.main(["demo", "-o", argv[0], "-q"], prog_name="contourdtm", standalone_mode=False)
+    repair_kernels()
     n = len(check_indexes())
     import numba
 
