@@ -9,7 +9,7 @@ from ..checks import intersecting_lines
 from ..contours import MERGE_TOL, ContourSet, Repair
 from .common import (CUT, LOCAL, LOCAL_TOLERANCES, ROUNDS, SEPARATION, extent, merge_distance, rebuilt,
                      rebuilt_pieces, say)
-from .polyline import between, cumulative, interpolate, lines, locate, stretches
+from .polyline import cumulative, interpolate, lines, locate, stretches
 
 __all__ = ["untangle", "move_apart", "cut_apart"]
 
@@ -20,7 +20,20 @@ NUDGES = 3
 
 def _cut(c, s, t, cum=None):
     """The polyline ``c`` (vertices) between arc lengths ``s < t`` (``cum``: its cumulative lengths)."""
-    return between(c, cumulative(c) if cum is None else cum, s, t)
+    return stretches(c, cumulative(c) if cum is None else cum, s, t)[0]
+
+
+def _line_of(m, m_closed, exc, L):
+    """The line ``m`` as a polyline (a ring closed), and its excursions ``exc`` along it; a ring
+    starts in a stretch on the right side, after its last excursion, so that none wraps."""
+    if not m_closed:
+        return m, exc
+    mm = np.vstack([m, m[:1]])
+    start = sorted(exc)[-1][1] % L
+    if start > 0:
+        cum = cumulative(mm)
+        mm = np.vstack([_cut(mm, start, L, cum), _cut(mm, 0, start, cum)[1:]])
+    return mm, [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
 
 
 def _at(c, s):
@@ -118,14 +131,10 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
     off, ``delta`` before the crossing (a dangle there). Returns (new vertices, the largest distance
     moved), or (None, 0). The excursions are handled together (a digitized line crosses its
     neighbour tens of times)."""
-    mm = np.vstack([m, m[:1]]) if m_closed else m
     gg = np.vstack([g, g[:1]]) if g_closed else g
     cg = cumulative(gg)
     Lg = float(cg[-1])
-    if m_closed:  # start the ring in a stretch on the right side, so that the excursions do not wrap
-        start = sorted(exc)[-1][1] % L
-        mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
-        exc = [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
+    mm, exc = _line_of(m, m_closed, exc, L)
     exc = sorted(exc)
     cm = cumulative(mm)
     end = float(cm[-1])
@@ -196,11 +205,7 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
 def _cut_out(m, m_closed, exc, L, delta):
     """The pieces of ``m`` left when each excursion, and ``delta`` more at either end, is cut out
     (open lines, each of two vertices at least)."""
-    mm = np.vstack([m, m[:1]]) if m_closed else m
-    if m_closed:  # start in a stretch on the right side
-        start = sorted(exc)[-1][1] % L
-        mm = np.vstack([_cut(mm, start, L), _cut(mm, 0, start)[1:]]) if start > 0 else mm
-        exc = [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
+    mm, exc = _line_of(m, m_closed, exc, L)
     cm = cumulative(mm)
     end = float(cm[-1])
     keep, pos = [], 0.0

@@ -17,7 +17,7 @@ import shapely
 
 from .._jit import numba
 
-__all__ = ["cumulative", "locate", "interpolate", "stretches", "between", "lines"]
+__all__ = ["cumulative", "locate", "interpolate", "stretches", "lines"]
 
 
 def cumulative(c) -> np.ndarray:
@@ -110,8 +110,3 @@ def stretches(c, cum, s, t) -> list:
 def lines(paths) -> np.ndarray:
     """shapely LineStrings of a list of vertex arrays (each of two vertices at least), in one call."""
     return shapely.linestrings(np.vstack(paths), indices=np.repeat(np.arange(len(paths)), [len(q) for q in paths]))
-
-
-def between(c, cum, s, t) -> np.ndarray:
-    """The stretch of the polyline ``c`` between arc lengths ``s < t`` (see :func:`stretches`)."""
-    return stretches(c, cum, s, t)[0]
