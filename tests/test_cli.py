@@ -625,7 +625,10 @@ def test_check_lists_what_build_would_repair_and_refuse(runner, tmp_path, monkey
     rep = [ln for ln in lines if ln.startswith("repairable ")]
     assert ("repairable self: the contour of level 20 touched or crossed itself: split there into simple lines or "
             "rings, feature 2, at (500050.000, 5200050.000)") in rep
-    assert any(ln.startswith("repairable cross: contours of levels 40 and 30 crossed") for ln in rep)
+    # of the two rings, the one with less line on the wrong side of the other is moved: the 30 ring, round
+    # the 40 ring's spike
+    assert any(ln.startswith("repairable cross: contours of levels 30 and 40 crossed over 1.23 of line: that "
+                             "stretch moved") for ln in rep)
     summary = [ln for ln in lines if ln.startswith("build would ")]
     assert len(summary) == 1 and summary[0].startswith(f"build would repair {len(rep)} (self 1, ")
     assert lines[-1] == "2 problems in 4 lines"

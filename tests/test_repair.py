@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import contourdtm
@@ -344,6 +344,29 @@ def test_two_jittered_copies_of_one_line_that_meet_many_times_are_mended_everywh
     g = cs.geometries()
     tens = [k for k in range(cs.n_lines) if cs.levels[k] == 10.0]
     assert all(shapely.distance(g[p], g[q]) > 0 for p in tens for q in tens if p < q)
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2 ** 16), noise=st.floats(0.3, 0.8))
+def test_two_digitized_rings_of_two_levels_that_cross_many_times_stay_two_nested_rings(seed, noise):
+    """A ring of 20 digitized 1 inside a ring of 10, each vertex moved by noise: they cross at many
+    points. Every stretch of the inner ring outside the outer is moved inside it; none is cut out (a
+    cut leaves open gaps, and each gap merges the faces of two levels)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+
+    def noisy(r):
+        rr = r + rng.normal(0, noise, len(t))
+        c = np.column_stack([50 + rr * np.cos(t), 50 + rr * np.sin(t)])
+        return shapely.LineString(np.vstack([c, c[:1]]))
+
+    a, b = noisy(30.0), noisy(29.0)
+    assume(shapely.is_simple(a) and shapely.is_simple(b) and shapely.intersects(a, b))
+    cs = untangle(from_lines([a, b], [10.0, 20.0]), 4.0, FRAME)
+    assert cs.n_lines == 2 and cs.closed.all()
+    assert not [r for r in cs.log if "cut" in r.message]
+    outer, inner = (cs.geometries()[cs.levels == lv][0] for lv in (10.0, 20.0))
+    assert shapely.contains_properly(shapely.Polygon(outer), inner)
 
 
 def test_lines_of_two_levels_at_a_small_angle_are_cut_where_they_come_near():

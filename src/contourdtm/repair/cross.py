@@ -23,19 +23,6 @@ def _cut(c, s, t, cum=None):
     return stretches(c, cumulative(c) if cum is None else cum, s, t)[0]
 
 
-def _line_of(m, m_closed, exc, L):
-    """The line ``m`` as a polyline (a ring closed), and its excursions ``exc`` along it; a ring
-    starts in a stretch on the right side, after its last excursion, so that none wraps."""
-    if not m_closed:
-        return m, exc
-    mm = np.vstack([m, m[:1]])
-    start = sorted(exc)[-1][1] % L
-    if start > 0:
-        cum = cumulative(mm)
-        mm = np.vstack([_cut(mm, start, L, cum), _cut(mm, 0, start, cum)[1:]])
-    return mm, [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
-
-
 def _at(c, s):
     """The point of the polyline ``c`` at arc length ``s``."""
     return interpolate(c, cumulative(c), s)[0]
@@ -125,12 +112,86 @@ def _offset(paths, d, p):
     return out
 
 
-def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
+def _line_of(m, m_closed, exc, L):
+    """The line ``m`` as a polyline (a ring closed), and its excursions ``exc`` along it; a ring
+    starts halfway along the stretch on the right side after its last excursion, so that none wraps
+    and its start is no crossing (a moved ring keeps that point)."""
+    if not m_closed:
+        return m, exc
+    mm = np.vstack([m, m[:1]])
+    first, last = min(a for a, _ in exc), max(b for _, b in exc)
+    start = (0.5 * (last + first + L)) % L
+    if start > 0:
+        cum = cumulative(mm)
+        mm = np.vstack([_cut(mm, start, L, cum), _cut(mm, 0, start, cum)[1:]])
+    return mm, [((a - start) % L, (a - start) % L + (b - a)) for a, b in exc]
+
+
+def _pieces_of(mm, cm, start, stop, a, b, paths, cut, delta, closed):
+    """The pieces of the polyline ``mm`` (``cm``: its cumulative lengths) from ``start`` to ``stop``,
+    each stretch ``a[k]..b[k]`` replaced by ``paths[k]`` or, where ``cut[k]``, cut out with ``delta``
+    more at either end. Returns the pieces (vertex arrays; a ring's last and first, which meet at its
+    start, joined) and, for each of their vertices, the stretch it replaces (-1: a vertex of ``mm``)."""
+    pieces, labels, cur, lab = [], [], [], []
+    pos, keep_first = start, True
+
+    def add(c, k):
+        cur.append(c)
+        lab.append(np.full(len(c), k))
+
+    for k in range(len(a)):
+        lo = a[k] - delta if cut[k] else a[k]
+        if lo > pos:  # the stretch of m before it (without the crossing at either end)
+            s = _cut(mm, pos, lo, cm)
+            add(s[(0 if keep_first else 1):(len(s) if cut[k] else -1)], -1)
+        if cut[k]:
+            if cur:
+                pieces.append(np.vstack(cur))
+                labels.append(np.concatenate(lab))
+            cur, lab = [], []
+            pos, keep_first = b[k] + delta, True
+        else:
+            add(paths[k], k)
+            pos, keep_first = b[k], False
+    if stop > pos:
+        add(_cut(mm, pos, stop, cm)[(0 if keep_first else 1):], -1)
+    if cur:
+        pieces.append(np.vstack(cur))
+        labels.append(np.concatenate(lab))
+    if closed and len(pieces) > 1 and np.hypot(*(pieces[-1][-1] - pieces[0][0])) <= 1e-12 * extent(mm):
+        pieces[0] = np.vstack([pieces.pop()[:-1], pieces[0]])
+        labels[0] = np.concatenate([labels.pop()[:-1], labels[0]])
+    return pieces, labels
+
+
+def _clashes(piece, label, closed, g_line):
+    """The replaced stretches (``label``, :func:`_pieces_of`) whose new vertices, or the segments that
+    join them to the line, meet ``g_line`` or another, non-adjacent segment of ``piece``."""
+    c = np.vstack([piece, piece[:1]]) if closed else piece
+    lab = np.concatenate([label, label[:1]]) if closed else label
+    n = len(c) - 1
+    segs = shapely.linestrings(np.stack([c[:-1], c[1:]], axis=1))
+    owner = np.maximum(lab[:-1], lab[1:])  # a joining segment belongs to the stretch at either end
+    mine = np.flatnonzero(owner >= 0)
+    bad = set(owner[mine[shapely.intersects(segs[mine], g_line)]].tolist())
+    qi, qj = shapely.STRtree(segs).query(segs[mine], predicate="intersects")
+    qi = mine[qi]
+    gap = np.abs(qi - qj)
+    far = (gap > 1) & ~(closed & (gap == n - 1))  # neighbours share a vertex
+    bad |= set(owner[qi[far]].tolist()) | set(owner[qj[far]][owner[qj[far]] >= 0].tolist())
+    return sorted(bad)
+
+
+def _moved(m, m_closed, g, g_closed, g_line, exc, right, L, delta, side):
     """``m`` with each excursion replaced by the stretch of ``g`` between its crossings, ``delta`` to the
-    side ``right`` of ``g`` (``side``: its side function); an excursion at an open line's end is cut
-    off, ``delta`` before the crossing (a dangle there). Returns (new vertices, the largest distance
-    moved), or (None, 0). The excursions are handled together (a digitized line crosses its
-    neighbour tens of times)."""
+    side ``right`` of ``g`` (``side``: its side function, ``g_line``: its geometry). An excursion at an
+    open line's end is cut off, ``delta`` before the crossing (a dangle there); one whose moved stretch
+    would meet ``g`` or the rest of ``m`` (a digitized line zigzags within ``delta`` of ``g``) is cut
+    out, ``delta`` beyond its crossings (an open gap), the others moved all the same. Returns (the new
+    line's pieces, vertex arrays: one unless a stretch was cut out; the largest distance moved; the
+    number of stretches cut out), or (None, 0, 0). The excursions are handled together (a digitized
+    line crosses its neighbour tens of times); where ``m`` meets ``g`` elsewhere (a touch), the next round
+    of :func:`untangle` sees it."""
     gg = np.vstack([g, g[:1]]) if g_closed else g
     cg = cumulative(gg)
     Lg = float(cg[-1])
@@ -139,17 +200,18 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
     cm = cumulative(mm)
     end = float(cm[-1])
     tiny = 1e-9 * end  # shapely's lengths and ours differ in the last bits
-    pos, skip, change = 0.0, 0, 0.0
-    first = 1 if not m_closed and exc[0][0] <= tiny else 0  # the line's start is on the wrong side: cut off
-    if first:
-        old = _cut(mm, *exc[0], cm)
-        change = float(np.hypot(*(old - old[-1]).T).max())
-        pos = min(exc[0][1] + delta, end)
-    last = next((k for k in range(first, len(exc)) if not m_closed and exc[k][1] >= end - tiny), len(exc))
-    inner = exc[first:last]
-    out = []
+    head = not m_closed and exc[0][0] <= tiny  # the line's start is on the wrong side: cut off
+    tail = not m_closed and len(exc) > head and exc[-1][1] >= end - tiny  # and its end
+    change = 0.0
+    for (s, t), at in [(exc[0], -1)] * head + [(exc[-1], 0)] * tail:  # how far from the new end
+        old = _cut(mm, s, t, cm)
+        change = max(change, float(np.hypot(*(old - old[at]).T).max()))
+    start = exc[0][1] + delta if head else 0.0
+    stop = exc[-1][0] - delta if tail else end
+    inner = exc[int(head):len(exc) - int(tail)]
+    a, b = (np.array(inner, dtype=np.float64).reshape(-1, 2).T)
+    best = [None] * len(inner)
     if inner:
-        a, b = np.array(inner).T
         olds = stretches(mm, cm, a, b)
         p = np.array([o[0] for o in olds])
         tp, tq = locate(gg, np.vstack([p, [o[-1] for o in olds]]), cg).reshape(2, -1)
@@ -157,10 +219,9 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
         wrap = (hi - lo > Lg / 2) if g_closed else np.zeros(len(inner), bool)  # the shorter way round a ring
         paths = stretches(gg, cg, np.where(wrap, 0, lo), np.where(wrap, lo, hi))
         if wrap.any():
-            for k, head in zip(np.flatnonzero(wrap), stretches(gg, cg, hi[wrap], np.full(wrap.sum(), Lg))):
-                paths[k] = np.vstack([head, paths[k][1:]])[::-1]
+            for k, head_ in zip(np.flatnonzero(wrap), stretches(gg, cg, hi[wrap], np.full(wrap.sum(), Lg))):
+                paths[k] = np.vstack([head_, paths[k][1:]])[::-1]
         paths = [q[::-1] if t_p > t_q else q for q, t_p, t_q in zip(paths, tp, tq)]
-        best = [None] * len(inner)
         todo = np.arange(len(inner))
         for d in (delta, -delta):  # the side ``right`` of g: one of the two offsets
             cand = _offset([paths[k] for k in todo], d, p[todo])
@@ -172,34 +233,35 @@ def _moved(m, m_closed, g, g_closed, exc, right, L, delta, side):
             todo = np.array([k for k in todo if best[k] is None], dtype=np.int64)
             if not len(todo):
                 break
-        if len(todo):
-            return None, 0.0
-        change = max(change, float(shapely.hausdorff_distance(lines(olds), lines(best)).max()))
-        # the stretches of m between them, without the crossings at their ends (the new line must not
-        # touch g there)
-        starts = np.concatenate([[pos], b[:-1]])
-        gaps = iter(stretches(mm, cm, starts[a > starts], a[a > starts]))
-        for k in range(len(inner)):
-            if a[k] > starts[k]:
-                out.append(next(gaps)[(skip if k == 0 else 1):-1])
-            out.append(best[k])
-        pos, skip = float(b[-1]), 1
-    if last < len(exc):  # its end is on the wrong side: cut off
-        a, b = exc[last]
-        old = _cut(mm, a, b, cm)
-        change = max(change, float(np.hypot(*(old - old[0]).T).max()))
-        if a - delta > pos:
-            out.append(_cut(mm, pos, a - delta, cm)[skip:])
-        pos = end
-    if pos < end:
-        out.append(_cut(mm, pos, end, cm)[skip:])
-    out = [c for c in out if len(c)]
-    if not out:
-        return None, 0.0
-    c = np.vstack(out)
-    if m_closed and len(c) > 1 and (c[0] == c[-1]).all():
-        c = c[:-1]
-    return c, change
+    cut = np.array([q is None for q in best], dtype=bool)
+    for _ in range(3):  # the stretches that clash are cut out; then those that clash with what is left
+        pieces, labels = _pieces_of(mm, cm, start, stop, a, b, best, cut, delta, m_closed)
+        ring = m_closed and not cut.any()
+        if ring and len(pieces[0]) > 1 and (pieces[0][0] == pieces[0][-1]).all():
+            pieces[0], labels[0] = pieces[0][:-1], labels[0][:-1]
+        # a stub shorter than the gap beside it says nothing the gap does not: dropped with the stretch
+        keep = [k for k, c in enumerate(pieces) if len(c) >= (3 if ring else 2) and
+                (not cut.any() or extent(c) > 2 * delta)]
+        pieces, labels = [pieces[k] for k in keep], [labels[k] for k in keep]
+        if not pieces:
+            return None, 0.0, 0
+        geom = shapely.multilinestrings(lines([np.vstack([c, c[:1]]) if ring else c for c in pieces]))
+        simple = shapely.is_simple(geom)
+        if simple and not shapely.intersects(geom, g_line):
+            break
+        bad = [k for c, lab in zip(pieces, labels) for k in _clashes(c, lab, ring, g_line)]
+        if not bad:  # m's own stretches meet g (a touch, a crossing shorter than the merge tolerance):
+            if simple:  # the next round sees them
+                break
+            return None, 0.0, 0
+        cut[bad] = True
+    else:
+        return None, 0.0, 0
+    moved = np.flatnonzero(~cut)
+    if len(moved):
+        olds = stretches(mm, cm, a[moved], b[moved])
+        change = max(change, float(shapely.hausdorff_distance(lines(olds), lines([best[k] for k in moved])).max()))
+    return pieces, change, int(cut.sum())
 
 
 def _cut_out(m, m_closed, exc, L, delta):
@@ -207,16 +269,10 @@ def _cut_out(m, m_closed, exc, L, delta):
     (open lines, each of two vertices at least)."""
     mm, exc = _line_of(m, m_closed, exc, L)
     cm = cumulative(mm)
-    end = float(cm[-1])
-    keep, pos = [], 0.0
-    for a, b in sorted(exc):
-        if a - delta > pos:
-            keep.append((pos, a - delta))
-        pos = max(pos, b + delta)
-    if pos < end:
-        keep.append((pos, end))
+    a, b = np.array(sorted(exc), dtype=np.float64).reshape(-1, 2).T
+    pieces, _ = _pieces_of(mm, cm, 0.0, float(cm[-1]), a, b, [None] * len(a), np.ones(len(a), bool), delta, m_closed)
     # a stub shorter than the gap beside it says nothing the gap does not: dropped with the stretch
-    return [c for c in (_cut(mm, s, t, cm) for s, t in keep) if len(c) >= 2 and extent(c) > 2 * delta]
+    return [c for c in pieces if len(c) >= 2 and extent(c) > 2 * delta]
 
 
 def _nudged(m, m_closed, g, g_closed, right, delta, eps, side=None):
@@ -375,27 +431,35 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                                               float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
                                               f"{cs.levels[g]:g} {how}: moved apart by {delta:.3g}", delta))
                 continue
-            done = False
+            # of the two lines, the one with less on the wrong side is moved; where a moved stretch would
+            # clash, the other line's whole move is tried, then the fewest stretches cut out
+            partial = None
             for cost, m, g, exc, right, L in sorted(plans, key=lambda plan: plan[:2]):
-                new, change = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], exc, right, L, delta, sider(g))
-                if new is None or len(new) < (3 if cs.closed[m] else 2):
-                    continue
-                line = shapely.linestrings(np.vstack([new, new[:1]]) if cs.closed[m] else new)
-                if not shapely.is_simple(line) or shapely.intersects(line, gb if m == a else ga):
-                    continue
-                old = coords[m]
-                changed[m] = coords[m] = new
-                lines_now[m] = line
-                siders.pop(m, None)
-                ring = np.vstack([old, old[:1]]) if cs.closed[m] else old
+                new, change, n_cut = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], lines_now[g], exc,
+                                            right, L, delta, sider(g))
+                if new is not None and (partial is None or n_cut < partial[0][2]):
+                    partial = ((new, change, n_cut), (cost, m, g, exc, right, L))
+                if new is not None and not n_cut:
+                    break
+            if partial is not None:
+                (new, change, n_cut), (cost, m, g, exc, right, L) = partial
+                ring = np.vstack([coords[m], coords[m][:1]]) if cs.closed[m] else coords[m]
                 p = _at(ring, exc[0][0])
+                if n_cut:
+                    pieces[m] = new
+                    changed[m] = None
+                    cuts = f"; {n_cut} of its {len(exc)} stretches, which would meet a line if moved, cut out " \
+                           f"instead (open gaps)"
+                else:
+                    changed[m] = coords[m] = new[0]
+                    lines_now[m] = shapely.linestrings(np.vstack([new[0], new[0][:1]]) if cs.closed[m] else new[0])
+                    siders.pop(m, None)
+                    cuts = ""
                 records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *p, float(cs.levels[m]),
                                       f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} crossed over "
                                       f"{cost:.3g} of line: that stretch moved to the side of feature "
-                                      f"{cs.fids[g]} its level demands, by {change:.3g} at most", change))
-                done = True
-                break
-            if not done:  # no move that is simple and clear of the other line: cut the stretches out
+                                      f"{cs.fids[g]} its level demands, by {change:.3g} at most{cuts}", change))
+            else:  # no move that is simple and clear of the other line: cut the stretches out
                 cost, m, g, exc, right, L = min(plans, key=lambda plan: plan[:2])
                 pieces[m] = _cut_out(coords[m], cs.closed[m], exc, L, delta)
                 changed[m] = None
