@@ -173,7 +173,7 @@ def _clashes(piece, label, closed, g_line):
     segs = shapely.linestrings(np.stack([c[:-1], c[1:]], axis=1))
     owner = np.maximum(lab[:-1], lab[1:])  # a joining segment belongs to the stretch at either end
     mine = np.flatnonzero(owner >= 0)
-    bad = set(owner[mine[shapely.intersects(segs[mine], g_line)]].tolist())
+    bad = set(owner[mine[shapely.intersects(g_line, segs[mine])]].tolist())
     qi, qj = shapely.STRtree(segs).query(segs[mine], predicate="intersects")
     qi = mine[qi]
     gap = np.abs(qi - qj)
@@ -234,6 +234,7 @@ def _moved(m, m_closed, g, g_closed, g_line, exc, right, L, delta, side):
             if not len(todo):
                 break
     cut = np.array([q is None for q in best], dtype=bool)
+    shapely.prepare(g_line)  # tested against each line that crosses it (a prepared first argument): indexed once
     for _ in range(3):  # the stretches that clash are cut out; then those that clash with what is left
         pieces, labels = _pieces_of(mm, cm, start, stop, a, b, best, cut, delta, m_closed)
         ring = m_closed and not cut.any()
@@ -247,7 +248,7 @@ def _moved(m, m_closed, g, g_closed, g_line, exc, right, L, delta, side):
             return None, 0.0, 0
         geom = shapely.multilinestrings(lines([np.vstack([c, c[:1]]) if ring else c for c in pieces]))
         simple = shapely.is_simple(geom)
-        if simple and not shapely.intersects(geom, g_line):
+        if simple and not shapely.intersects(g_line, geom):
             break
         bad = [k for c, lab in zip(pieces, labels) for k in _clashes(c, lab, ring, g_line)]
         if not bad:  # m's own stretches meet g (a touch, a crossing shorter than the merge tolerance):
@@ -282,11 +283,14 @@ def _nudged(m, m_closed, g, g_closed, right, delta, eps, side=None):
     move would make ``m`` cross itself."""
     gg = np.vstack([g, g[:1]]) if g_closed else np.asarray(g)
     cg = cumulative(gg)
-    d, dist = locate(gg, m, cg, distance=True)
-    on = np.flatnonzero(dist <= eps)
+    # the vertices near g, by GEOS's index of g (a margin above the rounding), then measured along it
+    line = shapely.linestrings(gg)
+    shapely.prepare(line)
+    near = np.flatnonzero(shapely.dwithin(line, shapely.points(m), 2 * eps))
+    d, dist = locate(gg, m[near], cg, distance=True)
+    on, d = near[dist <= eps], d[dist <= eps]
     if not len(on):
         return None
-    d = d[on]
     h = 1e-6 * float(cg[-1])
     a, b = interpolate(gg, cg, np.concatenate([d - h, d + h])).reshape(2, len(d), 2)
     t = b - a
