@@ -164,30 +164,41 @@ def _pieces_of(mm, cm, start, stop, a, b, paths, cut, delta, closed):
     return pieces, labels
 
 
-def _clashes(piece, label, closed, g_line):
+def _clashes(piece, label, closed, g_line, kin, eps):
     """The replaced stretches (``label``, :func:`_pieces_of`) whose new vertices, or the segments that
-    join them to the line, meet ``g_line`` or another, non-adjacent segment of ``piece``."""
+    join them to the line, meet ``g_line``, or come within ``eps`` of ``kin`` (lines of the piece's
+    level, or None) or of a stretch of ``piece`` more than ``2 eps`` away along it (the triangulation,
+    in its own coordinates, would take such a near miss for a crossing)."""
     c = np.vstack([piece, piece[:1]]) if closed else piece
     lab = np.concatenate([label, label[:1]]) if closed else label
-    n = len(c) - 1
     segs = shapely.linestrings(np.stack([c[:-1], c[1:]], axis=1))
     owner = np.maximum(lab[:-1], lab[1:])  # a joining segment belongs to the stretch at either end
     mine = np.flatnonzero(owner >= 0)
-    bad = set(owner[mine[shapely.intersects(g_line, segs[mine])]].tolist())
-    qi, qj = shapely.STRtree(segs).query(segs[mine], predicate="intersects")
+    hit = shapely.intersects(g_line, segs[mine])
+    if kin is not None:
+        hit |= shapely.dwithin(kin, segs[mine], eps)
+    bad = set(owner[mine[hit]].tolist())
+    qi, qj = shapely.STRtree(segs).query(segs[mine], predicate="dwithin", distance=eps)
     qi = mine[qi]
-    gap = np.abs(qi - qj)
-    far = (gap > 1) & ~(closed & (gap == n - 1))  # neighbours share a vertex
+    cum = cumulative(c)
+    lo, hi = np.minimum(qi, qj), np.maximum(qi, qj)
+    along = cum[hi] - cum[lo + 1]  # between the two segments, along the piece
+    if closed:
+        along = np.minimum(along, cum[-1] - (cum[hi + 1] - cum[lo]))
+    far = along > 2 * eps
     bad |= set(owner[qi[far]].tolist()) | set(owner[qj[far]][owner[qj[far]] >= 0].tolist())
     return sorted(bad)
 
 
-def _moved(m, m_closed, g, g_closed, g_line, exc, right, L, delta, side):
+def _moved(m, m_closed, g, g_closed, g_line, kin, eps, exc, right, L, delta, side):
     """``m`` with each excursion replaced by the stretch of ``g`` between its crossings, ``delta`` to the
     side ``right`` of ``g`` (``side``: its side function, ``g_line``: its geometry). An excursion at an
     open line's end is cut off, ``delta`` before the crossing (a dangle there); one whose moved stretch
-    would meet ``g`` or the rest of ``m`` (a digitized line zigzags within ``delta`` of ``g``) is cut
-    out, ``delta`` beyond its crossings (an open gap), the others moved all the same. Returns (the new
+    would meet ``g`` or come within ``eps`` of the rest of ``m`` (a digitized line zigzags within
+    ``delta`` of ``g``; two excursions may be moved onto one stretch of it) or of ``kin`` (the other
+    lines of ``m``'s level near it, or None: two lines of one level that crossed ``g`` there would be
+    moved onto one offset of it) is cut out, ``delta`` beyond its crossings (an open gap), the others
+    moved all the same. Returns (the new
     line's pieces, vertex arrays: one unless a stretch was cut out; the largest distance moved; the
     number of stretches cut out), or (None, 0, 0). The excursions are handled together (a digitized
     line crosses its neighbour tens of times); where ``m`` meets ``g`` elsewhere (a touch), the next round
@@ -246,13 +257,11 @@ def _moved(m, m_closed, g, g_closed, g_line, exc, right, L, delta, side):
         pieces, labels = [pieces[k] for k in keep], [labels[k] for k in keep]
         if not pieces:
             return None, 0.0, 0
-        geom = shapely.multilinestrings(lines([np.vstack([c, c[:1]]) if ring else c for c in pieces]))
-        simple = shapely.is_simple(geom)
-        if simple and not shapely.intersects(g_line, geom):
-            break
-        bad = [k for c, lab in zip(pieces, labels) for k in _clashes(c, lab, ring, g_line)]
-        if not bad:  # m's own stretches meet g (a touch, a crossing shorter than the merge tolerance):
-            if simple:  # the next round sees them
+        bad = [k for c, lab in zip(pieces, labels) for k in _clashes(c, lab, ring, g_line, kin, eps)]
+        if not bad:  # where m's own stretches meet g (a touch, a crossing shorter than the merge tolerance),
+            # the next round sees them
+            if shapely.is_simple(shapely.multilinestrings(lines([np.vstack([c, c[:1]]) if ring else c
+                                                                 for c in pieces]))):
                 break
             return None, 0.0, 0
         cut[bad] = True
@@ -368,6 +377,21 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
         # each line's geometry and side function, made once a round and again when the line moves (a
         # digitized line crosses tens of others); an open line is continued by the map's extent
         lines_now, siders = dict(enumerate(geoms)), {}
+        tree = shapely.STRtree(geoms)  # the lines of m's level that a move might bring it onto
+
+        def kin_of(m, g):
+            # where m may come to lie: round itself and g; the lines moved this round, where they are now
+            box = shapely.box(*shapely.bounds(shapely.union(lines_now[m], lines_now[g])))
+            box = shapely.buffer(box, 2 * delta, quad_segs=1)
+            moved = np.array([k for k in changed if k in lines_now and cs.levels[k] == cs.levels[m]], np.int64)
+            near = np.union1d(tree.query(box), moved[shapely.intersects(box, [lines_now[k] for k in moved])]
+                              if len(moved) else moved)
+            near = near[(cs.levels[near] == cs.levels[m]) & (near != m)]
+            if not len(near):
+                return None
+            kin = shapely.multilinestrings([lines_now[int(k)] for k in near])
+            shapely.prepare(kin)
+            return kin
         span = _span(cs.coords)
 
         def sider(k):
@@ -439,8 +463,8 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
             # clash, the other line's whole move is tried, then the fewest stretches cut out
             partial = None
             for cost, m, g, exc, right, L in sorted(plans, key=lambda plan: plan[:2]):
-                new, change, n_cut = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], lines_now[g], exc,
-                                            right, L, delta, sider(g))
+                new, change, n_cut = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], lines_now[g],
+                                            kin_of(m, g), eps, exc, right, L, delta, sider(g))
                 if new is not None and (partial is None or n_cut < partial[0][2]):
                     partial = ((new, change, n_cut), (cost, m, g, exc, right, L))
                 if new is not None and not n_cut:
