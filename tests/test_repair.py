@@ -371,9 +371,8 @@ def test_two_digitized_rings_of_two_levels_that_cross_many_times_stay_two_nested
 
 def test_two_lines_of_one_level_that_cross_a_third_at_one_place_are_not_moved_onto_each_other():
     """A 20 line dips across two 10 lines below it. Each 10 line's stretch inside the dip is the
-    lesser: moved round the dip, both would lie on one offset of it. The first is moved; for the
-    second, the 20 line's dip is moved out of its way instead, and no two lines come within a rounding
-    of each other."""
+    lesser: moved round the dip, both would lie on one offset of it. The first is moved, the second's
+    stretch is cut out instead (an open gap), and no two lines come within a rounding of each other."""
     g = shapely.LineString([(0, 50), (45, 50), (50, 30), (55, 50), (100, 50)])
     low, high = (shapely.LineString([(0, y), (100, y)]) for y in (40.0, 45.0))
     cs = untangle(from_lines([g, low, high], [20.0, 10.0, 10.0]), 4.0, FRAME)
@@ -382,7 +381,7 @@ def test_two_lines_of_one_level_that_cross_a_third_at_one_place_are_not_moved_on
     eps = 1e-7 * np.hypot(100, 100)
     assert all(shapely.distance(geoms[a], geoms[b]) > eps for a in range(cs.n_lines) for b in range(a))
     rec = [r for r in cs.log if r.kind == "cross"]
-    assert sorted(r.fid for r in rec) == [0, 1] and not any("cut" in r.message for r in rec)
+    assert sorted(r.fid for r in rec) == [1, 2] and sum("cut out" in r.message for r in rec) == 1
     assert not shapely.intersects(geoms[cs.levels == 20.0][0], shapely.union_all(geoms[cs.levels == 10.0]))
 
 

@@ -17,6 +17,11 @@ __all__ = ["untangle", "move_apart", "cut_apart"]
 #: A pair of features that touch again after this many hairs (:func:`untangle`) is left to the cuts.
 NUDGES = 3
 
+#: Of two crossing lines, the one with more on the wrong side of the other is moved whole rather than
+#: the other with stretches cut out (:func:`untangle`), if that changes at most this many times the
+#: length of line: a gap merges the faces of two levels, a long move is no local repair.
+WHOLE_MOVE = 4.0
+
 
 def _cut(c, s, t, cum=None):
     """The polyline ``c`` (vertices) between arc lengths ``s < t`` (``cum``: its cumulative lengths)."""
@@ -459,18 +464,21 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                                               float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
                                               f"{cs.levels[g]:g} {how}: moved apart by {delta:.3g}", delta))
                 continue
-            # of the two lines, the one with less on the wrong side is moved; where a moved stretch would
-            # clash, the other line's whole move is tried, then the fewest stretches cut out
-            partial = None
+            # of the two lines, the one with less on the wrong side is moved, its stretches that would clash
+            # cut out; the other's whole move rather, if it changes at most WHOLE_MOVE times as much line
+            tried = []
             for cost, m, g, exc, right, L in sorted(plans, key=lambda plan: plan[:2]):
                 new, change, n_cut = _moved(coords[m], cs.closed[m], coords[g], cs.closed[g], lines_now[g],
                                             kin_of(m, g), eps, exc, right, L, delta, sider(g))
-                if new is not None and (partial is None or n_cut < partial[0][2]):
-                    partial = ((new, change, n_cut), (cost, m, g, exc, right, L))
-                if new is not None and not n_cut:
-                    break
-            if partial is not None:
-                (new, change, n_cut), (cost, m, g, exc, right, L) = partial
+                if new is not None:
+                    tried.append(((new, change, n_cut), (cost, m, g, exc, right, L)))
+                    if not n_cut:
+                        break
+            chosen = tried[0] if tried else None
+            if len(tried) == 2 and tried[1][1][0] <= WHOLE_MOVE * tried[0][1][0]:
+                chosen = tried[1]
+            if chosen is not None:
+                (new, change, n_cut), (cost, m, g, exc, right, L) = chosen
                 ring = np.vstack([coords[m], coords[m][:1]]) if cs.closed[m] else coords[m]
                 p = _at(ring, exc[0][0])
                 if n_cut:
