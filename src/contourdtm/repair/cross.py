@@ -203,11 +203,10 @@ def _moved(m, m_closed, g, g_closed, g_line, kin, eps, exc, right, L, delta, sid
     ``delta`` of ``g``; two excursions may be moved onto one stretch of it) or of ``kin`` (the other
     lines of ``m``'s level near it, or None: two lines of one level that crossed ``g`` there would be
     moved onto one offset of it) is cut out, ``delta`` beyond its crossings (an open gap), the others
-    moved all the same. Returns (the new
-    line's pieces, vertex arrays: one unless a stretch was cut out; the largest distance moved; the
-    number of stretches cut out), or (None, 0, 0). The excursions are handled together (a digitized
-    line crosses its neighbour tens of times); where ``m`` meets ``g`` elsewhere (a touch), the next round
-    of :func:`untangle` sees it."""
+    moved all the same. Returns (the new line's pieces, vertex arrays: one unless a stretch was cut
+    out; the largest distance moved; the number of stretches cut out), or (None, 0, 0). The
+    excursions are handled together (a digitized line crosses its neighbour tens of times); where
+    ``m`` meets ``g`` elsewhere (a touch), the next round of :func:`untangle` sees it."""
     gg = np.vstack([g, g[:1]]) if g_closed else g
     cg = cumulative(gg)
     Lg = float(cg[-1])
