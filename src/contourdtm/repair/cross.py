@@ -385,9 +385,10 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
 
         def kin_of(m, g):
             # where m may come to lie: round itself and g; the lines moved this round, where they are now
-            box = shapely.box(*shapely.bounds(shapely.union(lines_now[m], lines_now[g])))
+            bm, bg = shapely.bounds(lines_now[m]), shapely.bounds(lines_now[g])
+            box = shapely.box(*np.minimum(bm, bg)[:2], *np.maximum(bm, bg)[2:])  # of both: no overlay
             box = shapely.buffer(box, 2 * delta, quad_segs=1)
-            moved = np.array([k for k in changed if k in lines_now and cs.levels[k] == cs.levels[m]], np.int64)
+            moved = np.array([k for k in changed if cs.levels[k] == cs.levels[m]], np.int64)
             near = np.union1d(tree.query(box), moved[shapely.intersects(box, [lines_now[k] for k in moved])]
                               if len(moved) else moved)
             near = near[(cs.levels[near] == cs.levels[m]) & (near != m)]
