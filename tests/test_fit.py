@@ -162,3 +162,43 @@ def test_fit_out_of_memory_names_the_contour_fit(monkeypatch):
     monkeypatch.setattr(fit, "FIT_DUAL_PAIRS", -1)
     with pytest.raises(MemoryError, match="contour fit"):
         fit.fit_changes(*args)
+
+
+def _bowl_truth(spec):
+    t = spec.transform
+    X, Y = np.meshgrid(t.c + (np.arange(spec.shape[1]) + 0.5) * t.a, t.f + (np.arange(spec.shape[0]) + 0.5) * t.e)
+    return ((X - 503.0) ** 2 + (Y - 497.0) ** 2) / 1500.0
+
+
+@pytest.mark.parametrize("sigma", [0.0, 10.0 / 8, 10.0 / 3])
+def test_the_damping_follows_the_agreement_of_the_contours(sigma):
+    """fit_damping (cross-validation on the held-out vertices): the least damping on contours that
+    agree at the scale of a cell, more where their vertices are moved by noise (an eighth and a third
+    of the cell), and a grid nearer the true bowl than the least damping gives there."""
+    from contourdtm.raster.fit import FIT_DAMP, FIT_TOLERANCE, fit_damping, fit_to_contours
+
+    raw, spec, xy, lv = _bowl_fit_args()
+    xy = xy + np.random.default_rng(7).normal(0, sigma, xy.shape) if sigma else xy
+    tol = FIT_TOLERANCE * 10
+    damp = fit_damping(raw, spec, xy, lv, tol)
+    truth = _bowl_truth(spec)
+
+    def rmse(d):
+        return float(np.sqrt(np.nanmean((fit_to_contours(raw, spec, xy, lv, damp=d, tolerance=tol) - truth) ** 2)))
+    if sigma == 0:
+        assert damp == FIT_DAMP
+    else:
+        assert damp > FIT_DAMP and rmse(damp) < 0.9 * rmse(FIT_DAMP)
+    # None asks fit_damping
+    np.testing.assert_array_equal(fit_to_contours(raw, spec, xy, lv, damp=None, tolerance=tol),
+                                  fit_to_contours(raw, spec, xy, lv, damp=damp, tolerance=tol))
+
+
+def test_the_damping_of_too_few_vertices_is_the_least():
+    from contourdtm.raster.fit import FIT_CV_MIN, FIT_DAMP, fit_damping
+
+    raw, spec, xy, lv = _bowl_fit_args()
+    noisy = xy + np.random.default_rng(7).normal(0, 4.0, xy.shape)
+    n = 2 * FIT_CV_MIN - 2
+    assert fit_damping(raw, spec, noisy[:n], lv[:n], 0.35) == FIT_DAMP
+    assert fit_damping(raw, spec, noisy, lv, 0.35) > FIT_DAMP

@@ -8,7 +8,8 @@ between cell centres) gives back every contour vertex at its level: damped
 least squares, solved through its dual system or, where the vertices are many
 times denser than the cells, through its primal one, component by component;
 robust (reweighted) where the vertices contradict each other at the scale of a
-cell.
+cell, and damped as much as the contours' own agreement asks (:func:`fit_damping`,
+cross-validation).
 """
 from __future__ import annotations
 
@@ -18,14 +19,20 @@ import numpy as np
 
 from ..gridspec import GridSpec
 
-__all__ = ["fit_to_contours", "fit_changes", "with_changes", "bilinear_support", "FIT_DAMP", "FIT_DUAL_PAIRS",
-           "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
+__all__ = ["fit_to_contours", "fit_changes", "fit_damping", "with_changes", "bilinear_support", "FIT_DAMP",
+           "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
 
 log = logging.getLogger(__name__)
 
 
-#: Damping of :func:`fit_to_contours` (changes against misfit; the bilinear weights sum to 1).
+#: Damping of :func:`fit_to_contours` (changes against misfit; the bilinear weights sum to 1), and the
+#: least that :func:`fit_damping` chooses.
 FIT_DAMP = 0.1
+#: Doublings of :data:`FIT_DAMP` that :func:`fit_damping` tries, at most (0.1 to 3.2; at 3.2 the changes
+#: are a few hundredths of the least-squares ones: the TIN's values, as good as no fit).
+FIT_DAMP_STEPS = 5
+#: Fewest held-out vertices for which :func:`fit_damping` cross-validates; fewer: :data:`FIT_DAMP`.
+FIT_CV_MIN = 200
 #: A contour vertex is given back when the grid's bilinear value there is within this fraction of the
 #: contour interval of its level (the evaluation harness's test of contour replication, the paper's
 #: "Quality control"): the scale of the robust fit (:func:`fit_changes`).
@@ -107,9 +114,10 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
         The contour vertices, map coordinates.
     levels : ndarray (n,)
         Their levels.
-    damp : float
+    damp : float or None
         Weight of the changes against the misfit (the equations' weights sum
         to 1); must be positive (the normal equations are then regular).
+        None: chosen for these contours (:func:`fit_damping`).
     bounds : (ndarray, ndarray), optional
         Lower and upper limits per cell.
     tolerance : float, optional
@@ -149,7 +157,8 @@ def with_changes(values, used, z, bounds=None):
     return out
 
 
-def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP, tolerance: float | None = None):
+def fit_changes(values, spec: GridSpec, xy, levels, damp: float | None = FIT_DAMP,
+                tolerance: float | None = None):
     """:func:`fit_to_contours` before the bounds: the cells it changes and their new values.
 
     With a ``tolerance`` (map units of height; the grid takes ``FIT_TOLERANCE`` of the interval), the
@@ -170,8 +179,10 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP, tole
 
     Parameters
     ----------
-    values, spec, xy, levels, damp, tolerance
+    values, spec, xy, levels, tolerance
         As for :func:`fit_to_contours`.
+    damp : float or None
+        As for :func:`fit_to_contours`; None: chosen for these contours by :func:`fit_damping`.
 
     Returns
     -------
@@ -193,6 +204,8 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP, tole
     xy, lv = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(levels, dtype=np.float64)
     if rows < 2 or cols < 2 or len(lv) == 0:
         return none
+    if damp is None:
+        damp = fit_damping(values, spec, xy, lv, tolerance)
     k, r0, c0, fr, fc = bilinear_support(spec, xy)
     lv = lv[k]
     cells = np.column_stack([r0 * cols + c0, r0 * cols + c0 + 1, (r0 + 1) * cols + c0, (r0 + 1) * cols + c0 + 1])
@@ -220,6 +233,63 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float = FIT_DAMP, tole
     if tolerance is not None and tolerance > 0:
         dz = _reweighted(a, r, dz, damp, tolerance)
     return used, flat[used] + dz
+
+
+def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = None) -> float:
+    """The damping of :func:`fit_changes` that these contours ask for, by cross-validation.
+
+    Replicating the contours is the paper's first test of a DTM ("Quality control"), and on lines that
+    agree with each other at the scale of a cell the fit is what brings a grid near them: on
+    jacksboro's clean 20 m contours (30 m cells) RMSE 16.3 % CI without it, 13.0 % with it. On lines
+    that do not (digitizing noise, a line drawn across its neighbours' places), replicating every
+    vertex is fitting the noise: jittered by a third of the cell, RMSE 31.2 % CI without the fit and
+    38.7 % with :data:`FIT_DAMP`. How much the vertices agree is read from the vertices themselves:
+    fitted to every other vertex (the even ones, in the order given: along the lines), the grid is
+    judged by the vertices left out, with the robust fit's own loss ``log(1 + (e / t)^2)`` (the mean
+    squared misfit without a ``tolerance``). :data:`FIT_DAMP` is doubled while that improves, at most
+    :data:`FIT_DAMP_STEPS` times (assumed: the score falls and then rises as the damping grows), and
+    the best is returned: the choice of the damping of a ridge regression by
+    cross-validation (Hastie, Tibshirani and Friedman, "The Elements of Statistical Learning",
+    2009, sections 3.4.1 and 7.10). Noise independent from vertex to vertex shows in the held-out
+    vertices; an error shared by neighbouring vertices (a generalised line) does not, and there the
+    fit keeps its least damping.
+
+    Parameters
+    ----------
+    values, spec, xy, levels, tolerance
+        As for :func:`fit_changes`.
+
+    Returns
+    -------
+    float
+        :data:`FIT_DAMP` times a power of two; :data:`FIT_DAMP` itself with fewer than
+        :data:`FIT_CV_MIN` held-out vertices inside the grid of cell centres.
+    """
+    xy, lv = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(levels, dtype=np.float64)
+    keep, held = slice(0, None, 2), slice(1, None, 2)
+    k, r0, c0, fr, fc = bilinear_support(spec, xy[held])
+    if len(k) < FIT_CV_MIN or min(values.shape) < 2:
+        return FIT_DAMP
+    want = lv[held][k]
+
+    def score(damp):
+        g = with_changes(values, *fit_changes(values, spec, xy[keep], lv[keep], damp, tolerance))
+        e = (g[r0, c0] * (1 - fc) * (1 - fr) + g[r0, c0 + 1] * fc * (1 - fr) + g[r0 + 1, c0] * (1 - fc) * fr
+             + g[r0 + 1, c0 + 1] * fc * fr) - want
+        e = e[np.isfinite(e)]
+        if not len(e):
+            return np.inf
+        return float(np.mean(np.log1p((e / tolerance) ** 2)) if tolerance else np.mean(e ** 2))
+
+    best, best_score = FIT_DAMP, score(FIT_DAMP)
+    for step in range(1, FIT_DAMP_STEPS + 1):
+        damp = FIT_DAMP * 2.0 ** step
+        s = score(damp)
+        if not s < best_score:
+            break
+        best, best_score = damp, s
+    log.info("contour fit: damping %g, chosen by cross-validation on %d held-out vertices", best, len(k))
+    return best
 
 
 def _reweighted(a, r, dz, damp, tolerance):

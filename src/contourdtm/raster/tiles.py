@@ -8,7 +8,8 @@ is gridded as :func:`contourdtm.raster.gridding.grid_tin` grids a whole grid
 fit and the drainage of :func:`~contourdtm.raster.gridding.grid_tin`
 are local (the fit's changes are confined to the cells next to the contours;
 the depressions that sampling makes are a few cells wide), so the halo holds
-what they need; their result is defined by this fixed tiling, which does not
+what they need (the fit's damping is chosen once, on one tile, for all:
+:func:`_fit_damping`); their result is defined by this fixed tiling, which does not
 depend on the memory budget, the number of processes or the scheduler: the
 same input gives the same grid, byte for byte, run in one process, in
 several, or as tasks on a Dask cluster. A grid of one tile is computed whole,
@@ -38,7 +39,8 @@ from .._sorting import extent
 from ..axis import DEPRESSION, TOP
 from ..gridspec import GridSpec
 from ..parallel import submit
-from .window import drained, grid_whole, sampled
+from .fit import FIT_DAMP, fit_damping
+from .window import drained, fit_tolerance, grid_whole, sampled
 
 __all__ = ["TILE", "HALO", "tile_windows", "window_tin", "grid_tiles", "tile_bytes"]
 
@@ -240,6 +242,26 @@ def _tasks(tin, spec, windows, tile, halo, kw):
         yield sub, _sub_spec(spec, r0, c0, r1 - r0, c1 - c0), ((r - r0, r - r0 + nr), (c - c0, c - c0 + nc)), kw
 
 
+def _fit_damping(tin, spec, windows, tile, halo):
+    """The contour fit's damping for a grid of several tiles, chosen once
+    (:func:`contourdtm.raster.fit.fit_damping`) on the window of the tile that holds the most contour
+    vertices, so that every tile fits with the same one: no seam where two tiles meet, and a choice
+    that depends on the tiling only as the tiles' fit does (assumed: the contours are about as noisy
+    everywhere on the map)."""
+    n, t = tin.n_input, spec.transform
+    ntr, ntc = -(-spec.shape[0] // tile), -(-spec.shape[1] // tile)
+    col = np.floor((tin.xy[:n, 0] + tin.origin[0] - t.c) / t.a / tile)
+    row = np.floor((tin.xy[:n, 1] + tin.origin[1] - t.f) / t.e / tile)
+    inside = (col >= 0) & (row >= 0) & (col < ntc) & (row < ntr)
+    if not inside.any():
+        return FIT_DAMP
+    k = int(np.argmax(np.bincount((row[inside] * ntc + col[inside]).astype(np.int64), minlength=len(windows))))
+    sub, sub_spec, _, _ = next(_tasks(tin, spec, [windows[k]], tile, halo, {}))
+    grid, _ = sampled(sub, sub_spec, fit_contours=False, drainage=False)
+    m = sub.n_input
+    return fit_damping(grid.values, sub_spec, sub.xy[:m] + sub.origin, sub.z[:m], fit_tolerance(sub))
+
+
 def grid_tiles(tin, spec: GridSpec, *, fit_contours=True, drainage=True, tile: int = TILE, halo: int = HALO,
                executor=None, in_flight: int = 2):
     """Grid a TIN tile by tile (see the module's notes).
@@ -275,6 +297,8 @@ def grid_tiles(tin, spec: GridSpec, *, fit_contours=True, drainage=True, tile: i
     if len(windows) == 1:
         yield windows[0], grid_whole(tin, spec, **kw).values
         return
+    if fit_contours:
+        kw["damp"] = _fit_damping(tin, spec, windows, tile, halo)
     tasks = _tasks(tin, spec, windows, tile, halo, kw)
     if executor is None and in_flight < 2:
         for w, task in zip(windows, tasks):

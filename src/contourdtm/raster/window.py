@@ -14,14 +14,15 @@ import numpy as np
 from ..gridspec import Grid, GridSpec
 from .burn import burn_spots
 from .drainage import enforce_drainage
-from .fit import FIT_DAMP, FIT_TOLERANCE, fit_changes, with_changes
+from .fit import FIT_TOLERANCE, fit_changes, with_changes
 from .ranges import cell_range
 from .sample import breaks_array, rasterize_strips, strip_order
 
-__all__ = ["grid_whole", "sampled", "drained"]
+__all__ = ["grid_whole", "sampled", "drained", "fit_tolerance"]
 
 
-def grid_whole(tin, spec: GridSpec, fit_contours: bool = True, drainage: bool = True) -> Grid:
+def grid_whole(tin, spec: GridSpec, fit_contours: bool = True, drainage: bool = True, damp: float | None = None
+               ) -> Grid:
     """:func:`contourdtm.raster.gridding.grid_tin` of one window, computed whole.
 
     Parameters
@@ -33,12 +34,15 @@ def grid_whole(tin, spec: GridSpec, fit_contours: bool = True, drainage: bool = 
         The window.
     fit_contours, drainage : bool
         As for :func:`contourdtm.raster.gridding.grid_tin`.
+    damp : float, optional
+        The contour fit's damping (default: chosen on this window,
+        :func:`contourdtm.raster.fit.fit_damping`).
 
     Returns
     -------
     Grid
     """
-    return drained(tin, *sampled(tin, spec, fit_contours, drainage), drainage)
+    return drained(tin, *sampled(tin, spec, fit_contours, drainage, damp), drainage)
 
 
 def drained(tin, grid: Grid, ranges, drainage: bool = True) -> Grid:
@@ -61,13 +65,20 @@ def drained(tin, grid: Grid, ranges, drainage: bool = True) -> Grid:
     return enforce_drainage(grid, tin, ranges=ranges) if drainage else grid
 
 
-def sampled(tin, spec: GridSpec, fit_contours: bool = True, drainage: bool = True):
+def fit_tolerance(tin) -> float | None:
+    """The robust contour fit's scale for this TIN: :data:`FIT_TOLERANCE` of its contour interval
+    (None without one: least squares)."""
+    iv = float(tin.stats.get("interval", np.nan))
+    return FIT_TOLERANCE * iv if np.isfinite(iv) and iv > 0 else None
+
+
+def sampled(tin, spec: GridSpec, fit_contours: bool = True, drainage: bool = True, damp: float | None = None):
     """The first part of :func:`grid_whole`: the TIN sampled at the cell centres, fitted to the
     contours, with the spots burnt in.
 
     Parameters
     ----------
-    tin, spec, fit_contours, drainage
+    tin, spec, fit_contours, drainage, damp
         As for :func:`grid_whole`.
 
     Returns
@@ -88,10 +99,8 @@ def sampled(tin, spec: GridSpec, fit_contours: bool = True, drainage: bool = Tru
     with concurrent.futures.ThreadPoolExecutor(1) as ex:
         # the fit's solve (serial, the GIL let go) beside the cell ranges (the kernels let it go too)
         n = tin.n_input
-        iv = float(tin.stats.get("interval", np.nan))
-        tolerance = FIT_TOLERANCE * iv if np.isfinite(iv) and iv > 0 else None
-        fit = ex.submit(fit_changes, vals, spec, tin.xy[:n] + tin.origin, tin.z[:n], FIT_DAMP,
-                        tolerance) if fit_contours else None
+        fit = ex.submit(fit_changes, vals, spec, tin.xy[:n] + tin.origin, tin.z[:n], damp,
+                        fit_tolerance(tin)) if fit_contours else None
         ranges = cell_range(tin, spec, strips=strips) if (fit_contours or drainage) else None
         if fit is not None:
             vals = with_changes(vals, *fit.result(), bounds=ranges[:2])
