@@ -85,9 +85,9 @@ def test_tiles_equal_the_whole_grid(case, tile):
 
 
 def test_every_tile_fits_with_one_damping(case, monkeypatch):
-    """The contour fit's damping of a grid of several tiles is chosen once (on the tile with the
-    most contour vertices) and every tile fits with it: the tiles equal the whole grid fitted with
-    that damping."""
+    """The contour fit's damping of a grid of several tiles is chosen once (on the window of
+    CV_WINDOW cells with the most contour vertices) and every tile fits with it: the tiles equal the
+    whole grid fitted with that damping."""
     from contourdtm.raster import tiles as tiles_module
     from contourdtm.raster.window import grid_whole
 
@@ -98,8 +98,9 @@ def test_every_tile_fits_with_one_damping(case, monkeypatch):
         calls.append((sub_spec.shape, len(xy)))
         return 0.4
     monkeypatch.setattr(tiles_module, "fit_damping", chosen)
+    monkeypatch.setattr(tiles_module, "CV_WINDOW", 50)
     tiled = assemble(grid_tiles(tin, spec, tile=64), spec.shape)
-    assert len(calls) == 1 and calls[0][0][0] <= 64 + 2 * 64 and calls[0][1] > 0
+    assert len(calls) == 1 and calls[0][0][0] <= 50 + 2 * 64 and calls[0][1] > 0
     whole = grid_whole(tin, spec, damp=0.4).values
     assert np.nanmax(np.abs(whole - tiled)) < 1e-6
     assert np.nanmax(np.abs(grid_whole(tin, spec, damp=0.1).values - whole)) > 1e-3  # the damping counts

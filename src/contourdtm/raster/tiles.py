@@ -8,7 +8,7 @@ is gridded as :func:`contourdtm.raster.gridding.grid_tin` grids a whole grid
 fit and the drainage of :func:`~contourdtm.raster.gridding.grid_tin`
 are local (the fit's changes are confined to the cells next to the contours;
 the depressions that sampling makes are a few cells wide), so the halo holds
-what they need (the fit's damping is chosen once, on one tile, for all:
+what they need (the fit's damping is chosen once, on one window, for all tiles:
 :func:`_fit_damping`); their result is defined by this fixed tiling, which does not
 depend on the memory budget, the number of processes or the scheduler: the
 same input gives the same grid, byte for byte, run in one process, in
@@ -48,6 +48,9 @@ log = logging.getLogger(__name__)
 
 #: Cells a side of a tile's core.
 TILE = 2048
+#: Cells a side of the window on which a grid of several tiles chooses its contour fit's damping
+#: (:func:`_fit_damping`): at about a vertex a cell, a quarter of a million vertices.
+CV_WINDOW = 512
 #: Cells on each side of a tile that its computation also sees.
 HALO = 64
 #: Bytes per cell that gridding a window holds at its peak, temporaries per triangle included (measured:
@@ -242,21 +245,22 @@ def _tasks(tin, spec, windows, tile, halo, kw):
         yield sub, _sub_spec(spec, r0, c0, r1 - r0, c1 - c0), ((r - r0, r - r0 + nr), (c - c0, c - c0 + nc)), kw
 
 
-def _fit_damping(tin, spec, windows, tile, halo):
+def _fit_damping(tin, spec, halo):
     """The contour fit's damping for a grid of several tiles, chosen once
-    (:func:`contourdtm.raster.fit.fit_damping`) on the window of the tile that holds the most contour
-    vertices, so that every tile fits with the same one: no seam where two tiles meet, and a choice
-    that depends on the tiling only as the tiles' fit does (assumed: the contours are about as noisy
-    everywhere on the map)."""
+    (:func:`contourdtm.raster.fit.fit_damping`) on the window of :data:`CV_WINDOW` cells a side (in
+    the fixed tiling of that size) that holds the most contour vertices, with its halo, so that every
+    tile fits with the same one: no seam where two tiles meet, and a choice that does not depend on
+    the tile size (assumed: the contours are about as noisy everywhere on the map)."""
     n, t = tin.n_input, spec.transform
-    ntr, ntc = -(-spec.shape[0] // tile), -(-spec.shape[1] // tile)
-    col = np.floor((tin.xy[:n, 0] + tin.origin[0] - t.c) / t.a / tile)
-    row = np.floor((tin.xy[:n, 1] + tin.origin[1] - t.f) / t.e / tile)
+    windows = tile_windows(spec.shape, CV_WINDOW)
+    ntr, ntc = -(-spec.shape[0] // CV_WINDOW), -(-spec.shape[1] // CV_WINDOW)
+    col = np.floor((tin.xy[:n, 0] + tin.origin[0] - t.c) / t.a / CV_WINDOW)
+    row = np.floor((tin.xy[:n, 1] + tin.origin[1] - t.f) / t.e / CV_WINDOW)
     inside = (col >= 0) & (row >= 0) & (col < ntc) & (row < ntr)
     if not inside.any():
         return FIT_DAMP
     k = int(np.argmax(np.bincount((row[inside] * ntc + col[inside]).astype(np.int64), minlength=len(windows))))
-    sub, sub_spec, _, _ = next(_tasks(tin, spec, [windows[k]], tile, halo, {}))
+    sub, sub_spec, _, _ = next(_tasks(tin, spec, [windows[k]], CV_WINDOW, halo, {}))
     grid, _ = sampled(sub, sub_spec, fit_contours=False, drainage=False)
     m = sub.n_input
     return fit_damping(grid.values, sub_spec, sub.xy[:m] + sub.origin, sub.z[:m], fit_tolerance(sub))
@@ -298,7 +302,7 @@ def grid_tiles(tin, spec: GridSpec, *, fit_contours=True, drainage=True, tile: i
         yield windows[0], grid_whole(tin, spec, **kw).values
         return
     if fit_contours:
-        kw["damp"] = _fit_damping(tin, spec, windows, tile, halo)
+        kw["damp"] = _fit_damping(tin, spec, halo)
     tasks = _tasks(tin, spec, windows, tile, halo, kw)
     if executor is None and in_flight < 2:
         for w, task in zip(windows, tasks):
