@@ -371,3 +371,47 @@ def test_axis_means_and_line_widths_are_the_bincount_sums(seed):
     _, _, lsum, lcnt = _line_widths(faces, axis, mv, wv, n_lines)
     np.testing.assert_array_equal(lsum, np.bincount(lines, weights=np.concatenate(widths), minlength=n_lines))
     np.testing.assert_array_equal(lcnt, np.bincount(lines, minlength=n_lines).astype(np.float64))
+
+
+def _bay(drain_out=True, monkeypatch=None):
+    """A bay below a 100 contour that reaches the map's bottom edge only through a neck (a valley
+    that narrows on its way out of the map), the 110 contour 60 m outside it, on a 1 km map: the
+    grid (10 m cells) and the bay's face's cells."""
+    import contourdtm.heights as heights
+    from contourdtm.grid import grid_tin, spec_from_bounds
+
+    if not drain_out:
+        monkeypatch.setattr(heights, "_drain_out", lambda *a: None)
+    line = shapely.LineString([(450, -50), (450, 100), (200, 300), (200, 700), (500, 850), (800, 700), (800, 300),
+                               (550, 100), (550, -50)])
+    bay = shapely.Polygon(line.coords)
+    outer = shapely.LineString(bay.buffer(60, join_style="mitre").exterior.coords)
+    frame = (0, 0, 1000, 1000)
+    box = shapely.box(*frame)
+    outer = shapely.line_merge(outer.intersection(box))
+    tin = contourdtm.build_tin([line.intersection(box), outer], [100.0, 110.0], frame=frame, spacing=10.0)
+    spec = spec_from_bounds(frame, 10.0)
+    grid = grid_tin(tin, like=spec).values
+    t = spec.transform
+    X, Y = np.meshgrid(t.c + (np.arange(spec.shape[1]) + 0.5) * t.a, t.f + (np.arange(spec.shape[0]) + 0.5) * t.e)
+    inside = shapely.contains_xy(bay, X, Y)
+    return grid, inside
+
+
+def test_a_lowland_that_runs_off_the_map_has_no_closed_hollow(monkeypatch):
+    """A one-level depression face that reaches the frame takes the band's slope carried on, deeper
+    where it is wider: without the spill rule (_drain_out) the bay, wider than its neck, is a closed
+    hollow of the grid; with it (the way out breached), every cell drains out of the map, and the
+    bay stays below its shore and within the cap."""
+    from contourdtm.raster.drainage import fill, outlets
+
+    def hollow(grid):
+        return fill(grid, outlets(np.isfinite(grid), np.zeros(grid.shape, bool))) - grid
+
+    before, inside = _bay(False, monkeypatch)
+    assert np.nanmax(hollow(before)[inside]) > 1.0
+    monkeypatch.undo()
+    after, inside = _bay()
+    assert np.nanmax(hollow(after)) < 1e-9
+    assert np.nanmax(after[inside]) <= 100.0 + 1e-9 and np.nanmin(after[inside]) > 100.0 - TOP_CAP * 10 - 1e-9
+    assert np.nanmean(after[inside]) < 99.0

@@ -55,7 +55,9 @@ slope of the band at the contour nearest to the face's farthest point in the
 map, lowered if need be so that this point stays within the cap (a lowland
 beyond the last contour too: the expected surface there, the deeper of it and
 this ramp, was measured to add closed depressions where the truth drains out
-of the map). Where no turn is needed, a face inside the map and one cut by the
+of the map). A lowland's ramp is deeper where the face is wider, so the way out
+of the map from each hollow it makes is breached (:func:`_drain_out`): a face
+that runs off the map has no closed depression. Where no turn is needed, a face inside the map and one cut by the
 frame take the same surface, the band's slope carried on, so a frame that cuts
 a face changes it little. Neither depends on the contours beyond the frame, nor
 on where the frame is unless it cuts off that farthest point. With no evidence
@@ -79,6 +81,8 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
 from ._jit import inline_in_parallel, kernel, numba
@@ -253,6 +257,7 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     zp[fpts_one] = extrapolate(pface[fpts_one], d_fr)
     if map_frame is not None:
         _cap_in_map(faces, axis, z, zp, pface, one & faces.face_frame & (sign != 0), sign, lo_f, cap_z, map_frame)
+        _drain_out(faces, axis, z, zp, pface, one & faces.face_frame & (sign < 0), map_frame)
     k_one = np.select([sign > 0, sign < 0], [TOP, DEPRESSION], LEVEL)
     relabel = one_c[axis.face] & (kind != HAIR)
     kind[relabel] = k_one[axis.face[relabel]]
@@ -366,6 +371,79 @@ def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame
     zp[:] = Z[:npts]
     z[:] = Z[npts:]
     log.debug("heights: %d vertices beyond the frame lowered to keep the map within the cap", len(k))
+
+
+def _drain_out(faces, axis, z, zp, pface, lowland, map_frame):
+    """Lower, in place, the heights of the axis vertices and frame points of the one-level faces
+    ``lowland`` (depressions that reach the frame: lowlands that run off the map) on the way out of
+    the map from a closed hollow of the TIN, to the hollow's floor.
+
+    Such a face takes the band's slope carried on, ``z = L - slope * d`` (the distance ``d`` to its
+    contour): deeper where the face is wider, so a valley that narrows on its way out of the map, or
+    a lake whose shore reaches the frame, gets closed hollows along its floor. The contours say none:
+    a depression inside the map would have had its own contour, and the face drains out beyond the
+    frame. The paths out are those of the priority flood of the TIN's edges within the face (axis
+    vertex to its pointers on the frame, axis vertex to the axis vertex of each neighbouring
+    triangle, as in :func:`_cap_in_map`) from the vertices beyond the map frame (Barnes, Lehman and
+    Mulla, "Priority-flood", Computers & Geosciences 62, 2014): the minimax paths of a minimum
+    spanning tree of the edges weighted by their higher end (Hu, "The maximum capacity route
+    problem", Operations Research 9, 1961; scipy's ``minimum_spanning_tree``). Each vertex in the map
+    is lowered to the lowest height in the map that drains through it (breaching, as Lindsay,
+    "Efficient hybrid breaching-filling sink removal methods", Hydrological Processes 30, 2016, does
+    on grids): the heights never rise on the way out. Breaching, not filling: raising the hollows to
+    their spill level made jacksboro's 40 m map 1.2 % worse in RMSE (valleys that still descend
+    beyond the narrows), breaching changed it by 0.07 %; both removed the same closed depressions."""
+    ra = np.flatnonzero(lowland[axis.face])
+    if not len(ra):
+        return
+    npts, n = len(faces.points), axis.n
+    x0, y0, x1, y1 = map_frame
+    xy = np.vstack([faces.points, axis.xy])
+    Z = np.r_[zp, z]
+    face = np.r_[np.where(faces.line == FRAME, pface, -1), axis.face]
+    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
+    vid[axis.tri] = np.arange(n)
+    nb = faces.neighbors[axis.tri[ra]]
+    nbv = np.where(nb >= 0, vid[np.maximum(nb, 0)], -1).ravel()
+    own = np.repeat(npts + ra, 3)
+    a = np.r_[own, own[nbv >= 0]]
+    b = np.r_[axis.pointers[ra].ravel(), npts + nbv[nbv >= 0]]
+    keep = (face[b] == face[a]) & np.isfinite(Z[a]) & np.isfinite(Z[b])
+    a, b = a[keep], b[keep]
+    if not len(a):
+        return
+    nodes, ab = np.unique(np.r_[a, b], return_inverse=True)
+    a, b = ab[:len(a)], ab[len(a):]
+    eps = 1e-9 * max(x1 - x0, y1 - y0)
+    p = xy[nodes]
+    beyond = (p[:, 0] < x0 - eps) | (p[:, 0] > x1 + eps) | (p[:, 1] < y0 - eps) | (p[:, 1] > y1 + eps)
+    if not beyond.any() or beyond.all():
+        return
+    zn = Z[nodes]
+    m = len(nodes)
+    # edge weight: the higher end (shifted positive: a zero is no edge); a root (m) joined to every
+    # vertex beyond the frame, below every edge
+    pair = np.unique(np.sort(np.column_stack([a, b]), axis=1), axis=0)
+    pair = pair[pair[:, 0] != pair[:, 1]]
+    out = np.flatnonzero(beyond)
+    w = np.maximum(zn[pair[:, 0]], zn[pair[:, 1]]) - zn.min() + 1.0
+    g = coo_matrix((np.r_[w, np.full(len(out), 0.5)], (np.r_[pair[:, 0], np.full(len(out), m)],
+                                                        np.r_[pair[:, 1], out])), shape=(m + 1, m + 1))
+    order, pred = breadth_first_order(minimum_spanning_tree(g.tocsr()), m, directed=False)
+    # the lowest height in the map among the vertices that drain through each one: children first
+    low = np.where(beyond, np.inf, zn).tolist() + [np.inf]
+    parent = pred.tolist()
+    for v in order[:0:-1].tolist():
+        if low[v] < low[parent[v]]:
+            low[parent[v]] = low[v]
+    low = np.asarray(low[:m])
+    down = ~beyond & (low < zn)
+    if not down.any():
+        return
+    Z[nodes[down]] = low[down]
+    zp[:] = Z[:npts]
+    z[:] = Z[npts:]
+    log.debug("heights: %d vertices of lowlands that run off the map lowered on their way out", int(down.sum()))
 
 
 @numba.njit(cache=True, inline=inline_in_parallel)

@@ -123,8 +123,8 @@ def _on_segments_pass(p, q, X0, ax, Y0, ey, rows, cols, tol, out, fill):
 
 def _cell_bounds(tin, spec, X0, Y0):
     """Bounds of each cell from the face that holds its centre (lo, hi; -inf / inf where none), and the
-    depression outlets: cells whose centre lies in a depression face, and the cells that hold the axis
-    vertices of a depression face that holds no cell centre."""
+    depression outlets: cells whose centre lies in a depression face inside the map, and the cells that
+    hold the axis vertices of such a face that holds no cell centre."""
     rows, cols = spec.shape
     t = spec.transform
     faces = tin.faces
@@ -145,11 +145,14 @@ def _cell_bounds(tin, spec, X0, Y0):
     fhi = np.where(one & (sign > 0), hi + reach, hi)
     flo = np.where(np.isfinite(flo), flo, -np.inf)
     fhi = np.where(np.isfinite(fhi), fhi, np.inf)
-    dep = sign[cf] < 0
+    # a lowland that runs off the map (a one-level depression face that reaches the frame) drains out of
+    # it (contourdtm.heights, "_drain_out"): no outlet
+    closed = ~np.r_[faces.face_frame, True]
+    dep = (sign[cf] < 0) & closed[cf]
     # a depression smaller than a cell, whose face holds no cell centre: the cells that hold its axis
     has_centre = np.zeros(nf + 1, bool)
     has_centre[cf[dep]] = True
-    av = (tin.axis_kind == DEPRESSION) & ~has_centre[tin.axis.face]
+    av = (tin.axis_kind == DEPRESSION) & ~has_centre[tin.axis.face] & closed[tin.axis.face]
     if av.any():
         xy = tin.axis.xy[av]
         c = np.floor((xy[:, 0] - X0) / t.a).astype(np.int64)
