@@ -20,7 +20,7 @@ import numpy as np
 from ..gridspec import GridSpec
 
 __all__ = ["fit_to_contours", "fit_changes", "fit_damping", "with_changes", "bilinear_support", "FIT_DAMP",
-           "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
+           "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +33,11 @@ FIT_DAMP = 0.1
 FIT_DAMP_STEPS = 5
 #: Fewest held-out vertices for which :func:`fit_damping` cross-validates; fewer: :data:`FIT_DAMP`.
 FIT_CV_MIN = 200
+#: Least relative gain of the held-out score for which :func:`fit_damping` doubles the damping: the
+#: fit's replication of the contours is given up only where the held-out vertices clearly ask for it.
+#: Measured, the first doubling: 0.01 to 0.4 % on the harness's clean maps (where it cost up to 0.7 % of
+#: RMSE), 2.9 to 8.4 % on maps jittered by an eighth or a third of the cell.
+FIT_CV_GAIN = 0.01
 #: A contour vertex is given back when the grid's bilinear value there is within this fraction of the
 #: contour interval of its level (the evaluation harness's test of contour replication, the paper's
 #: "Quality control"): the scale of the robust fit (:func:`fit_changes`).
@@ -246,9 +251,9 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
     38.7 % with :data:`FIT_DAMP`. How much the vertices agree is read from the vertices themselves:
     fitted to every other vertex (the even ones, in the order given: along the lines), the grid is
     judged by the vertices left out, with the robust fit's own loss ``log(1 + (e / t)^2)`` (the mean
-    squared misfit without a ``tolerance``). :data:`FIT_DAMP` is doubled while that improves, at most
-    :data:`FIT_DAMP_STEPS` times (assumed: the score falls and then rises as the damping grows), and
-    the best is returned: the choice of the damping of a ridge regression by
+    squared misfit without a ``tolerance``). :data:`FIT_DAMP` is doubled while that improves by at
+    least :data:`FIT_CV_GAIN`, at most :data:`FIT_DAMP_STEPS` times (assumed: the score falls and
+    then rises as the damping grows), and the best is returned: the choice of the damping of a ridge regression by
     cross-validation (Hastie, Tibshirani and Friedman, "The Elements of Statistical Learning",
     2009, sections 3.4.1 and 7.10). Noise independent from vertex to vertex shows in the held-out
     vertices; an error shared by neighbouring vertices (a generalised line) does not, and there the
@@ -282,10 +287,12 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
         return float(np.mean(np.log1p((e / tolerance) ** 2)) if tolerance else np.mean(e ** 2))
 
     best, best_score = FIT_DAMP, score(FIT_DAMP)
+    log.debug("contour fit: damping %g, held-out score %.6g", best, best_score)
     for step in range(1, FIT_DAMP_STEPS + 1):
         damp = FIT_DAMP * 2.0 ** step
         s = score(damp)
-        if not s < best_score:
+        log.debug("contour fit: damping %g, held-out score %.6g", damp, s)
+        if not s < (1.0 - FIT_CV_GAIN) * best_score:
             break
         best, best_score = damp, s
     log.info("contour fit: damping %g, chosen by cross-validation on %d held-out vertices", best, len(k))
