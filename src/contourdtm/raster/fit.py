@@ -20,7 +20,7 @@ import numpy as np
 from ..gridspec import GridSpec
 
 __all__ = ["fit_to_contours", "fit_changes", "fit_damping", "with_changes", "bilinear_support", "FIT_DAMP",
-           "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
+           "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_CV_RTOL", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +33,10 @@ FIT_DAMP = 0.1
 FIT_DAMP_STEPS = 5
 #: Fewest held-out vertices for which :func:`fit_damping` cross-validates; fewer: :data:`FIT_DAMP`.
 FIT_CV_MIN = 200
+#: Relative residual at which the robust rounds of :func:`fit_damping`'s trial fits stop: their changes
+#: are then within a few millimetres of :data:`FIT_ROBUST_RTOL`'s (jacksboro, clean and jittered), far
+#: below what the held-out score tells apart, at half the time.
+FIT_CV_RTOL = 1e-6
 #: Least relative gain of the held-out score for which :func:`fit_damping` doubles the damping: the
 #: fit's replication of the contours is given up only where the held-out vertices clearly ask for it.
 #: Measured, the first doubling: 0.01 to 0.4 % on the harness's clean maps (where it cost up to 0.7 % of
@@ -202,15 +206,21 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float | None = FIT_DAM
     MemoryError
         Naming the contour fit and its unknowns.
     """
+    rows, cols = values.shape
+    xy, lv = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(levels, dtype=np.float64)
+    if rows < 2 or cols < 2 or len(lv) == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    if damp is None:
+        damp = fit_damping(values, spec, xy, lv, tolerance)
+    return _fit_changes(values, spec, xy, lv, damp, tolerance, FIT_ROBUST_RTOL)
+
+
+def _fit_changes(values, spec, xy, lv, damp, tolerance, rtol):
+    """:func:`fit_changes` with its damping given, the robust rounds to the relative residual ``rtol``."""
     import scipy.sparse as sp
 
     rows, cols = values.shape
     none = np.zeros(0, np.int64), np.zeros(0)
-    xy, lv = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(levels, dtype=np.float64)
-    if rows < 2 or cols < 2 or len(lv) == 0:
-        return none
-    if damp is None:
-        damp = fit_damping(values, spec, xy, lv, tolerance)
     k, r0, c0, fr, fc = bilinear_support(spec, xy)
     lv = lv[k]
     cells = np.column_stack([r0 * cols + c0, r0 * cols + c0 + 1, (r0 + 1) * cols + c0, (r0 + 1) * cols + c0 + 1])
@@ -236,7 +246,7 @@ def fit_changes(values, spec: GridSpec, xy, levels, damp: float | None = FIT_DAM
         raise ValueError(f"damp must be positive, not {damp!r}")
     dz = _fit_solve(a, r, damp)
     if tolerance is not None and tolerance > 0:
-        dz = _reweighted(a, r, dz, damp, tolerance)
+        dz = _reweighted(a, r, dz, damp, tolerance, rtol)
     return used, flat[used] + dz
 
 
@@ -278,7 +288,7 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
     want = lv[held][k]
 
     def score(damp):
-        g = with_changes(values, *fit_changes(values, spec, xy[keep], lv[keep], damp, tolerance))
+        g = with_changes(values, *_fit_changes(values, spec, xy[keep], lv[keep], damp, tolerance, FIT_CV_RTOL))
         e = (g[r0, c0] * (1 - fc) * (1 - fr) + g[r0, c0 + 1] * fc * (1 - fr) + g[r0 + 1, c0] * (1 - fc) * fr
              + g[r0 + 1, c0 + 1] * fc * fr) - want
         e = e[np.isfinite(e)]
@@ -299,7 +309,7 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
     return best
 
 
-def _reweighted(a, r, dz, damp, tolerance):
+def _reweighted(a, r, dz, damp, tolerance, rtol=FIT_ROBUST_RTOL):
     """The robust fit's rounds (:func:`fit_changes`): ``(A'WA + damp^2 I) dz = A'Wr`` with Cauchy's
     weights ``W`` of the last solution's misfits, by conjugate gradients from it (a factorization a
     round cost jacksboro's clean build a third more time; the rounds change little, and the
@@ -310,8 +320,8 @@ def _reweighted(a, r, dz, damp, tolerance):
     damping = damp ** 2 * sp.identity(a.shape[1], format="csr")
     for _ in range(FIT_ROBUST_ROUNDS):
         w = 1.0 / (1.0 + ((r - a @ dz) / tolerance) ** 2)
-        dz = _pcg((at @ sp.diags(w, format="csr") @ a + damping).tocsr(), at @ (w * r), FIT_ROBUST_RTOL,
-                  FIT_CG_MAXITER, x0=dz)
+        dz = _pcg((at @ sp.diags(w, format="csr") @ a + damping).tocsr(), at @ (w * r), rtol, FIT_CG_MAXITER,
+                  x0=dz)
     return dz
 
 
