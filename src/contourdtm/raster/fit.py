@@ -20,7 +20,8 @@ import numpy as np
 from ..gridspec import GridSpec
 
 __all__ = ["fit_to_contours", "fit_changes", "fit_damping", "with_changes", "bilinear_support", "FIT_DAMP",
-           "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_CV_RTOL", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
+           "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_CV_RTOL", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS",
+           "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
 
 log = logging.getLogger(__name__)
 
@@ -263,9 +264,9 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
     judged by the vertices left out, with the robust fit's own loss ``log(1 + (e / t)^2)`` (the mean
     squared misfit without a ``tolerance``). :data:`FIT_DAMP` is doubled while that improves by at
     least :data:`FIT_CV_GAIN`, at most :data:`FIT_DAMP_STEPS` times (assumed: the score falls and
-    then rises as the damping grows), and the best is returned: the choice of the damping of a ridge regression by
-    cross-validation (Hastie, Tibshirani and Friedman, "The Elements of Statistical Learning",
-    2009, sections 3.4.1 and 7.10). Noise independent from vertex to vertex shows in the held-out
+    then rises as the damping grows), and the best is returned: the choice of the damping of a
+    ridge regression by cross-validation (Hastie, Tibshirani and Friedman, "The Elements of
+    Statistical Learning", 2009, sections 3.4.1 and 7.10). Noise independent from vertex to vertex shows in the held-out
     vertices; an error shared by neighbouring vertices (a generalised line) does not, and there the
     fit keeps its least damping.
 
