@@ -57,11 +57,12 @@ beyond the last contour too: the expected surface there, the deeper of it and
 this ramp, was measured to add closed depressions where the truth drains out
 of the map). A lowland's ramp is deeper where the face is wider, so the way out
 of the map from each hollow it makes is breached (:func:`_drain_out`): a face
-that runs off the map has no closed depression. Where no turn is needed, a face inside the map and one cut by the
-frame take the same surface, the band's slope carried on, so a frame that cuts
-a face changes it little. Neither depends on the contours beyond the frame, nor
-on where the frame is unless it cuts off that farthest point. With no evidence
-either way the face stays flat, at its level, which is the expected surface
+that runs off the map has no closed depression. Where no turn is needed, a face
+inside the map and one cut by the frame take the same surface, the band's slope
+carried on, so a frame that cuts a face changes it little. Neither depends on
+the contours beyond the frame, nor on where the frame is unless it cuts off
+that farthest point. With no evidence either way the face stays flat, at its
+level, which is the expected surface
 when a top and a depression are equally likely, and a warning says where. A
 one-level face with spot heights on one side of its level is a top or a
 depression by them (and tells its neighbours so); its axis runs between the

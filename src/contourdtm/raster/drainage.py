@@ -56,11 +56,11 @@ def enforce_drainage(grid: Grid, tin, *, keep: str = "faces", report: bool = Fal
 
     Cells whose centre lies in a depression face inside the map, and the
     cells that hold the axis of such a face that holds no cell centre (a
-    depression smaller than a cell), are outlets: real depressions stay. (A
+    depression smaller than a cell), are outlets: real depressions stay (a
     one-level depression face that reaches the frame is a lowland that runs
-    off the map, with no hollow in the TIN: it drains like any other face.) So are the
-    grid's border and the cells next to nodata (as for a priority flood),
-    and cells that hold a spot height keep its value. A depression that
+    off the map, with no hollow in the TIN: it drains like any other face).
+    So are the grid's border and the cells next to nodata (as for a priority
+    flood), and cells that hold a spot height keep its value. A depression that
     cannot be drained within these bounds (a sliver of a band narrower than
     a cell, between cells of the next band) stays as it is; ``report``
     counts its cells.
