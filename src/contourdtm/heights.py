@@ -297,6 +297,26 @@ def axis_heights(contours: ContourSet, faces: Faces, axis: MedialAxis, interval:
     return Heights(points=zp, axis=z, kind=kind, face_sign=sign.astype(np.int8))
 
 
+def _in_map(xy, map_frame):
+    """Whether the points ``xy`` lie in the map frame (to a billionth of its size: on it is in)."""
+    x0, y0, x1, y1 = map_frame
+    eps = 1e-9 * max(x1 - x0, y1 - y0)
+    return (xy[:, 0] >= x0 - eps) & (xy[:, 0] <= x1 + eps) & (xy[:, 1] >= y0 - eps) & (xy[:, 1] <= y1 + eps)
+
+
+def _tin_edges(faces, axis, ra):
+    """The TIN's edges (as :func:`contourdtm.tin.assemble` makes them) from the axis vertices ``ra``:
+    each to its three pointers, and to the axis vertex of each neighbouring triangle; both ends
+    numbered over the face points then the axis vertices (axis vertex ``v`` is ``len(points) + v``)."""
+    npts = len(faces.points)
+    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
+    vid[axis.tri] = np.arange(axis.n)
+    nb = faces.neighbors[axis.tri[ra]]
+    nbv = np.where(nb >= 0, vid[np.maximum(nb, 0)], -1).ravel()
+    own = np.repeat(npts + ra, 3)
+    return np.r_[own, own[nbv >= 0]], np.r_[axis.pointers[ra].ravel(), npts + nbv[nbv >= 0]]
+
+
 def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame):
     """Lower, in place, the heights of the vertices beyond the map frame of the one-level faces
     ``capped`` just enough that no TIN edge from a vertex in the map to them rises above the cap
@@ -314,13 +334,11 @@ def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame
     crossings bounds the map (but for a triangle wholly beyond a corner of the frame that cuts it).
     Axis vertices at one place (one TIN vertex) take the lowest bound of any of them."""
     npts = len(faces.points)
-    n = axis.n
     x0, y0, x1, y1 = map_frame
     xy = np.vstack([faces.points, axis.xy])
     Z = np.r_[zp, z]
     face = np.r_[pface, axis.face]
-    eps = 1e-9 * max(x1 - x0, y1 - y0)
-    inside = (xy[:, 0] >= x0 - eps) & (xy[:, 0] <= x1 + eps) & (xy[:, 1] >= y0 - eps) & (xy[:, 1] <= y1 + eps)
+    inside = _in_map(xy, map_frame)
     # adjustable: axis vertices and frame points beyond the map, in a capped face
     free = ~inside & (face >= 0) & capped[np.maximum(face, 0)]
     free[:npts] &= faces.line == FRAME
@@ -328,14 +346,7 @@ def _cap_in_map(faces, axis, z, zp, pface, capped, sign, level, cap_z, map_frame
         return
     # the edges with a free end: those of the free axis vertices and of the axis vertices with a free
     # pointer (an axis-to-axis edge is one of both ends'; the bound below is a minimum, whatever the order)
-    ra = np.flatnonzero(free[npts:] | _any_pointer(free, axis.pointers))
-    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
-    vid[axis.tri] = np.arange(n)
-    nb = faces.neighbors[axis.tri[ra]]
-    nbv = np.where(nb >= 0, vid[np.maximum(nb, 0)], -1)
-    own = np.repeat(npts + ra, 3)
-    a = np.r_[own, own[nbv.ravel() >= 0]]
-    b = np.r_[axis.pointers[ra].ravel(), npts + nbv.ravel()[nbv.ravel() >= 0]]
+    a, b = _tin_edges(faces, axis, np.flatnonzero(free[npts:] | _any_pointer(free, axis.pointers)))
     # the edges (p, q) from a vertex in the map to a free one beyond it, either way round
     fwd, bwd = inside[a] & free[b], inside[b] & free[a]
     p, q = np.r_[a[fwd], b[bwd]], np.r_[b[fwd], a[bwd]]
@@ -397,27 +408,18 @@ def _drain_out(faces, axis, z, zp, pface, lowland, map_frame):
     ra = np.flatnonzero(lowland[axis.face])
     if not len(ra):
         return
-    npts, n = len(faces.points), axis.n
-    x0, y0, x1, y1 = map_frame
+    npts = len(faces.points)
     xy = np.vstack([faces.points, axis.xy])
     Z = np.r_[zp, z]
     face = np.r_[np.where(faces.line == FRAME, pface, -1), axis.face]
-    vid = np.full(len(faces.simplices), -1, dtype=np.int64)
-    vid[axis.tri] = np.arange(n)
-    nb = faces.neighbors[axis.tri[ra]]
-    nbv = np.where(nb >= 0, vid[np.maximum(nb, 0)], -1).ravel()
-    own = np.repeat(npts + ra, 3)
-    a = np.r_[own, own[nbv >= 0]]
-    b = np.r_[axis.pointers[ra].ravel(), npts + nbv[nbv >= 0]]
+    a, b = _tin_edges(faces, axis, ra)
     keep = (face[b] == face[a]) & np.isfinite(Z[a]) & np.isfinite(Z[b])
     a, b = a[keep], b[keep]
     if not len(a):
         return
     nodes, ab = np.unique(np.r_[a, b], return_inverse=True)
     a, b = ab[:len(a)], ab[len(a):]
-    eps = 1e-9 * max(x1 - x0, y1 - y0)
-    p = xy[nodes]
-    beyond = (p[:, 0] < x0 - eps) | (p[:, 0] > x1 + eps) | (p[:, 1] < y0 - eps) | (p[:, 1] > y1 + eps)
+    beyond = ~_in_map(xy[nodes], map_frame)
     if not beyond.any() or beyond.all():
         return
     zn = Z[nodes]
