@@ -15,6 +15,7 @@ import shapely
 from .._sorting import group
 from ..contours import ContourSet
 from ..gridspec import GridSpec
+from ..raster.fit import bilinear_support, bilinear_values
 from ._shared import STRICT, json_number
 
 __all__ = ["RECONTOUR_OFFSET", "sample_bilinear", "recontour", "Replication", "contour_replication"]
@@ -44,19 +45,11 @@ def sample_bilinear(values, spec: GridSpec, x, y):
     values = np.asarray(values, dtype=np.float64)
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
-    rows, cols = values.shape
     out = np.full(x.shape, np.nan)
-    if rows < 2 or cols < 2:
-        return out
-    t = spec.transform
-    col = (x - t.c) / t.a - 0.5
-    row = (y - t.f) / t.e - 0.5
-    ok = (col >= 0) & (row >= 0) & (col <= cols - 1) & (row <= rows - 1)
-    c0 = np.clip(np.floor(col[ok]).astype(np.int64), 0, cols - 2)
-    r0 = np.clip(np.floor(row[ok]).astype(np.int64), 0, rows - 2)
-    fc, fr = col[ok] - c0, row[ok] - r0
-    out[ok] = (values[r0, c0] * (1 - fc) * (1 - fr) + values[r0, c0 + 1] * fc * (1 - fr)
-               + values[r0 + 1, c0] * (1 - fc) * fr + values[r0 + 1, c0 + 1] * fc * fr)
+    # the grid of the values' own shape (the support reads only the transform and the shape)
+    k, r0, c0, fr, fc = bilinear_support(GridSpec(spec.transform, values.shape, spec.crs),
+                                         np.column_stack([x.ravel(), y.ravel()]))
+    out.ravel()[k] = bilinear_values(values, r0, c0, fr, fc)
     return out
 
 

@@ -19,9 +19,10 @@ import numpy as np
 
 from ..gridspec import GridSpec
 
-__all__ = ["fit_to_contours", "fit_changes", "fit_damping", "with_changes", "bilinear_support", "FIT_DAMP",
-           "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_CV_RTOL", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS",
-           "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS", "FIT_ROBUST_RTOL"]
+__all__ = ["fit_to_contours", "fit_changes", "fit_damping", "with_changes", "bilinear_support", "bilinear_values",
+           "FIT_DAMP", "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_CV_RTOL", "FIT_DUAL_PAIRS",
+           "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS",
+           "FIT_ROBUST_RTOL"]
 
 log = logging.getLogger(__name__)
 
@@ -290,8 +291,7 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
 
     def score(damp):
         g = with_changes(values, *_fit_changes(values, spec, xy[keep], lv[keep], damp, tolerance, FIT_CV_RTOL))
-        e = (g[r0, c0] * (1 - fc) * (1 - fr) + g[r0, c0 + 1] * fc * (1 - fr) + g[r0 + 1, c0] * (1 - fc) * fr
-             + g[r0 + 1, c0 + 1] * fc * fr) - want
+        e = bilinear_values(g, r0, c0, fr, fc) - want
         e = e[np.isfinite(e)]
         if not len(e):
             return np.inf
@@ -310,7 +310,7 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
     return best
 
 
-def _reweighted(a, r, dz, damp, tolerance, rtol=FIT_ROBUST_RTOL):
+def _reweighted(a, r, dz, damp, tolerance, rtol):
     """The robust fit's rounds (:func:`fit_changes`): ``(A'WA + damp^2 I) dz = A'Wr`` with Cauchy's
     weights ``W`` of the last solution's misfits, by conjugate gradients from it (a factorization a
     round cost jacksboro's clean build a third more time; the rounds change little, and the
@@ -351,6 +351,13 @@ def bilinear_support(spec: GridSpec, xy):
     c0 = np.minimum(np.floor(col[k]).astype(np.int64), cols - 2)
     r0 = np.minimum(np.floor(row[k]).astype(np.int64), rows - 2)
     return k, r0, c0, row[k] - r0, col[k] - c0
+
+
+def bilinear_values(values, r0, c0, fr, fc):
+    """The grid ``values`` read bilinearly at the points whose support :func:`bilinear_support` gave
+    (the first of their four cells, their fractions towards the next row and column)."""
+    return (values[r0, c0] * (1 - fc) * (1 - fr) + values[r0, c0 + 1] * fc * (1 - fr)
+            + values[r0 + 1, c0] * (1 - fc) * fr + values[r0 + 1, c0 + 1] * fc * fr)
 
 
 def _fit_solve(a, r, damp):
