@@ -488,14 +488,17 @@ def test_out_of_memory_is_a_clean_error_naming_the_stage(runner, tmp_path, monke
     import scipy.sparse.linalg
     from contourdtm.raster import window
 
-    spsolve, calls = scipy.sparse.linalg.spsolve, []
+    fit_changes, calls = window.fit_changes, []
 
-    def second_fails(*a, **k):  # the first tile's fit passes, the second one's runs out
+    def no_memory(*a, **k):
+        raise MemoryError()
+
+    def second_fails(*a, **k):  # the first tile's fit passes, the second one's factorization runs out
         calls.append(1)
         if len(calls) > 1:
-            raise MemoryError()
-        return spsolve(*a, **k)
-    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", second_fails)
+            monkeypatch.setattr(scipy.sparse.linalg, "splu", no_memory)
+        return fit_changes(*a, **k)
+    monkeypatch.setattr(window, "fit_changes", second_fails)
     out = tmp_path / "dtm.tif"
     res = run(runner, "build", CONE, "-o", out, "--resolution", 10, "--tile-size", 16)
     assert len(calls) == 2

@@ -94,12 +94,8 @@ def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch):
     from contourdtm.raster import fit
 
     args = _bowl_fit_args()  # 8 components of the cells, of 169 to 6431 cells
-    calls = {"spsolve": 0, "splu": [], "pcg": []}
-    spsolve, splu, pcg = scipy.sparse.linalg.spsolve, scipy.sparse.linalg.splu, fit._pcg
-
-    def counted_spsolve(*a, **k):
-        calls["spsolve"] += 1
-        return spsolve(*a, **k)
+    calls = {"splu": [], "pcg": []}
+    splu, pcg = scipy.sparse.linalg.splu, fit._pcg
 
     def counted_splu(m, *a, **k):
         calls["splu"].append(m.shape[0])
@@ -108,12 +104,12 @@ def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch):
     def counted_pcg(m, *a, **k):
         calls["pcg"].append(m.shape[0])
         return pcg(m, *a, **k)
-    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", counted_spsolve)
     monkeypatch.setattr(scipy.sparse.linalg, "splu", counted_splu)
     monkeypatch.setattr(fit, "_pcg", counted_pcg)
 
     used, dual = fit.fit_changes(*args)
-    assert calls["spsolve"] == 1 and not calls["splu"] and not calls["pcg"]  # an ordinary map: the dual
+    assert len(calls["splu"]) == 1 and not calls["pcg"]  # an ordinary map: the dual
+    calls["splu"].clear()
     monkeypatch.setattr(fit, "FIT_DUAL_PAIRS", -1)
     used_p, primal = fit.fit_changes(*args)
     np.testing.assert_array_equal(used_p, used)
@@ -128,6 +124,37 @@ def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch):
     assert len(calls["splu"]) > 1 and max(calls["splu"]) <= 500 and calls["pcg"] and min(calls["pcg"]) > 500
     assert sum(calls["splu"]) + sum(calls["pcg"]) == len(used)
     np.testing.assert_allclose(batched, dual, rtol=0, atol=1e-7)
+
+
+def test_robust_rounds_factorized_or_by_gradients_agree(monkeypatch):
+    """The robust fit's rounds factorize their duals where the first dual's factors are small
+    (FIT_DUAL_FILL nonzeros an equation), else run conjugate gradients: the same changes."""
+    import scipy.sparse.linalg
+    from contourdtm.raster import fit
+
+    raw, spec, xy, lv = _bowl_fit_args()
+    xy = xy + np.random.default_rng(3).normal(0, 10.0 / 3, xy.shape)  # misfits that the rounds reweight
+    calls = {"splu": 0, "pcg": 0}
+    splu, pcg = scipy.sparse.linalg.splu, fit._pcg
+
+    def counted_splu(*a, **k):
+        calls["splu"] += 1
+        return splu(*a, **k)
+
+    def counted_pcg(*a, **k):
+        calls["pcg"] += 1
+        return pcg(*a, **k)
+    monkeypatch.setattr(scipy.sparse.linalg, "splu", counted_splu)
+    monkeypatch.setattr(fit, "_pcg", counted_pcg)
+    monkeypatch.setattr(fit, "FIT_DUAL_FILL", np.inf)
+    used, direct = fit.fit_changes(raw, spec, xy, lv, fit.FIT_DAMP, fit.FIT_TOLERANCE * 10)
+    assert calls == {"splu": 1 + fit.FIT_ROBUST_ROUNDS, "pcg": 0}
+    monkeypatch.setattr(fit, "FIT_DUAL_FILL", 0)
+    used_g, gradients = fit.fit_changes(raw, spec, xy, lv, fit.FIT_DAMP, fit.FIT_TOLERANCE * 10)
+    assert calls == {"splu": 2 + fit.FIT_ROBUST_ROUNDS, "pcg": fit.FIT_ROBUST_ROUNDS}
+    np.testing.assert_array_equal(used_g, used)
+    assert np.abs(direct - raw.ravel()[used]).max() > 0.1  # the fit changed the cells
+    np.testing.assert_allclose(gradients, direct, rtol=0, atol=1e-6)
 
 
 def test_fit_conjugate_gradients_stop_at_their_tolerance_or_warn(caplog):
@@ -155,10 +182,9 @@ def test_fit_out_of_memory_names_the_contour_fit(monkeypatch):
 
     def no_memory(*a, **k):
         raise MemoryError()
-    monkeypatch.setattr(scipy.sparse.linalg, "spsolve", no_memory)
+    monkeypatch.setattr(scipy.sparse.linalg, "splu", no_memory)
     with pytest.raises(MemoryError, match=r"out of memory in the contour fit \(\d+ unknowns\)"):
         fit.fit_changes(*args)
-    monkeypatch.setattr(scipy.sparse.linalg, "splu", no_memory)
     monkeypatch.setattr(fit, "FIT_DUAL_PAIRS", -1)
     with pytest.raises(MemoryError, match="contour fit"):
         fit.fit_changes(*args)

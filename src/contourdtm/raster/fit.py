@@ -21,7 +21,7 @@ from ..gridspec import GridSpec
 
 __all__ = ["fit_to_contours", "fit_changes", "fit_damping", "with_changes", "bilinear_support", "bilinear_values",
            "FIT_DAMP", "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_CV_RTOL", "FIT_DUAL_PAIRS",
-           "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS",
+           "FIT_DUAL_FILL", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS",
            "FIT_ROBUST_RTOL"]
 
 log = logging.getLogger(__name__)
@@ -58,12 +58,21 @@ FIT_ROBUST_RTOL = 1e-10
 #: vertices that lean on each; at least the nonzeros of ``AA'``) for which :func:`fit_to_contours` solves
 #: its dual system (one unknown per vertex) directly, as it always did. SuperLU's factors of the dual grow
 #: much faster than the pairs: jacksboro's 20 m contours on its 30 m grid, 5.3 M pairs: 23 M factor
-#: nonzeros, 0.6 GB; densified to 60, 40, 30 m: 6.8 M pairs, 1.7 GB; 15 M, 3.9 GB; 27 M, 7.3 GB, 35 s;
+#: nonzeros, 0.6 GB; densified to 60, 40, 30 m: 6.8 M pairs, 1.7 GB; 15 M, 3.9 GB; 27 M, 7.3 GB, 35 s
+#: (measured with SuperLU's default column ordering; the minimum degree ordering of :func:`_dual_solve`
+#: has a third to a half of that fill on jacksboro, clean and jittered);
 #: to 10 m, 242 M pairs: SuperLU out of memory past 6 GB, then a segmentation fault, which no handler
 #: catches (scipy 1.17; scipy issue 24445). The eval cases have 0.05 to 5.3 M. The bound keeps the dual
 #: to about 2 GB; beyond it the same solution comes from the primal system (:data:`FIT_DIRECT_CELLS`),
 #: whose size is the cells', whatever the density of the vertices.
 FIT_DUAL_PAIRS = 8_000_000
+#: Most nonzeros per equation in the factors of the fit's dual system for which the robust rounds
+#: (:func:`_reweighted`) factorize their own duals instead of running conjugate gradients: vertices
+#: sparser than the cells, their dual nearly diagonal. Measured (factors per equation: two rounds
+#: factorized, by conjugate gradients): a tile of ``benchmarks/speed.py``'s 1e6 terrain (2.5: 0.36 s,
+#: 3.1 s), jacksboro dp1c (4.6: 0.05 s, 0.15 s), jacksboro clean and jittered by an eighth or a third
+#: of the cell (28 to 67: 1.9 to 3.8 s, 0.2 to 0.5 s).
+FIT_DUAL_FILL = 8
 #: Most cells in one direct factorization of the primal system ``(A'A + damp^2 I) dz = A'r`` (at most 9
 #: nonzeros a row, one per neighbouring cell). Its connected components (cells coupled through a vertex)
 #: are independent: they are packed into batches of at most this many cells, each factorized on its own
@@ -246,9 +255,9 @@ def _fit_changes(values, spec, xy, lv, damp, tolerance, rtol):
     r = lv - (fv[:, 0] * w[:, 0] + fv[:, 1] * w[:, 1] + fv[:, 2] * w[:, 2] + fv[:, 3] * w[:, 3])
     if not damp > 0:
         raise ValueError(f"damp must be positive, not {damp!r}")
-    dz = _fit_solve(a, r, damp)
+    dz, fill = _fit_solve(a, r, damp)
     if tolerance is not None and tolerance > 0:
-        dz = _reweighted(a, r, dz, damp, tolerance, rtol)
+        dz = _reweighted(a, r, dz, damp, tolerance, rtol, direct=fill <= FIT_DUAL_FILL * len(r))
     return used, flat[used] + dz
 
 
@@ -310,13 +319,21 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
     return best
 
 
-def _reweighted(a, r, dz, damp, tolerance, rtol):
+def _reweighted(a, r, dz, damp, tolerance, rtol, direct=False):
     """The robust fit's rounds (:func:`fit_changes`): ``(A'WA + damp^2 I) dz = A'Wr`` with Cauchy's
-    weights ``W`` of the last solution's misfits, by conjugate gradients from it (a factorization a
-    round cost jacksboro's clean build a third more time; the rounds change little, and the
-    gradients converge in tens of iterations)."""
+    weights ``W`` of the last solution's misfits. ``direct``: each round factorizes its dual
+    (:func:`_dual_solve`, with ``W^(1/2) A`` for ``A``), where the first solve's factors were
+    small (:data:`FIT_DUAL_FILL`); else conjugate gradients from the last solution, to ``rtol``
+    (where the vertices are dense the dual's factors are large, and the rounds, changing little,
+    converge in tens of iterations)."""
     import scipy.sparse as sp
 
+    if direct:
+        aat = (a @ a.T).tocsr()
+        for _ in range(FIT_ROBUST_ROUNDS):
+            s = np.sqrt(1.0 / (1.0 + ((r - a @ dz) / tolerance) ** 2))
+            dz, _ = _dual_solve(a, r, damp, s, aat)
+        return dz
     at = a.T.tocsr()
     damping = damp ** 2 * sp.identity(a.shape[1], format="csr")
     for _ in range(FIT_ROBUST_ROUNDS):
@@ -363,31 +380,56 @@ def bilinear_values(values, r0, c0, fr, fc):
 def _fit_solve(a, r, damp):
     """The changes ``dz`` of :func:`fit_to_contours`: ``min ||A dz - r||^2 +
     damp^2 ||dz||^2``, by the dual system ``(AA' + damp^2 I) y = r``,
-    ``dz = A'y`` (SuperLU), while it has at most :data:`FIT_DUAL_PAIRS`
-    pairs of equations sharing a cell; else by the primal system (the same
-    solution, :func:`_fit_primal`).
+    ``dz = A'y`` (:func:`_dual_solve`), while it has at most
+    :data:`FIT_DUAL_PAIRS` pairs of equations sharing a cell; else by the
+    primal system (the same solution, :func:`_fit_primal`); and the dual's
+    factors' nonzeros (infinite for the primal).
 
     The dual is decided on before anything is factorized: its fill grows
     with the square of the vertices a cell (every two vertices that lean on
     a cell are coupled), and SuperLU, out of memory, ends the process. A
     MemoryError on either path names the contour fit and its unknowns.
     """
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
     m, n = a.shape
     uses = np.bincount(a.indices, minlength=n).astype(np.int64)  # equations per cell
     pairs = int(uses @ uses)
     dual = pairs <= FIT_DUAL_PAIRS
+    if dual:
+        return _dual_solve(a, r, damp)
+    log.info("contour fit: %d equations, %d pairs of them on shared cells (more than %d): solved for "
+             "its %d cells instead", m, pairs, FIT_DUAL_PAIRS, n)
     try:
-        if dual:
-            return a.T @ spsolve((a @ a.T + damp ** 2 * sp.identity(m, format="csr")).tocsc(), r)
-        log.info("contour fit: %d equations, %d pairs of them on shared cells (more than %d): solved for "
-                 "its %d cells instead", m, pairs, FIT_DUAL_PAIRS, n)
-        return _fit_primal(a, r, damp)
+        return _fit_primal(a, r, damp), np.inf
     except MemoryError as e:
-        raise MemoryError(f"out of memory in the contour fit ({m if dual else n} unknowns); try a smaller "
-                          "--tile-size or --no-contour-fit") from e
+        raise _out_of_memory(n) from e
+
+
+def _out_of_memory(unknowns):
+    return MemoryError(f"out of memory in the contour fit ({unknowns} unknowns); try a smaller --tile-size or "
+                       "--no-contour-fit")
+
+
+def _dual_solve(a, r, damp, s=None, aat=None):
+    """``dz = B'(BB' + damp^2 I)^-1 s r`` with ``B = diag(s) A`` (``s``: the square roots of the
+    equations' weights, default 1; ``aat``: ``AA'``, if made already), the damped least squares of
+    :func:`fit_to_contours` through its dual, and the number of nonzeros of the factors. Symmetric
+    positive definite: SuperLU without pivoting, minimum degree on the matrix's own graph (on
+    jacksboro's jittered contours a third of the fill of its default column ordering, in half the
+    time)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    try:
+        aat = (a @ a.T).tocsr() if aat is None else aat
+        if s is not None:
+            d = sp.diags(s, format="csr")
+            aat = d @ aat @ d
+        lu = splu((aat + damp ** 2 * sp.identity(a.shape[0], format="csr")).tocsc(),
+                  permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+        y = lu.solve(r if s is None else s * r)
+    except MemoryError as e:
+        raise _out_of_memory(a.shape[0]) from e
+    return a.T @ (y if s is None else s * y), lu.L.nnz + lu.U.nnz
 
 
 def _fit_primal(a, r, damp):
