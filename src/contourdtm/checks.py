@@ -199,11 +199,18 @@ def check_faces(contours: ContourSet, faces, interval=None) -> list:
         return []
     out = []
     jump = np.flatnonzero(faces.face_hi - faces.face_lo > iv * (1 + 1e-6))
-    lv = faces.level[faces.simplices]
-    for f in jump:
+    # the triangles of the jump faces, by face (each face's in their order): one pass over the triangles,
+    # not one a face (a jittered map has hundreds of jump faces and millions of triangles)
+    sel = np.flatnonzero(np.isin(faces.face, jump))
+    sel = sel[np.argsort(faces.face[sel], kind="stable")]
+    first = np.searchsorted(faces.face[sel], jump, side="left")
+    last = np.searchsorted(faces.face[sel], jump, side="right")
+    for f, a, b in zip(jump, first, last):
         lo, hi = faces.face_lo[f], faces.face_hi[f]
-        tri = np.flatnonzero((faces.face == f) & (lv == lo).any(axis=1) & (lv == hi).any(axis=1))
-        tri = tri[0] if len(tri) else np.flatnonzero(faces.face == f)[0]
+        mine = sel[a:b]
+        lv = faces.level[faces.simplices[mine]]
+        both = mine[(lv == lo).any(axis=1) & (lv == hi).any(axis=1)]
+        tri = both[0] if len(both) else mine[0]
         v = faces.simplices[tri]
         c = faces.points[v].mean(axis=0) + contours.origin
         ln = faces.line[v]
