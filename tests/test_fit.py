@@ -228,3 +228,29 @@ def test_the_damping_of_too_few_vertices_is_the_least():
     n = 2 * FIT_CV_MIN - 2
     assert fit_damping(raw, spec, noisy[:n], lv[:n], 0.35) == FIT_DAMP
     assert fit_damping(raw, spec, noisy, lv, 0.35) > FIT_DAMP
+
+
+def test_the_fit_runs_blas_on_one_thread(monkeypatch):
+    """The fit's BLAS work is too small to share and runs beside the parallel kernels: one BLAS
+    thread while fit_changes and fit_damping run, the caller's setting after."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+    from contourdtm.raster import fit
+
+    def blas_threads():
+        return {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+
+    seen = []
+    solve = fit._fit_solve
+
+    def spy(*a, **k):
+        seen.append(blas_threads())
+        return solve(*a, **k)
+    monkeypatch.setattr(fit, "_fit_solve", spy)
+    raw, spec, xy, lv = _bowl_fit_args()
+    if not blas_threads():
+        pytest.skip("no BLAS library that threadpoolctl can see")
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas_threads()
+        fit.fit_changes(raw, spec, xy, lv, None, fit.FIT_TOLERANCE * 10)  # the damping chosen, then the fit
+        assert blas_threads() == before
+    assert len(seen) >= 2 and all(s == {1} for s in seen)

@@ -13,9 +13,11 @@ cross-validation).
 """
 from __future__ import annotations
 
+import functools
 import logging
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..gridspec import GridSpec
 
@@ -88,6 +90,18 @@ FIT_CG_RTOL = 1e-12
 #: Iterations after which the conjugate gradients give up (with a warning, keeping what they reached):
 #: Jacobi-preconditioned, they took 118 and 247 on jacksboro's clean and densified contours.
 FIT_CG_MAXITER = 20_000
+
+
+def _one_blas_thread(f):
+    """``f`` run with BLAS on one thread (threadpoolctl; the limit is the process's while it runs). The
+    fit's BLAS work (SuperLU's dense blocks, the conjugate gradients' dot products) is in pieces too
+    small to share, and it runs beside the cell ranges' parallel kernels: on jacksboro's contours
+    jittered by a third of the cell, with OpenBLAS's two threads the fit took 9.9 s, with one 6.3 s."""
+    @functools.wraps(f)
+    def one(*args, **kwargs):
+        with threadpool_limits(limits=1, user_api="blas"):
+            return f(*args, **kwargs)
+    return one
 
 
 def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAMP, bounds=None,
@@ -177,6 +191,7 @@ def with_changes(values, used, z, bounds=None):
     return out
 
 
+@_one_blas_thread
 def fit_changes(values, spec: GridSpec, xy, levels, damp: float | None = FIT_DAMP,
                 tolerance: float | None = None):
     """:func:`fit_to_contours` before the bounds: the cells it changes and their new values.
@@ -261,6 +276,7 @@ def _fit_changes(values, spec, xy, lv, damp, tolerance, rtol):
     return used, flat[used] + dz
 
 
+@_one_blas_thread
 def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = None) -> float:
     """The damping of :func:`fit_changes` that these contours ask for, by cross-validation.
 
