@@ -486,17 +486,18 @@ def test_out_of_memory_is_a_clean_error_naming_the_stage(runner, tmp_path, monke
     """Out of memory: one line, exit 2, no output file (also when it comes after the first tile);
     the contour fit names itself and its unknowns, another stage gives numpy's words."""
     import scipy.sparse.linalg
-    from contourdtm.raster import window
+    from contourdtm.raster import fit, window
 
     fit_changes, calls = window.fit_changes, []
 
     def no_memory(*a, **k):
         raise MemoryError()
 
-    def second_fails(*a, **k):  # the first tile's fit passes, the second one's factorization runs out
+    def second_fails(*a, **k):  # the first tile's fit passes, the second one's solver runs out (dual or primal)
         calls.append(1)
         if len(calls) > 1:
             monkeypatch.setattr(scipy.sparse.linalg, "splu", no_memory)
+            monkeypatch.setattr(fit, "_pcg", no_memory)
         return fit_changes(*a, **k)
     monkeypatch.setattr(window, "fit_changes", second_fails)
     out = tmp_path / "dtm.tif"

@@ -85,15 +85,15 @@ def _bowl_fit_args():
     return raw, spec, cs.coords + cs.origin, cs.levels[cs.line_of_vertex()]
 
 
-def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch):
+@pytest.mark.parametrize("force", ["FIT_DUAL_PAIRS", "FIT_DUAL_SPARSE"])
+def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch, force):
     """A fit whose dual system is too large (more than FIT_DUAL_PAIRS pairs of vertices on shared
-    cells) is solved for its cells, component by component, in batches of at most FIT_DIRECT_CELLS
-    cells (exact), and a component larger than that by conjugate gradients (to FIT_CG_RTOL): the
-    dual's answer either way, on a small system forced through them."""
+    cells) or too dense (more than FIT_DUAL_SPARSE pairs an equation) is solved for its cells by
+    conjugate gradients (to FIT_CG_RTOL): the dual's answer, on a small system forced through them."""
     import scipy.sparse.linalg
     from contourdtm.raster import fit
 
-    args = _bowl_fit_args()  # 8 components of the cells, of 169 to 6431 cells
+    args = _bowl_fit_args()
     calls = {"splu": [], "pcg": []}
     splu, pcg = scipy.sparse.linalg.splu, fit._pcg
 
@@ -107,28 +107,20 @@ def test_fit_over_the_cells_gives_the_dual_solution(monkeypatch):
     monkeypatch.setattr(scipy.sparse.linalg, "splu", counted_splu)
     monkeypatch.setattr(fit, "_pcg", counted_pcg)
 
+    monkeypatch.setattr(fit, "FIT_DUAL_SPARSE", np.inf)  # the dual, however dense the bowl's vertices
     used, dual = fit.fit_changes(*args)
-    assert len(calls["splu"]) == 1 and not calls["pcg"]  # an ordinary map: the dual
+    assert len(calls["splu"]) == 1 and not calls["pcg"]
     calls["splu"].clear()
-    monkeypatch.setattr(fit, "FIT_DUAL_PAIRS", -1)
+    monkeypatch.setattr(fit, force, -1)
     used_p, primal = fit.fit_changes(*args)
     np.testing.assert_array_equal(used_p, used)
-    assert calls["splu"] == [len(used)] and not calls["pcg"]  # one batch
+    assert not calls["splu"] and calls["pcg"] == [len(used)]  # one system of the cells used
     np.testing.assert_allclose(primal, dual, rtol=0, atol=1e-9)
-
-    # batches of at most 500 cells: several factorizations, and the largest component by CG
-    calls["splu"].clear()
-    monkeypatch.setattr(fit, "FIT_DIRECT_CELLS", 500)
-    used_b, batched = fit.fit_changes(*args)
-    np.testing.assert_array_equal(used_b, used)
-    assert len(calls["splu"]) > 1 and max(calls["splu"]) <= 500 and calls["pcg"] and min(calls["pcg"]) > 500
-    assert sum(calls["splu"]) + sum(calls["pcg"]) == len(used)
-    np.testing.assert_allclose(batched, dual, rtol=0, atol=1e-7)
 
 
 def test_robust_rounds_factorized_or_by_gradients_agree(monkeypatch):
-    """The robust fit's rounds factorize their duals where the first dual's factors are small
-    (FIT_DUAL_FILL nonzeros an equation), else run conjugate gradients: the same changes."""
+    """The robust fit's rounds factorize their duals where the fit solves its dual (vertices sparser
+    than the cells, FIT_DUAL_SPARSE), else run conjugate gradients on the cells: the same changes."""
     import scipy.sparse.linalg
     from contourdtm.raster import fit
 
@@ -146,12 +138,12 @@ def test_robust_rounds_factorized_or_by_gradients_agree(monkeypatch):
         return pcg(*a, **k)
     monkeypatch.setattr(scipy.sparse.linalg, "splu", counted_splu)
     monkeypatch.setattr(fit, "_pcg", counted_pcg)
-    monkeypatch.setattr(fit, "FIT_DUAL_FILL", np.inf)
+    monkeypatch.setattr(fit, "FIT_DUAL_SPARSE", np.inf)
     used, direct = fit.fit_changes(raw, spec, xy, lv, fit.FIT_DAMP, fit.FIT_TOLERANCE * 10)
     assert calls == {"splu": 1 + fit.FIT_ROBUST_ROUNDS, "pcg": 0}
-    monkeypatch.setattr(fit, "FIT_DUAL_FILL", 0)
+    monkeypatch.setattr(fit, "FIT_DUAL_SPARSE", 0)
     used_g, gradients = fit.fit_changes(raw, spec, xy, lv, fit.FIT_DAMP, fit.FIT_TOLERANCE * 10)
-    assert calls == {"splu": 2 + fit.FIT_ROBUST_ROUNDS, "pcg": fit.FIT_ROBUST_ROUNDS}
+    assert calls == {"splu": 1 + fit.FIT_ROBUST_ROUNDS, "pcg": 1 + fit.FIT_ROBUST_ROUNDS}
     np.testing.assert_array_equal(used_g, used)
     assert np.abs(direct - raw.ravel()[used]).max() > 0.1  # the fit changed the cells
     np.testing.assert_allclose(gradients, direct, rtol=0, atol=1e-6)
@@ -183,10 +175,12 @@ def test_fit_out_of_memory_names_the_contour_fit(monkeypatch):
     def no_memory(*a, **k):
         raise MemoryError()
     monkeypatch.setattr(scipy.sparse.linalg, "splu", no_memory)
+    monkeypatch.setattr(fit, "FIT_DUAL_SPARSE", np.inf)  # the dual
     with pytest.raises(MemoryError, match=r"out of memory in the contour fit \(\d+ unknowns\)"):
         fit.fit_changes(*args)
-    monkeypatch.setattr(fit, "FIT_DUAL_PAIRS", -1)
-    with pytest.raises(MemoryError, match="contour fit"):
+    monkeypatch.setattr(fit, "FIT_DUAL_PAIRS", -1)  # the primal
+    monkeypatch.setattr(fit, "_pcg", no_memory)
+    with pytest.raises(MemoryError, match=r"out of memory in the contour fit \(\d+ unknowns\)"):
         fit.fit_changes(*args)
 
 

@@ -496,7 +496,7 @@ def test_grid_and_tiles_keep_the_names_they_had():
     from contourdtm.raster import drainage, fit, ranges, sample, tiles
 
     where = dict(GridSpec=gridspec, Grid=gridspec, spec_from_bounds=gridspec, NODATA=gridspec, rasterize=sample,
-                 cell_range=ranges, fit_to_contours=fit, FIT_DAMP=fit, FIT_DUAL_PAIRS=fit, FIT_DIRECT_CELLS=fit,
+                 cell_range=ranges, fit_to_contours=fit, FIT_DAMP=fit, FIT_DUAL_PAIRS=fit,
                  FIT_CG_RTOL=fit, FIT_CG_MAXITER=fit, enforce_drainage=drainage)
     assert set(old_grid.__all__) == set(where) | {"grid_tin"}
     for name, mod in where.items():

@@ -25,13 +25,13 @@ from .gridspec import NODATA, Grid, GridSpec, spec_from_bounds
 from .io import read_grid_spec
 from .raster import gridding
 from .raster.drainage import enforce_drainage
-from .raster.fit import FIT_CG_MAXITER, FIT_CG_RTOL, FIT_DAMP, FIT_DIRECT_CELLS, FIT_DUAL_PAIRS, fit_to_contours
+from .raster.fit import FIT_CG_MAXITER, FIT_CG_RTOL, FIT_DAMP, FIT_DUAL_PAIRS, fit_to_contours
 from .raster.ranges import cell_range
 from .raster.sample import rasterize
 from .tin import register_gridder
 
 __all__ = ["GridSpec", "Grid", "rasterize", "grid_tin", "spec_from_bounds", "enforce_drainage", "fit_to_contours",
-           "cell_range", "NODATA", "FIT_DAMP", "FIT_DUAL_PAIRS", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER"]
+           "cell_range", "NODATA", "FIT_DAMP", "FIT_DUAL_PAIRS", "FIT_CG_RTOL", "FIT_CG_MAXITER"]
 
 
 @register_gridder

@@ -5,8 +5,8 @@ The paper's first test of a DTM is that it replicates its source contours
 the contours, within the ranges of :func:`contourdtm.raster.ranges.cell_range`,
 so that the grid read the way GIS software reads it (bilinear interpolation
 between cell centres) gives back every contour vertex at its level: damped
-least squares, solved through its dual system or, where the vertices are many
-times denser than the cells, through its primal one, component by component;
+least squares, solved through its dual system where the vertices are sparser than
+the cells, through its primal one by conjugate gradients where they are denser;
 robust (reweighted) where the vertices contradict each other at the scale of a
 cell, and damped as much as the contours' own agreement asks (:func:`fit_damping`,
 cross-validation).
@@ -23,7 +23,7 @@ from ..gridspec import GridSpec
 
 __all__ = ["fit_to_contours", "fit_changes", "fit_damping", "with_changes", "bilinear_support", "bilinear_values",
            "FIT_DAMP", "FIT_DAMP_STEPS", "FIT_CV_MIN", "FIT_CV_GAIN", "FIT_CV_RTOL", "FIT_DUAL_PAIRS",
-           "FIT_DUAL_FILL", "FIT_DIRECT_CELLS", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS",
+           "FIT_DUAL_SPARSE", "FIT_CG_RTOL", "FIT_CG_MAXITER", "FIT_TOLERANCE", "FIT_ROBUST_ROUNDS",
            "FIT_ROBUST_RTOL"]
 
 log = logging.getLogger(__name__)
@@ -65,24 +65,20 @@ FIT_ROBUST_RTOL = 1e-10
 #: has a third to a half of that fill on jacksboro, clean and jittered);
 #: to 10 m, 242 M pairs: SuperLU out of memory past 6 GB, then a segmentation fault, which no handler
 #: catches (scipy 1.17; scipy issue 24445). The eval cases have 0.05 to 5.3 M. The bound keeps the dual
-#: to about 2 GB; beyond it the same solution comes from the primal system (:data:`FIT_DIRECT_CELLS`),
+#: to about 2 GB; beyond it the same solution comes from the primal system (:func:`_fit_primal`),
 #: whose size is the cells', whatever the density of the vertices.
 FIT_DUAL_PAIRS = 8_000_000
-#: Most nonzeros per equation in the factors of the fit's dual system for which the robust rounds
-#: (:func:`_reweighted`) factorize their own duals instead of running conjugate gradients: vertices
-#: sparser than the cells, their dual nearly diagonal. Measured (factors per equation: two rounds
-#: factorized, by conjugate gradients): a tile of ``benchmarks/speed.py``'s 1e6 terrain (2.5: 0.36 s,
-#: 3.1 s), jacksboro dp1c (4.6: 0.05 s, 0.15 s), jacksboro clean and jittered by an eighth or a third
-#: of the cell (28 to 67: 1.9 to 3.8 s, 0.2 to 0.5 s).
-FIT_DUAL_FILL = 8
-#: Most cells in one direct factorization of the primal system ``(A'A + damp^2 I) dz = A'r`` (at most 9
-#: nonzeros a row, one per neighbouring cell). Its connected components (cells coupled through a vertex)
-#: are independent: they are packed into batches of at most this many cells, each factorized on its own
-#: (SuperLU, minimum degree ordering of the symmetric matrix), and a component larger than this is solved
-#: by conjugate gradients (:data:`FIT_CG_RTOL`). Measured on grids every cell of which is used (1.5
-#: vertices a cell, the worst case): 250 k cells 1.9 s, 0.4 GB; 490 k 4.3 s, 0.8 GB; 1 M 14 s, 1.9 GB
-#: (a tile with its halo holds 4.7 M).
-FIT_DIRECT_CELLS = 500_000
+#: Most pairs of equations sharing a cell, per equation, for which the fit solves its dual system (and
+#: factorizes the dual of each robust round, :func:`_reweighted`) rather than its primal one by conjugate
+#: gradients: where the vertices are sparser than the cells the dual is nearly diagonal and its factors
+#: small; where they are denser the factors grow with the square of the vertices a cell, and the
+#: gradients converge in tens to hundreds of iterations. Measured (pairs per equation; the least squares
+#: and two robust rounds, dual factorized / primal by gradients, seconds): a tile of
+#: ``benchmarks/speed.py``'s 1e6 terrain (5.1; 0.9 / 7.3), jacksboro dp1c (9.1; 0.1 / 0.4), every other
+#: vertex of jacksboro jittered by an eighth of the cell (a trial of :func:`fit_damping`, 14; 0.6 / 0.2),
+#: jacksboro clean and jittered by an eighth or a third of the cell (26 to 38; 4.1 to 7.4 / 0.3 to 1.0);
+#: measured beside another job.
+FIT_DUAL_SPARSE = 12
 #: Relative residual ``||A'r - (A'A + damp^2 I) dz|| / ||A'r||`` at which the conjugate gradients of
 #: the primal system stop: on jacksboro's contours densified to 10 m (132 k cells, 247 iterations), 1.5e-8 m from the
 #: direct solution at most, far below a float32 grid's resolution.
@@ -132,9 +128,9 @@ def fit_to_contours(values, spec: GridSpec, xy, levels, *, damp: float = FIT_DAM
     keeps its value). Where contours are closer than a cell the equations
     conflict and are met in the least-squares sense. Where vertices are
     many times denser than the cells (the dual's factors grow with the
-    square of the vertices a cell, :data:`FIT_DUAL_PAIRS`), the same
-    solution comes from the primal system, one unknown per cell, component
-    by component (:func:`_fit_primal`). The result is clipped
+    square of the vertices a cell, :data:`FIT_DUAL_SPARSE`), the same
+    solution comes from the primal system, one unknown per cell, by
+    conjugate gradients (:func:`_fit_primal`). The result is clipped
     to ``bounds`` (per-cell lower and upper limits: the levels of the face
     that holds the cell's centre; see
     :func:`contourdtm.raster.ranges.cell_range`).
@@ -270,9 +266,9 @@ def _fit_changes(values, spec, xy, lv, damp, tolerance, rtol):
     r = lv - (fv[:, 0] * w[:, 0] + fv[:, 1] * w[:, 1] + fv[:, 2] * w[:, 2] + fv[:, 3] * w[:, 3])
     if not damp > 0:
         raise ValueError(f"damp must be positive, not {damp!r}")
-    dz, fill = _fit_solve(a, r, damp)
+    dz, dual = _fit_solve(a, r, damp)
     if tolerance is not None and tolerance > 0:
-        dz = _reweighted(a, r, dz, damp, tolerance, rtol, direct=fill <= FIT_DUAL_FILL * len(r))
+        dz = _reweighted(a, r, dz, damp, tolerance, rtol, direct=dual)
     return used, flat[used] + dz
 
 
@@ -337,18 +333,17 @@ def fit_damping(values, spec: GridSpec, xy, levels, tolerance: float | None = No
 
 def _reweighted(a, r, dz, damp, tolerance, rtol, direct=False):
     """The robust fit's rounds (:func:`fit_changes`): ``(A'WA + damp^2 I) dz = A'Wr`` with Cauchy's
-    weights ``W`` of the last solution's misfits. ``direct``: each round factorizes its dual
-    (:func:`_dual_solve`, with ``W^(1/2) A`` for ``A``), where the first solve's factors were
-    small (:data:`FIT_DUAL_FILL`); else conjugate gradients from the last solution, to ``rtol``
-    (where the vertices are dense the dual's factors are large, and the rounds, changing little,
-    converge in tens of iterations)."""
+    weights ``W`` of the last solution's misfits. ``direct`` (where the first solve was the dual's,
+    :data:`FIT_DUAL_SPARSE`): each round factorizes its dual (:func:`_dual_solve`, with ``W^(1/2) A``
+    for ``A``); else conjugate gradients from the last solution, to ``rtol`` (the rounds change
+    little: tens of iterations)."""
     import scipy.sparse as sp
 
     if direct:
         aat = (a @ a.T).tocsr()
         for _ in range(FIT_ROBUST_ROUNDS):
             s = np.sqrt(1.0 / (1.0 + ((r - a @ dz) / tolerance) ** 2))
-            dz, _ = _dual_solve(a, r, damp, s, aat)
+            dz = _dual_solve(a, r, damp, s, aat)
         return dz
     at = a.T.tocsr()
     damping = damp ** 2 * sp.identity(a.shape[1], format="csr")
@@ -397,9 +392,9 @@ def _fit_solve(a, r, damp):
     """The changes ``dz`` of :func:`fit_to_contours`: ``min ||A dz - r||^2 +
     damp^2 ||dz||^2``, by the dual system ``(AA' + damp^2 I) y = r``,
     ``dz = A'y`` (:func:`_dual_solve`), while it has at most
-    :data:`FIT_DUAL_PAIRS` pairs of equations sharing a cell; else by the
-    primal system (the same solution, :func:`_fit_primal`); and the dual's
-    factors' nonzeros (infinite for the primal).
+    :data:`FIT_DUAL_PAIRS` pairs of equations sharing a cell and
+    :data:`FIT_DUAL_SPARSE` an equation; else by the primal system (the
+    same solution, :func:`_fit_primal`); and whether it was the dual.
 
     The dual is decided on before anything is factorized: its fill grows
     with the square of the vertices a cell (every two vertices that lean on
@@ -409,13 +404,11 @@ def _fit_solve(a, r, damp):
     m, n = a.shape
     uses = np.bincount(a.indices, minlength=n).astype(np.int64)  # equations per cell
     pairs = int(uses @ uses)
-    dual = pairs <= FIT_DUAL_PAIRS
-    if dual:
-        return _dual_solve(a, r, damp)
-    log.info("contour fit: %d equations, %d pairs of them on shared cells (more than %d): solved for "
-             "its %d cells instead", m, pairs, FIT_DUAL_PAIRS, n)
+    if pairs <= FIT_DUAL_PAIRS and pairs <= FIT_DUAL_SPARSE * m:
+        return _dual_solve(a, r, damp), True
+    log.debug("contour fit: %d equations, %d pairs of them on shared cells: solved for its %d cells", m, pairs, n)
     try:
-        return _fit_primal(a, r, damp), np.inf
+        return _fit_primal(a, r, damp), False
     except MemoryError as e:
         raise _out_of_memory(n) from e
 
@@ -428,7 +421,7 @@ def _out_of_memory(unknowns):
 def _dual_solve(a, r, damp, s=None, aat=None):
     """``dz = B'(BB' + damp^2 I)^-1 s r`` with ``B = diag(s) A`` (``s``: the square roots of the
     equations' weights, default 1; ``aat``: ``AA'``, if made already), the damped least squares of
-    :func:`fit_to_contours` through its dual, and the number of nonzeros of the factors. Symmetric
+    :func:`fit_to_contours` through its dual. Symmetric
     positive definite: SuperLU without pivoting, minimum degree on the matrix's own graph (on
     jacksboro's jittered contours a third of the fill of its default column ordering, in half the
     time)."""
@@ -445,58 +438,20 @@ def _dual_solve(a, r, damp, s=None, aat=None):
         y = lu.solve(r if s is None else s * r)
     except MemoryError as e:
         raise _out_of_memory(a.shape[0]) from e
-    return a.T @ (y if s is None else s * y), lu.L.nnz + lu.U.nnz
+    return a.T @ (y if s is None else s * y)
 
 
 def _fit_primal(a, r, damp):
     """``(A'A + damp^2 I) dz = A'r``, the normal equations of
     :func:`fit_to_contours`'s damped least squares (the solution of its
     dual, see there), one unknown per cell: symmetric positive definite, at
-    most 9 nonzeros a row whatever the density of the vertices.
-
-    The cells coupled through vertices fall into connected components that
-    are independent systems: those up to :data:`FIT_DIRECT_CELLS` cells are
-    packed into batches of at most that many, each one factorized (exact;
-    fill never crosses components, so a batch costs what its components
-    do); a larger one is solved by conjugate gradients (:func:`_pcg`, to
-    :data:`FIT_CG_RTOL`).
-    """
+    most 9 nonzeros a row whatever the density of the vertices, solved by
+    conjugate gradients (:func:`_pcg`, to :data:`FIT_CG_RTOL`)."""
     import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-    from scipy.sparse.linalg import splu
 
-    n = a.shape[1]
     at = a.T.tocsr()
-    nm = (at @ a + damp ** 2 * sp.identity(n, format="csr")).tocsr()
-    b = at @ r
-    del at
-    ncomp, label = connected_components(nm, directed=False)
-    size = np.bincount(label, minlength=ncomp)
-    batch = np.empty(ncomp, np.int64)
-    k, filled = 0, 0
-    for c in range(ncomp):  # greedy, in label order; a component too large for a batch is alone in its own
-        if filled and filled + size[c] > FIT_DIRECT_CELLS:
-            k, filled = k + 1, 0
-        batch[c], filled = k, filled + size[c]
-    of_cell = batch[label]
-    order = np.argsort(of_cell, kind="stable")
-    ends = np.cumsum(np.bincount(of_cell, minlength=k + 1))
-    dz = np.zeros(n)
-    iterative = 0
-    for idx in np.split(order, ends[:-1]):
-        sub = nm[idx][:, idx]
-        if len(idx) <= FIT_DIRECT_CELLS:
-            # symmetric positive definite: no pivoting needed; minimum degree on the matrix's own graph
-            lu = splu(sub.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                      options=dict(SymmetricMode=True))
-            dz[idx] = lu.solve(b[idx])
-            del lu
-        else:
-            dz[idx] = _pcg(sub, b[idx], FIT_CG_RTOL, FIT_CG_MAXITER)
-            iterative += len(idx)
-    log.info("contour fit: %d cells in %d components, %d batches, %d cells by conjugate gradients", n, ncomp,
-             k + 1, iterative)
-    return dz
+    return _pcg((at @ a + damp ** 2 * sp.identity(a.shape[1], format="csr")).tocsr(), at @ r, FIT_CG_RTOL,
+                FIT_CG_MAXITER)
 
 
 def _pcg(m, b, rtol, maxiter, x0=None):
