@@ -421,10 +421,9 @@ def _out_of_memory(unknowns):
 def _dual_solve(a, r, damp, s=None, aat=None):
     """``dz = B'(BB' + damp^2 I)^-1 s r`` with ``B = diag(s) A`` (``s``: the square roots of the
     equations' weights, default 1; ``aat``: ``AA'``, if made already), the damped least squares of
-    :func:`fit_to_contours` through its dual. Symmetric
-    positive definite: SuperLU without pivoting, minimum degree on the matrix's own graph (on
-    jacksboro's jittered contours a third of the fill of its default column ordering, in half the
-    time)."""
+    :func:`fit_to_contours` through its dual. Symmetric positive definite: SuperLU without
+    pivoting, minimum degree on the matrix's own graph (on jacksboro's jittered contours a third of
+    the fill of its default column ordering, in half the time)."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 
