@@ -28,7 +28,8 @@ case's and the variant's names, so a run is reproducible.
 
 On each case and variant it runs ``contourdtm build VARIANT --field ELEV
 --like GRID_TEMPLATE -o OUT -v`` (one at a time, under GNU ``time`` for the
-peak RSS; the clean map is built once untimed before, for numba's compilation)
+peak RSS; the clean map is built once untimed before, for numba's compilation;
+with ``--repeat N`` each variant is built N times and its time and peak RSS are the medians)
 and records its exit status (2 with a one-line error is a refusal:
 its message is kept), the repairs it reports (``WARNING: repaired: CLASS: N``),
 its TIN's vertices (``INFO: TIN: N triangles, M vertices``), its wall time
@@ -73,6 +74,7 @@ import tempfile
 import time
 import zlib
 from pathlib import Path
+from statistics import median
 
 import accuracy  # this folder (the script's) is on sys.path, as accuracy.py imports _machine
 import numpy as np
@@ -395,6 +397,23 @@ def parse_log(text):
                 tin_vertices=int(m[-1][1]) if m else None, error=errors[-1] if errors else None)
 
 
+def build_repeated(contours, case, out, timeout, repeat=1):
+    """:func:`build` ``repeat`` times, one after the other: the last build's record (the builds are
+    deterministic: one DTM), with the median wall time and peak RSS of all and, for more than one,
+    each build's (``wall_runs``, ``peak_runs``); a build that does not finish ends the rounds and is
+    the record."""
+    runs = []
+    for _ in range(max(1, repeat)):
+        runs.append(build(contours, case, out, timeout))
+        if runs[-1]["status"] != "ok":
+            return runs[-1]
+    rec = runs[-1]
+    if len(runs) > 1:
+        rec.update(wall_s=median(r["wall_s"] for r in runs), peak_mib=median(r["peak_mib"] for r in runs),
+                   wall_runs=[r["wall_s"] for r in runs], peak_runs=[r["peak_mib"] for r in runs])
+    return rec
+
+
 def build(contours, case, out, timeout):
     """``contourdtm build CONTOURS --field ELEV --like TEMPLATE -o OUT -v``, measured.
 
@@ -497,7 +516,7 @@ def run_variant(case, variant, clean, args, notes):
         rec.update(zip(("lines", "vertices"), count(vl)))
     rec["make_s"] = time.perf_counter() - t0
     out = vdir / "pred.tif"
-    rec.update(build(gpkg, case, out, args.timeout))
+    rec.update(build_repeated(gpkg, case, out, args.timeout, args.repeat))
     if rec["status"] == "ok" and case.truth is not None:
         rec.update(truth_scores(out, case))
     rec["peers"] = {}
@@ -656,6 +675,8 @@ def parse_args(argv=None):
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per build or peer (default 600)")
     ap.add_argument("--keep", action="store_true", help="keep the variants' contours and DTMs (default: only logs)")
     ap.add_argument("--seed", type=int, default=SEED, help=f"seed of the random variants (default {SEED})")
+    ap.add_argument("--repeat", type=int, default=1, help="builds of each variant; time and peak memory are their "
+                                                          "medians (default 1)")
     args = ap.parse_args(argv)
     args.cases = args.cases.split(",") if args.cases else list(CASES)
     args.variants = args.variants.split(",") if args.variants else list(VARIANTS)

@@ -154,6 +154,20 @@ def test_judge_compares_with_the_clean_build(rw):
     assert rw.goals_text(alone["goals"]) == "pass (n/a rmse, time, memory)"
 
 
+def test_repeated_builds_give_the_median_time_and_memory(rw, monkeypatch):
+    """--repeat N: each variant built N times, its time and peak RSS the medians, the last build's
+    record otherwise; a build that does not finish ends the rounds."""
+    three = [dict(status="ok", wall_s=w, peak_mib=m, tin_vertices=7) for w, m in ((9.0, 300), (5.0, 100), (6.0, 200))]
+    runs = iter(three + [dict(status="ok", wall_s=1.0, peak_mib=10), dict(status="failed", wall_s=2.0, peak_mib=None)])
+    monkeypatch.setattr(rw, "build", lambda *a: dict(next(runs)))
+    rec = rw.build_repeated("c.gpkg", None, None, 60, 3)
+    assert (rec["wall_s"], rec["peak_mib"], rec["tin_vertices"]) == (6.0, 200, 7)
+    assert rec["wall_runs"] == [9.0, 5.0, 6.0] and rec["peak_runs"] == [300, 100, 200]
+    failed = rw.build_repeated("c.gpkg", None, None, 60, 3)
+    assert failed["status"] == "failed" and "wall_runs" not in failed
+    assert next(runs, None) is None  # the third round was not run
+
+
 def test_a_run_end_to_end_on_a_small_synthetic_case(tmp_path):
     """accuracy.py's 200 x 200 plane, clean and one variant, scipy as the peer: nothing from ../shared."""
     js = tmp_path / "rw.json"
