@@ -176,15 +176,23 @@ def _clashes(piece, label, closed, g_line, kin, eps):
     in its own coordinates, would take such a near miss for a crossing)."""
     c = np.vstack([piece, piece[:1]]) if closed else piece
     lab = np.concatenate([label, label[:1]]) if closed else label
-    segs = shapely.linestrings(np.stack([c[:-1], c[1:]], axis=1))
     owner = np.maximum(lab[:-1], lab[1:])  # a joining segment belongs to the stretch at either end
     mine = np.flatnonzero(owner >= 0)
-    hit = shapely.intersects(g_line, segs[mine])
+    if not len(mine):
+        return []
+    # the segments in the box of the replaced ones, grown by eps (a superset of those within eps of them): the
+    # rest of a long line needs no geometry
+    b0, b1 = np.minimum(c[:-1], c[1:]), np.maximum(c[:-1], c[1:])  # the segments' boxes
+    lo, hi = b0[mine].min(axis=0) - eps, b1[mine].max(axis=0) + eps
+    near = np.flatnonzero((b1 >= lo).all(axis=1) & (b0 <= hi).all(axis=1))
+    segs = shapely.linestrings(np.stack([c[near], c[near + 1]], axis=1))
+    own = segs[np.searchsorted(near, mine)]
+    hit = shapely.intersects(g_line, own)
     if kin is not None:
-        hit |= shapely.dwithin(kin, segs[mine], eps)
+        hit |= shapely.dwithin(kin, own, eps)
     bad = set(owner[mine[hit]].tolist())
-    qi, qj = shapely.STRtree(segs).query(segs[mine], predicate="dwithin", distance=eps)
-    qi = mine[qi]
+    qi, qj = shapely.STRtree(segs).query(own, predicate="dwithin", distance=eps)
+    qi, qj = mine[qi], near[qj]
     cum = cumulative(c)
     lo, hi = np.minimum(qi, qj), np.maximum(qi, qj)
     along = cum[hi] - cum[lo + 1]  # between the two segments, along the piece
@@ -310,12 +318,10 @@ def _nudged(m, m_closed, g, g_closed, right, delta, eps, side=None):
     n = np.column_stack([-t[:, 1], t[:, 0]]) / np.maximum(np.hypot(*t.T), 1e-300)[:, None]
     side = _sider(g, g_closed, _span(m, g)) if side is None else side
     new = m.copy()
-    for k, v, nv in zip(on, m[on], n):
-        for sgn in (1, -1):
-            cand = v + sgn * delta * nv
-            if side(cand)[0] == right:
-                new[k] = cand
-                break
+    plus, minus = m[on] + delta * n, m[on] - delta * n  # each vertex to one side or the other: the first right
+    ok = side(np.vstack([plus, minus])).reshape(2, -1) == right
+    new[on[ok[0]]] = plus[ok[0]]
+    new[on[~ok[0] & ok[1]]] = minus[~ok[0] & ok[1]]
     if not _simple(new, m_closed) and _simple(m, m_closed):  # moved across its own next stretch: no mend
         return None
     return new
@@ -375,6 +381,7 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
         o = cs.offsets
         coords = {k: cs.coords[o[k]:o[k + 1]] + cs.origin for k in np.union1d(i, j)}
         changed: dict = {}
+        moved_at: dict = {}  # level: the lines of ``changed`` of that level, in their order (kin_of's lookup)
         pieces: dict = {}
         records = []
         delta = SEPARATION * tolerance
@@ -383,12 +390,17 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
         lines_now, siders = dict(enumerate(geoms)), {}
         tree = shapely.STRtree(geoms)  # the lines of m's level that a move might bring it onto
 
+        def mark(m, value):
+            if m not in changed:
+                moved_at.setdefault(cs.levels[m], []).append(m)
+            return value
+
         def kin_of(m, g):
             # where m may come to lie: round itself and g; the lines moved this round, where they are now
             bm, bg = shapely.bounds(lines_now[m]), shapely.bounds(lines_now[g])
-            box = shapely.box(*np.minimum(bm, bg)[:2], *np.maximum(bm, bg)[2:])  # of both: no overlay
-            box = shapely.buffer(box, 2 * delta, quad_segs=1)
-            moved = np.array([k for k in changed if cs.levels[k] == cs.levels[m]], np.int64)
+            lo, hi = np.minimum(bm, bg)[:2] - 2 * delta, np.maximum(bm, bg)[2:] + 2 * delta
+            box = shapely.box(*lo, *hi)  # of both, grown by 2 delta: no overlay
+            moved = np.array(moved_at.get(cs.levels[m], ()), np.int64)
             near = np.union1d(tree.query(box), moved[shapely.intersects(box, [lines_now[k] for k in moved])]
                               if len(moved) else moved)
             near = near[(cs.levels[near] == cs.levels[m]) & (near != m)]
@@ -427,7 +439,7 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                 rest = shapely.get_parts(shapely.difference(ga if m == a else gb, inter.buffer(delta)))
                 pieces[m] = [shapely.get_coordinates(p) for p in rest
                              if shapely.get_type_id(p) in (1, 2) and shapely.length(p) > 0]
-                changed[m] = None
+                changed[m] = mark(m, None)
                 where = " on the frame" if on_frame else ""
                 records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *pts[0], float(cs.levels[m]),
                                       f"contours of levels {cs.levels[m]:g} and {cs.levels[g]:g} ran along each "
@@ -456,7 +468,7 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                     nudges[key] = nudges.get(key, 0) + 1
                     new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps, sider(g))
                     if new is not None:
-                        changed[m] = coords[m] = new
+                        changed[m] = coords[m] = mark(m, new)
                         lines_now[m] = shapely.linestrings(np.vstack([new, new[:1]]) if cs.closed[m] else new)
                         siders.pop(m, None)
                         how = f"ran along each other for {run:.3g}" if run > 0 else "touched"
@@ -483,11 +495,11 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                 p = _at(ring, exc[0][0])
                 if n_cut:
                     pieces[m] = new
-                    changed[m] = None
+                    changed[m] = mark(m, None)
                     cuts = f"; {n_cut} of its {len(exc)} stretches, which would meet a line if moved, cut out " \
                            f"instead (open gaps)"
                 else:
-                    changed[m] = coords[m] = new[0]
+                    changed[m] = coords[m] = mark(m, new[0])
                     lines_now[m] = shapely.linestrings(np.vstack([new[0], new[0][:1]]) if cs.closed[m] else new[0])
                     siders.pop(m, None)
                     cuts = ""
@@ -498,7 +510,7 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
             else:  # no move that is simple and clear of the other line: cut the stretches out
                 cost, m, g, exc, right, L = min(plans, key=lambda plan: plan[:2])
                 pieces[m] = _cut_out(coords[m], cs.closed[m], exc, L, delta)
-                changed[m] = None
+                changed[m] = mark(m, None)
                 ring = np.vstack([coords[m], coords[m][:1]]) if cs.closed[m] else coords[m]
                 p = _at(ring, exc[0][0])
                 records.append(Repair("cross", int(cs.fids[m]), int(cs.fids[g]), *p, float(cs.levels[m]),
