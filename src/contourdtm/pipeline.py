@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .axis import medial_axis
+from .checks import FATAL, check_contours
 from .contours import (KEPT_AS_VERTEX, MERGE_TOL, ContourSet, clip_contours, detect_interval, extend_to_frame,
                        from_lines, refine_samples, sample_contours, separate_touches, snap_gaps)
 from .faces import Faces, close_beyond_frame, decompose
@@ -325,8 +326,6 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
     ContourSet
         The repaired contours.
     """
-    from .checks import FATAL, check_contours
-
     rtol = snap_tolerance if repair_tolerance is None else repair_tolerance
     if not rtol > 0:
         x0, y0, x1, y1 = frame
