@@ -17,6 +17,13 @@ __all__ = ["untangle", "move_apart", "cut_apart"]
 #: A pair of features that touch again after this many hairs (:func:`untangle`) is left to the cuts.
 NUDGES = 3
 
+#: A pair of features that cross again after this many moves (:func:`untangle`: a stretch moved off one
+#: neighbour onto another that moves in turn) is left to the cuts: a tangle that moves do not undo is cut
+#: out, not moved round again. On ``benchmarks/realworld.py``'s jitter by a third of the cell, a pair was
+#: moved up to 32 times (topobathy), and RMSE fell with fewer moves (% CI; unlimited, 10, 3, 1):
+#: jacksboro 31.46, 31.30, 30.42, 29.81; topobathy 73.50, 71.65, 69.79, 69.19.
+MOVES = 1
+
 #: Of two crossing lines, the one with more on the wrong side of the other is moved whole rather than
 #: the other with stretches cut out (:func:`untangle`), if that changes at most this many times the
 #: length of line: a gap merges the faces of two levels, a long move is no local repair.
@@ -350,8 +357,8 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
     line's stretch between the same crossings, moved :data:`SEPARATION` of ``tolerance`` to the right
     side (``shapely.offset_curve``); a stretch at an open line's end is cut off. The surface across it
     then stays between the two levels. A third line that the moved stretch meets is mended in the next
-    round (:data:`ROUNDS` at most); what is left crossing is cut at the crossings
-    (:func:`_cut_crossings`). Lines that come within the merge tolerance of each other without
+    round (:data:`ROUNDS` at most); two lines that cross again after :data:`MOVES` moves, and what is
+    left crossing after the rounds, are cut at the crossings (:func:`_cut_crossings`). Lines that come within the merge tolerance of each other without
     crossing are moved apart by the same hair, and so are lines that run along each other (a cliff,
     or neighbours that generalisation merged), each to the side where the rest of it lies. A short
     line lying wholly on a long one of another level is dropped, and so is the shorter one's stretch
@@ -370,6 +377,7 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
     if frame is not None:
         edge = shapely.box(*frame).exterior.buffer(merge_distance(cs))
     nudges: dict = {}  # (feature, feature): how often moved apart by a hair
+    moves: dict = {}  # (feature, feature): how often one was moved off the other
     for _ in range(ROUNDS):
         geoms = cs.geometries()
         eps = merge_distance(cs)
@@ -476,6 +484,10 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                                               float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
                                               f"{cs.levels[g]:g} {how}: moved apart by {delta:.3g}", delta))
                 continue
+            key = (min(int(cs.fids[a]), int(cs.fids[b])), max(int(cs.fids[a]), int(cs.fids[b])))
+            if moves.get(key, 0) >= MOVES:  # crossing again after its moves: left to the cuts
+                continue
+            moves[key] = moves.get(key, 0) + 1
             # of the two lines, the one with less on the wrong side is moved, its stretches that would clash
             # cut out; the other's whole move rather, if it changes at most WHOLE_MOVE times as much line
             tried = []
