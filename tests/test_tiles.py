@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 import contourdtm
 from contourdtm.axis import DEPRESSION, TOP
 from contourdtm.grid import spec_from_bounds
+from contourdtm.raster.tiles import gridding_tin
 from contourdtm.tiles import grid_tiles, tile_windows, window_tin
 
 from conftest import contour_surface
@@ -104,6 +105,21 @@ def test_every_tile_fits_with_one_damping(case, monkeypatch):
     whole = grid_whole(tin, spec, damp=0.4).values
     assert np.nanmax(np.abs(whole - tiled)) < 1e-6
     assert np.nanmax(np.abs(grid_whole(tin, spec, damp=0.1).values - whole)) > 1e-3  # the damping counts
+
+
+@pytest.mark.parametrize("tile", [64, None])
+def test_the_gridding_tin_gives_the_same_grid(case, tile):
+    """Without the axis' tree, its other vertices and the face triangles' neighbours, the TIN gives the
+    same grid, byte for byte, tiled or whole; it keeps every top and depression vertex."""
+    tin, spec = case
+    slim = gridding_tin(tin)
+    kinds = (tin.axis_kind == DEPRESSION) | (tin.axis_kind == TOP)
+    assert len(slim.axis_z) == kinds.sum() < len(tin.axis_z) and len(slim.axis.edges) == 0
+    assert np.array_equal(slim.axis.xy, tin.axis.xy[kinds]) and np.array_equal(slim.axis.face, tin.axis.face[kinds])
+    assert slim.faces.neighbors.shape == tin.faces.neighbors.shape and slim.faces.neighbors.base is not None
+    kw = dict(tile=tile) if tile else {}
+    full, part = (assemble(grid_tiles(t, spec, **kw), spec.shape) for t in (tin, slim))
+    assert np.array_equal(full, part, equal_nan=True)
 
 
 def test_a_grid_of_one_tile_is_the_whole_grid(case):

@@ -491,6 +491,7 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
     """
     from .gridspec import spec_from_bounds
     from .raster.gridding import grid_tin
+    from .raster.tiles import gridding_tin
 
     cs = contours if isinstance(contours, ContourSet) else from_lines(contours, levels, field=field)
     if like is not None:
@@ -508,6 +509,7 @@ def build(contours: Any, levels: ArrayLike | None = None, *, field: str | None =
     tin = build_tin(cs, frame=spec.bounds, spacing=spacing or res, densify=spacing or 0.0,
                     interval=interval, axis_heights_mode=axis_heights_mode, jobs=jobs, spots=ring_spots(cs, spots),
                     strict=strict, surface=surface, executor=executor)
+    tin = gridding_tin(tin)  # the rest of the axis is not held while the grid is made
     return grid_tin(tin, like=spec, fit_contours=fit_contours, drainage=drainage)
 
 

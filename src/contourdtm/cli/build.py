@@ -30,7 +30,9 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     here, the faces in ``jobs`` threads, the tiles one after the other
     (their kernels use ``jobs`` threads: a pool of processes measured slower,
     185 s against 167 s on benchmarks/speed.py's 1e6 case, for the sub-TINs
-    it must pickle). Returns ``(tin, grid, written)``;
+    it must pickle). Returns ``(tin, grid, written)`` (``tin`` without the
+    axis' tree, :func:`~contourdtm.raster.tiles.gridding_tin`, unless an axis or
+    offsets file is written);
     ``grid`` is None when the grid was written tile by tile (larger than one
     tile, :data:`contourdtm.tiles.TILE`)."""
     import numba
@@ -43,7 +45,7 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     from ..pipeline import like_spec
     from ..pipeline import build_tin, prepare_contours, ring_spots
     from ..repair import classes_of
-    from ..raster.tiles import TILE, grid_tiles, tile_windows
+    from ..raster.tiles import TILE, grid_tiles, gridding_tin, tile_windows
 
     outs = [p for p in (output, tin_path, axis_path, offsets_path) if p is not None]
     if len(set(map(str, outs))) != len(outs):
@@ -102,6 +104,8 @@ def run_build(contours_path, output, *, field=None, layer=None, like=None, resol
     if jumps:
         log.warning("%d faces are bounded by levels more than one interval apart: %s%s (contourdtm check lists "
                     "them)", len(jumps), jumps[0], "; ..." if len(jumps) > 1 else "")
+    if not (axis_path or offsets_path):  # the rest of the axis is not held while the grid is made
+        tin = gridding_tin(tin)
     tile = TILE if tile is None else int(tile)
     if tile < 16:
         raise InputError(f"--tile-size must be at least 16 cells, not {tile}")

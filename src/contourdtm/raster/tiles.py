@@ -42,7 +42,7 @@ from ..parallel import submit
 from .fit import FIT_DAMP, fit_damping
 from .window import drained, fit_tolerance, grid_whole, sampled
 
-__all__ = ["TILE", "HALO", "tile_windows", "window_tin", "grid_tiles", "tile_bytes"]
+__all__ = ["TILE", "HALO", "tile_windows", "window_tin", "gridding_tin", "grid_tiles", "tile_bytes"]
 
 log = logging.getLogger(__name__)
 
@@ -148,7 +148,7 @@ def window_tin(tin, tri, ftri, seg):
     f = tin.faces
     fused, (fsimp, fseg) = _subset(len(f.points), (f.simplices, ftri), (f.seg, seg))
     faces = dataclasses.replace(f, points=f.points[fused], line=f.line[fused], level=f.level[fused],
-                                simplices=fsimp, neighbors=np.full((len(ftri), 3), -1, np.int64),
+                                simplices=fsimp, neighbors=_no_neighbours(len(ftri)),
                                 constrained=f.constrained[ftri], face=f.face[ftri], seg=fseg)
     # axis vertices: the depression ones in the window's triangles' bounding box, one per top or depression face
     ax = tin.axis
@@ -160,17 +160,43 @@ def window_tin(tin, tri, ftri, seg):
         keep = (tin.axis_kind[kinds] == DEPRESSION) & (kx >= x0) & (kx <= x1) & (ky >= y0) & (ky <= y1)
     _, first = np.unique(ax.face[kinds], return_index=True)
     keep[first] = True
-    keep = kinds[keep]
-    empty = np.zeros((0, 2), np.int64)
-    axis = dataclasses.replace(ax, **{k: getattr(ax, k)[keep] for k in (
-        "tri", "xy", "radius", "pointers", "face", "kind", "lo", "hi", "root", "t", "parent", "reach", "clamped")},
-        edges=empty)
     return dataclasses.replace(tin, xy=xy, z=tin.z[used], triangles=triangles,
                                breaks=tin.breaks[tri] if tin.breaks is not None else None,
                                vertex_kind=tin.vertex_kind[used], vertex_line=tin.vertex_line[used],
-                               n_input=int(np.searchsorted(used, tin.n_input)), axis=axis,
-                               axis_z=tin.axis_z[keep], axis_kind=tin.axis_kind[keep], faces=faces,
-                               stats=dict(interval=tin.stats.get("interval", np.nan)))
+                               n_input=int(np.searchsorted(used, tin.n_input)), faces=faces,
+                               stats=dict(interval=tin.stats.get("interval", np.nan)), **_axis_rows(tin, kinds[keep]))
+
+
+def gridding_tin(tin):
+    """The TIN with only what the gridding reads: of the axis vertices the
+    depression and top ones (of which :func:`window_tin` takes each
+    window's), without the axis' tree; the face triangles without their
+    neighbours.
+
+    The grid of either TIN is the same, byte for byte. A build that holds
+    this one, not the whole, while it grids holds 0.45 GB less at 10^6
+    vertices (``benchmarks/speed.py``): the axis is a third of the TIN.
+    Give the whole one to :func:`contourdtm.io.write_axis` and
+    :func:`contourdtm.offsets.face_offsets`.
+    """
+    keep = np.flatnonzero((tin.axis_kind == DEPRESSION) | (tin.axis_kind == TOP))
+    return dataclasses.replace(tin, faces=dataclasses.replace(tin.faces, neighbors=_no_neighbours(len(
+        tin.faces.simplices))), **_axis_rows(tin, keep))
+
+
+def _axis_rows(tin, keep):
+    """The TIN's axis fields with the axis vertices ``keep`` only, and no axis edges."""
+    ax = tin.axis
+    axis = dataclasses.replace(ax, **{k: getattr(ax, k)[keep] for k in (
+        "tri", "xy", "radius", "pointers", "face", "kind", "lo", "hi", "root", "t", "parent", "reach", "clamped")},
+        edges=np.zeros((0, 2), np.int64))
+    return dict(axis=axis, axis_z=tin.axis_z[keep], axis_kind=tin.axis_kind[keep])
+
+
+def _no_neighbours(n):
+    """Face triangles' neighbours for a gridding, which reads none: -1 for each of ``n`` (a read-only view
+    of one value, no memory)."""
+    return np.broadcast_to(np.int64(-1), (n, 3))
 
 
 def _subset(n, *parts):
