@@ -9,6 +9,9 @@ import sys
 #: glibc's ``mallopt`` parameters (malloc.h).
 _M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
 
+#: The heap's free memory at its top, in bytes, beyond which glibc gives it back (:func:`keep_freed_memory`).
+TRIM_THRESHOLD = 64 << 20
+
 
 def keep_freed_memory() -> bool:
     """Ask glibc's malloc to keep the memory numpy frees, for the arrays that follow.
@@ -16,11 +19,21 @@ def keep_freed_memory() -> bool:
     By default glibc maps every block above 32 MB on its own and unmaps it
     when freed, so that each large array of a build comes back as fresh pages,
     faulted in one by one (0.16-0.4 s a GB on the benchmark machine). With
-    ``M_MMAP_MAX`` 0 and a trim threshold of 2 GB the blocks come from the
-    heap and stay there for the next ones: ``benchmarks/speed.py``'s 1e6
-    case, in process, 39.2 and 40.3 s -> 36.2 and 36.0 s, its peak RSS 2.69-2.71
-    -> 2.92-2.98 GiB (memory freed is kept, not handed back, until the
-    process ends).
+    ``M_MMAP_MAX`` 0 the blocks come from the heap and stay there for the
+    next ones; with :data:`TRIM_THRESHOLD` the heap gives back what is free
+    at its top beyond 64 MiB (a higher one holds more freed memory, and
+    gains no time). ``benchmarks/speed.py``'s 1e6 case,
+    the whole command, three runs each (six at 256 MiB), seconds and peak
+    RSS in MiB:
+
+    ============================ ============= =============
+    allocator                    wall s        peak RSS MiB
+    ============================ ============= =============
+    glibc's defaults             36.0-37.6     2506-2515
+    heap, trim threshold 2 GiB   28.9-31.2     3186-3370
+    heap, trim threshold 256 MiB 28.3-32.8     2906-3172
+    heap, trim threshold 64 MiB  29.7-31.3     2833-2857
+    ============================ ============= =============
 
     The command line calls this; the library does not (the allocator is the
     whole process's). Nothing is changed off Linux, without glibc's
@@ -40,7 +53,7 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):
         return False
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, 2 ** 31 - 1))
+    return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
 
 
 #: The command line's thresholds of Python's cyclic garbage collector (the default is (700, 10, 10)).
