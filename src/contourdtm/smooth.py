@@ -182,16 +182,29 @@ def _midpoints(xy, ea, eb, out):
         out[e, 1] = 0.5 * (xy[ea[e], 1] + xy[eb[e], 1])
 
 
-@kernel(lambda *a: len(a[0]))
+def _index_type(n, m):
+    """The integer type of the edges' indices for ``n`` vertices and ``m`` triangles: int32 where every
+    vertex, side and edge index fits (at 1e6 contour vertices, ``benchmarks/speed.py``, the edges'
+    arrays then take 0.4 GB less at the smoothing's peak), int64 otherwise."""
+    return np.int32 if max(n, 3 * m) < 2 ** 31 else np.int64
+
+
 def _edges(tri, n):
+    """:func:`_edges_kernel`, its indices of :func:`_index_type`."""
+    return _edges_kernel(tri, n, np.empty(0, _index_type(n, len(tri))))
+
+
+@kernel(lambda *a: len(a[0]))
+def _edges_kernel(tri, n, like):
     """The edges of the triangles, sorted by (lower vertex, higher vertex) as ``np.unique`` of their
     codes ``lo * n + hi`` sorts them: (lo, hi) of each, and the edge of each side k (corner k to
     corner k + 1) of each triangle. Sides are grouped by their lower vertex (a counting sort), their
     higher vertices gathered in that order (so that what follows reads in sequence); each vertex's few
     sides are sorted by their higher vertex in place (insertion sort; a sort for a vertex with many)
-    and merged, the vertices in parallel: a first pass counts each one's edges, a second writes them."""
+    and merged, the vertices in parallel: a first pass counts each one's edges, a second writes them.
+    Its vertex and edge indices have the type of ``like`` (``group``'s order and starts stay int64)."""
     m = len(tri)
-    lo = np.empty(3 * m, np.int64)
+    lo = np.empty(3 * m, like.dtype)
     for t in numba.prange(m):
         for k in range(3):
             lo[3 * t + k] = min(tri[t, k], tri[t, (k + 1) % 3])
@@ -222,9 +235,9 @@ def _edges(tri, n):
         count[v + 1] = c
     for v in range(n):
         count[v + 1] += count[v]
-    ea = np.empty(count[n], np.int64)
-    eb = np.empty(count[n], np.int64)
-    side_edge = np.empty(3 * m, np.int64)
+    ea = np.empty(count[n], like.dtype)
+    eb = np.empty(count[n], like.dtype)
+    side_edge = np.empty(3 * m, like.dtype)
     for v in numba.prange(n):
         ne, prev = count[v] - 1, -1
         for i in range(start[v], start[v + 1]):
@@ -284,7 +297,7 @@ def half_height_breaks(tin: TIN) -> TIN:
     # copies 0.3 GB). The triangles, and the corners of each, keep their order: the breaks of their sides are
     # the same
     order = spatial_order(xy)
-    where = np.empty(n, np.int64)
+    where = np.empty(n, _index_type(n, m))
     where[order] = np.arange(n)
     xy, z = np.ascontiguousarray(xy[order], dtype=np.float64), np.ascontiguousarray(z[order], dtype=np.float64)
     tri = where[tri]
