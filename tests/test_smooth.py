@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 import contourdtm
 from contourdtm.grid import grid_tin
 from contourdtm.raster.sample import footprint_range
-from contourdtm.smooth import _triangle_in_direction, break_at_half_heights, half_height_breaks, split_four
+from contourdtm.smooth import (_edges, _edges_kernel, _index_type, _triangle_in_direction, break_at_half_heights,
+                               half_height_breaks, split_four)
 from contourdtm.tin import BREAK_VERTEX, CONTOUR_VERTEX, FRAME_VERTEX
 
 from conftest import check_invariants, contour_surface, tin_edges
@@ -76,6 +77,19 @@ def test_breaks_keep_contours_and_old_vertices(hill):
     np.testing.assert_array_equal(sm.z[on], lv[sm.vertex_line[on]])
     assert set(np.unique(sm.vertex_kind[new])) <= {CONTOUR_VERTEX, BREAK_VERTEX, FRAME_VERTEX}
     check_invariants(sm, geoms, levels)
+
+
+def test_edges_are_the_same_in_either_index_type(hill):
+    """The edges as int32 (every index fits) and as int64 (the type of a TIN of 2^31 sides or more) are
+    the same edges, in the same order."""
+    tin = hill[2]
+    tri, n = np.ascontiguousarray(tin.triangles, np.int64), len(tin.xy)
+    narrow, wide = _edges(tri, n), _edges_kernel(tri, n, np.empty(0, np.int64))
+    assert [a.dtype for a in narrow] == [np.int32] * 3 and [a.dtype for a in wide] == [np.int64] * 3
+    assert all(np.array_equal(a, b) for a, b in zip(narrow, wide))
+    assert np.array_equal(np.c_[narrow[0], narrow[1]], tin_edges(tin))
+    assert _index_type(2 ** 31 - 1, 2 ** 30 // 3) is np.int32
+    assert _index_type(2 ** 31, 10) is np.int64 and _index_type(10, 2 ** 31 // 3 + 1) is np.int64
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -22,9 +22,8 @@ def keep_freed_memory() -> bool:
     ``M_MMAP_MAX`` 0 the blocks come from the heap and stay there for the
     next ones; with :data:`TRIM_THRESHOLD` the heap gives back what is free
     at its top beyond 64 MiB (a higher one holds more freed memory, and
-    gains no time). ``benchmarks/speed.py``'s 1e6 case,
-    the whole command, three runs each (six at 256 MiB), seconds and peak
-    RSS in MiB:
+    gains no time). ``benchmarks/speed.py``'s 1e6 case, the whole command,
+    three runs each (six at 256 MiB), seconds and peak RSS in MiB:
 
     ============================ ============= =============
     allocator                    wall s        peak RSS MiB
