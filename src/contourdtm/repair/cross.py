@@ -348,6 +348,14 @@ def _pairs(geoms, levels, eps, among=None):
     return i[diff], j[diff]
 
 
+def _once_more(tries: dict, key, limit: int) -> bool:
+    """Whether ``key`` has been tried fewer than ``limit`` times in ``tries``; if so, counts this try."""
+    if tries.get(key, 0) >= limit:
+        return False
+    tries[key] = tries.get(key, 0) + 1
+    return True
+
+
 def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
     """Untangle contours of different levels that cross (class ``cross`` of the module).
 
@@ -358,9 +366,10 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
     side (``shapely.offset_curve``); a stretch at an open line's end is cut off. The surface across it
     then stays between the two levels. A third line that the moved stretch meets is mended in the next
     round (:data:`ROUNDS` at most); two lines that cross again after :data:`MOVES` moves, and what is
-    left crossing after the rounds, are cut at the crossings (:func:`_cut_crossings`). Lines that come within the merge tolerance of each other without
-    crossing are moved apart by the same hair, and so are lines that run along each other (a cliff,
-    or neighbours that generalisation merged), each to the side where the rest of it lies. A short
+    left crossing after the rounds, are cut at the crossings (:func:`_cut_crossings`). Lines that come
+    within the merge tolerance of each other without crossing are moved apart by the same hair, and so
+    are lines that run along each other (a cliff, or neighbours that generalisation merged), each to
+    the side where the rest of it lies. A short
     line lying wholly on a long one of another level is dropped, and so is the shorter one's stretch
     where two run along the ``frame`` (map coordinates). Two lines drawn on each other all along,
     neither with a side, are a contradiction, left to refuse.
@@ -470,10 +479,8 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
             if not plans:  # one lies on one side of the other, and touches it (an end on it, a tangent),
                 # or they run along each other: moved apart by a hair
                 for m, g in clear:
-                    key = (int(cs.fids[m]), int(cs.fids[g]))
-                    if nudges.get(key, 0) >= NUDGES:  # it came back each time: left to the cuts
-                        continue
-                    nudges[key] = nudges.get(key, 0) + 1
+                    if not _once_more(nudges, (int(cs.fids[m]), int(cs.fids[g])), NUDGES):
+                        continue  # it came back each time: left to the cuts
                     new = _nudged(coords[m], cs.closed[m], coords[g], cs.closed[g], sides[m], delta, eps, sider(g))
                     if new is not None:
                         changed[m] = coords[m] = mark(m, new)
@@ -484,10 +491,8 @@ def untangle(contours: ContourSet, tolerance: float, frame=None) -> ContourSet:
                                               float(cs.levels[m]), f"contours of levels {cs.levels[m]:g} and "
                                               f"{cs.levels[g]:g} {how}: moved apart by {delta:.3g}", delta))
                 continue
-            key = (min(int(cs.fids[a]), int(cs.fids[b])), max(int(cs.fids[a]), int(cs.fids[b])))
-            if moves.get(key, 0) >= MOVES:  # crossing again after its moves: left to the cuts
-                continue
-            moves[key] = moves.get(key, 0) + 1
+            if not _once_more(moves, tuple(sorted((int(cs.fids[a]), int(cs.fids[b])))), MOVES):
+                continue  # crossing again after its moves: left to the cuts
             # of the two lines, the one with less on the wrong side is moved, its stretches that would clash
             # cut out; the other's whole move rather, if it changes at most WHOLE_MOVE times as much line
             tried = []
