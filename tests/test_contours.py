@@ -454,6 +454,68 @@ def test_plane_traced_short_of_the_frame_is_replicated_up_to_it():
     assert err["extended"] < 0.01 * 5.0 < err["as traced"], err
 
 
+def test_extend_to_frame_straightens_a_tracers_stub():
+    # gdal_contour: from the last cell centres (2.5 inside) straight out to the frame, perpendicular
+    traced = [(2.5, 10.0), (50.0, 30.0), (97.5, 50.0)]
+    cs = from_lines([shapely.LineString([(0.0, 10.0), *traced, (100.0, 50.0)])], [10.0])
+    out = extend_to_frame(cs, 5.0, FRAME)
+    c = out.coords + out.origin
+    shift = 2.5 * 20 / 47.5
+    np.testing.assert_allclose(c, [(0.0, 10.0 - shift), *traced, (100.0, 50.0 + shift)])
+    assert out.repairs["stubs of at most 5 perpendicular to the frame straightened"] == 2
+    frame = [r for r in out.log if r.kind == "frame"]
+    assert len(frame) == 2 and all(abs(r.change - shift) < 1e-9 for r in frame)
+    assert {(r.x, r.y) for r in frame} == {(0.0, 10.0), (100.0, 50.0)}  # located where the stubs ended
+
+
+def test_extend_to_frame_leaves_lines_that_meet_the_frame_as_drawn():
+    square = shapely.LineString([(0.0, 50.0), (50.0, 50.0), (100.0, 50.0)])  # perpendicular all along: no stub
+    long_stub = shapely.LineString([(0.0, 20.0), (8.0, 20.0), (50.0, 40.0)])  # its last segment longer than 5
+    blocked = shapely.LineString([(40.0, 0.0), (40.0, 2.0), (20.0, 12.0)])    # straight on (to (44, 0)) would
+    wall = shapely.LineString([(41.0, 0.0), (48.0, 7.0)])                      # cross this line
+    oblique = shapely.LineString([(70.0, 0.0), (70.5, 2.0), (80.0, 12.0)])    # not along the frame's normal
+    cs = from_lines([square, long_stub, blocked, wall, oblique], [10.0, 20.0, 30.0, 40.0, 50.0])
+    assert extend_to_frame(cs, 5.0, FRAME) is cs
+
+
+def test_plane_traced_by_gdal_contour_is_replicated_up_to_the_frame():
+    # the contourpy plane above, with gdal_contour's stubs: perpendicular from the last cell centres
+    # to the frame. Kept, a stub lies off its level by the gradient times half a cell, and the frame's
+    # continuation carries that along the frame; straightened, the border is as good as the middle
+    import contourpy
+
+    from contourdtm.grid import spec_from_bounds
+
+    cell, n = 5.0, 80
+    x = (np.arange(n) + 0.5) * cell
+    X, Y = np.meshgrid(x, x[::-1])
+    Z = 0.1 * X + 0.05 * Y
+    gen = contourpy.contour_generator(X, Y, Z)
+    size = n * cell
+
+    def stub(p):
+        q = np.array(p, dtype=float)
+        d = np.array([q[0], size - q[0], q[1], size - q[1]])
+        k = int(np.argmin(d))
+        q[k // 2] = (0.0, size)[k % 2]
+        return q
+
+    lines, lv = [], []
+    for L in np.arange(5.0, 60.0, 5.0):
+        for ln in gen.lines(L):
+            lines.append(shapely.LineString(np.vstack([stub(ln[0]), ln, stub(ln[-1])])))
+            lv.append(L)
+    cs = from_lines(lines, lv)
+    spec = spec_from_bounds((0, 0, size, size), cell)
+    err = {}
+    for name, c in (("with stubs", cs), ("straightened", extend_to_frame(cs, cell, spec.bounds))):
+        tin = contourdtm.build_tin(c, frame=spec.bounds, spacing=cell, interval=5.0)
+        e = tin.grid(like=spec).values - Z
+        inner = (Z > 5) & (Z < 55)
+        err[name] = np.abs(e[inner]).max()
+    assert err["straightened"] < 0.01 * 5.0 < err["with stubs"], err
+
+
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 2 ** 31 - 1), st.floats(0.0, 2.0))
 def test_refine_samples_measures_again_only_what_changed(seed, min_piece):

@@ -296,7 +296,8 @@ def prepare_contours(contours: ContourSet, frame: Bounds, *, snap_tolerance: flo
     that cross are untangled (:func:`contourdtm.repair.untangle`); gaps between
     line ends of one level at most ``snap_tolerance`` apart are closed
     (:func:`contourdtm.contours.snap_gaps`), line ends at most
-    ``snap_tolerance`` short of the frame are extended to it
+    ``snap_tolerance`` short of the frame are extended to it, and a tracer's
+    perpendicular stubs on the frame straightened
     (:func:`contourdtm.contours.extend_to_frame`); the lines are thinned within
     ``thin_tolerance`` (:func:`contourdtm.repair.thin`). Then the checks of
     ``contourdtm check`` (:func:`contourdtm.checks.check_contours`) run;

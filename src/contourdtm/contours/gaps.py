@@ -1,6 +1,6 @@
 """Closing line ends: small gaps between line ends of one level snapped shut
-(:func:`snap_gaps`), line ends just short of the map frame extended to it
-(:func:`extend_to_frame`)."""
+(:func:`snap_gaps`), line ends just short of the map frame extended to it, and a tracer's
+perpendicular stubs on the frame straightened (:func:`extend_to_frame`)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -13,6 +13,18 @@ from .._pieces import LineTree
 from .build import merge_per_level
 from .common import count, log
 from .types import MERGE_TOL, ContourSet, Repair
+
+#: The largest angle, in degrees, between a line's last segment and the normal of the side of the
+#: frame it ends on for the segment to be a tracer's border stub (:func:`extend_to_frame`):
+#: gdal_contour's are exactly perpendicular; a degree leaves room for a reprojection's rounding.
+STUB_ANGLE = 1.0
+
+#: A line end is continued straight to the frame (:func:`extend_to_frame`) if that takes at most this
+#: many tolerances of line: from half a cell inside (a tracer's last cell centres), a line that meets
+#: the frame at 7 degrees or more. Measured on accuracy.py's plane + cone (every other synthetic case
+#: unchanged): RMSE 1.19 % CI with 2 (the nearest frame point for the 6 ends at smaller angles), 1.04
+#: with 4 and 8.
+REACH = 4.0
 
 
 def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | None = None) -> ContourSet:
@@ -114,33 +126,56 @@ def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | N
 
 
 def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[float]) -> ContourSet:
-    """Extend the open lines that end just short of the map frame to it.
+    """Bring the open lines' ends to the map frame along the lines.
 
     Contours traced from a grid end half a cell or so inside its extent
     (contourpy, many vectorisers); the paper wants every contour "closed or
     ending on the map frame" (section "Preprocessing of contours"), and a line
     end left inside the map is a dangle the frame rule (Fig. 8) cannot close.
     An open-line end at most ``tolerance`` from the frame (and not on it) gets
-    one more vertex on the frame: where its last segment, continued straight,
-    meets the frame, if that is within ``2 * tolerance``; else the nearest
-    point of the frame. No vertex is moved. An extension that would cross or
-    touch another contour (or another extension) is not made, and the end is
-    left to be reported as a dangle by :func:`contourdtm.checks.check_contours`.
+    one more vertex on the frame: where the line, continued straight in the
+    direction of its last ``tolerance`` (at least its last segment; a
+    near-duplicate vertex at the end says nothing of it), meets the frame, if
+    that is within :data:`REACH` tolerances; else the nearest point of the frame. No
+    vertex is moved.
+
+    gdal_contour instead reaches the frame with a stub: from the line's last
+    point on the outermost cell centres, a segment perpendicular to the
+    frame, half a cell long (its border treatment repeats the edge cells'
+    values outwards). On a tilted plane the stub lies off the level it
+    carries by the plane's gradient times half a cell, and the frame's
+    continuation of the line (:func:`contourdtm.faces.close_beyond_frame`)
+    carries that offset along the frame into the map (measured on
+    ``benchmarks/accuracy.py``'s plane: P95 0.8 % of the interval, all of it
+    within 10 cells of the frame, against 0.0 without the stubs). An end on
+    the frame whose last segment is at most ``tolerance`` long and within
+    :data:`STUB_ANGLE` of the frame's normal, on a line of three vertices or
+    more, is taken for such a stub: the end vertex is moved along the frame
+    to where the line before the stub, continued straight (as above), meets the frame,
+    if that is within :data:`REACH` tolerances of the stub's inner vertex (else the
+    stub stays: it is what the nearest-point rule above would make).
+
+    An extension or a straightened stub that would cross or touch another
+    contour (or another extension) is not made; a line end left short of the
+    frame is reported as a dangle by :func:`contourdtm.checks.check_contours`.
+    Each one is logged (INFO) with its feature, where and how long, and
+    counted in ``repairs``.
 
     Parameters
     ----------
     contours : ContourSet
     tolerance : float
-        Largest distance from the frame bridged, in map units; ``<= 0``
-        returns ``contours``.
+        Largest distance from the frame bridged, and longest stub
+        straightened, in map units; ``<= 0`` returns ``contours``.
     frame : (xmin, ymin, xmax, ymax)
         The map frame, map coordinates.
 
     Returns
     -------
     ContourSet
-        ``contours`` itself when nothing was extended; else a new set, with
-        ``repairs["line ends within TOL of the frame extended to it"]``.
+        ``contours`` itself when nothing changed; else a new set, with
+        ``repairs["line ends within TOL of the frame extended to it"]`` and
+        ``repairs["stubs of at most TOL perpendicular to the frame straightened"]``.
     """
     cs = contours
     op = np.flatnonzero(~cs.closed)
@@ -153,52 +188,112 @@ def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[floa
     last = np.r_[o[op], o[op + 1] - 1]             # the end vertex
     prev = np.r_[o[op] + 1, o[op + 1] - 2]         # its neighbour on the line
     owner = np.r_[op, op]
-    e, d = c[last], c[last] - c[prev]
-    dist = np.column_stack([e[:, 0] - x0, x1 - e[:, 0], e[:, 1] - y0, y1 - e[:, 1]])
-    near = (dist.min(axis=1) > ftol) & (dist.min(axis=1) <= tolerance) & (dist.min(axis=1) >= -ftol)
-    if not near.any():
+    e = c[last]
+    dist = _frame_distances(e, frame)
+    # the stubs: ends on the frame whose last segment is short and along the frame's normal
+    long_ = np.repeat(np.diff(o)[op] >= 3, 2)
+    stub = c[last] - c[prev]
+    length = np.hypot(*stub.T)
+    side = dist.argmin(axis=1)
+    normal = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])[side]
+    along = np.abs(np.einsum("ij,ij->i", stub, normal))
+    is_stub = long_ & (np.abs(dist.min(axis=1)) <= ftol) & (length > ftol) & (length <= tolerance) & \
+        (along >= np.cos(np.radians(STUB_ANGLE)) * length)
+    # the stub's inner vertex takes the end's place: straight on from the line before the stub
+    inner_at = np.where(is_stub, prev, last)
+    inner = c[inner_at]
+    d = inner - c[_back(c, o, op, inner_at, tolerance)]
+    dist_in = _frame_distances(inner, frame)
+    near = ~is_stub & (dist.min(axis=1) > ftol) & (dist.min(axis=1) <= tolerance) & (dist.min(axis=1) >= -ftol)
+    if not (near | is_stub).any():
         return cs
     # straight on: the smallest positive step to a side of the frame
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.column_stack([np.where(d[:, 0] < 0, -dist[:, 0] / d[:, 0], np.inf),
-                             np.where(d[:, 0] > 0, dist[:, 1] / d[:, 0], np.inf),
-                             np.where(d[:, 1] < 0, -dist[:, 2] / d[:, 1], np.inf),
-                             np.where(d[:, 1] > 0, dist[:, 3] / d[:, 1], np.inf)]).min(axis=1)
-    straight = e + d * np.where(np.isfinite(t), t, 0)[:, None]
+        t = np.column_stack([np.where(d[:, 0] < 0, -dist_in[:, 0] / d[:, 0], np.inf),
+                             np.where(d[:, 0] > 0, dist_in[:, 1] / d[:, 0], np.inf),
+                             np.where(d[:, 1] < 0, -dist_in[:, 2] / d[:, 1], np.inf),
+                             np.where(d[:, 1] > 0, dist_in[:, 3] / d[:, 1], np.inf)]).min(axis=1)
+    straight = inner + d * np.where(np.isfinite(t), t, 0)[:, None]
     foot = e.copy()
-    side = dist.argmin(axis=1)
     foot[:, 0] = np.select([side == 0, side == 1], [x0, x1], e[:, 0])
     foot[:, 1] = np.select([side == 2, side == 3], [y0, y1], e[:, 1])
-    ok_straight = np.isfinite(t) & (np.hypot(*(straight - e).T) <= 2 * tolerance)
+    ok_straight = np.isfinite(t) & (np.hypot(*(straight - inner).T) <= REACH * tolerance)
     target = np.where(ok_straight[:, None], straight, foot)
+    # a stub straightened moves its end: only where straight on is allowed and it moves at all
+    is_stub &= ok_straight & (np.hypot(*(target - e).T) > ftol)
     geoms = cs.geometries()
     tree = shapely.STRtree(geoms)
     segs: list = []
-    seg_levels: list = []
-    who: list = []
-    for k in np.flatnonzero(near):
-        seg = shapely.linestrings(np.stack([e[k], target[k]]))
+    moved: dict = {}  # stub end vertex: its new place
+    made: list = []   # (k, segment) in the order made
+    for k in np.flatnonzero(near | is_stub):
+        seg = shapely.linestrings(np.stack([inner[k], target[k]]))
         hit = tree.query(seg, predicate="intersects")
         own = hit == owner[k]
-        if (~own).any() or shapely.relate(seg, geoms[owner[k]])[:2] != "FF" or \
+        mine = geoms[owner[k]]
+        if is_stub[k]:  # the line without its stub
+            lc = c[o[owner[k]]:o[owner[k] + 1]]
+            mine = shapely.linestrings(lc[1:] if last[k] == o[owner[k]] else lc[:-1])
+        if (~own).any() or shapely.relate(seg, mine)[:2] != "FF" or \
                 (segs and shapely.intersects(seg, segs).any()):
             continue
         segs.append(seg)
-        seg_levels.append(cs.levels[owner[k]])
-        who.append(owner[k])
+        made.append(k)
+        if is_stub[k]:
+            moved[int(last[k])] = target[k]
     if not segs:
         return cs
     records = []
-    for seg, ln in zip(segs, who):
-        (ax, ay), (bx, by) = shapely.get_coordinates(seg)
-        d = float(np.hypot(bx - ax, by - ay))
-        log.info("contours: a line end of feature %s (level %g) %g short of the frame extended to it at (%.3f, %.3f)",
-                 cs.fids[ln], cs.levels[ln], d, ax, ay)
-        records.append(Repair("frame", int(cs.fids[ln]), None, ax, ay, float(cs.levels[ln]),
-                              f"a line end {d:g} short of the frame extended to it", d))
-    log.warning("contours: %d line ends within %g of the frame extended to it (features %s%s; e.g. at (%.3f, %.3f))",
+    for k in made:
+        ln = owner[k]
+        if is_stub[k]:
+            shift = float(np.hypot(*(target[k] - e[k])))
+            log.info("contours: the stub of feature %s (level %g) on the frame at (%.3f, %.3f), %g long, straightened: "
+                     "its end moved %g along the frame", cs.fids[ln], cs.levels[ln], *e[k], length[k], shift)
+            records.append(Repair("frame", int(cs.fids[ln]), None, *e[k], float(cs.levels[ln]),
+                                  f"a last segment {length[k]:g} long perpendicular to the frame (a tracer's border) "
+                                  f"replaced by the line continued straight to the frame: its end moved {shift:g} "
+                                  f"along it", shift))
+        else:
+            gap = float(np.hypot(*(target[k] - e[k])))
+            log.info("contours: a line end of feature %s (level %g) %g short of the frame extended to it at "
+                     "(%.3f, %.3f)", cs.fids[ln], cs.levels[ln], gap, *e[k])
+            records.append(Repair("frame", int(cs.fids[ln]), None, *e[k], float(cs.levels[ln]),
+                                  f"a line end {gap:g} short of the frame extended to it", gap))
+    log.warning("contours: %d line ends brought to the frame within %g (features %s%s; e.g. at (%.3f, %.3f))",
                 len(records), tolerance, ", ".join(str(r.fid) for r in records[:20]),
                 ", ..." if len(records) > 20 else "", records[0].x, records[0].y)
-    out, _ = merge_per_level(cs, np.unique(who), segs, seg_levels)
-    count(out.repairs, f"line ends within {tolerance:g} of the frame extended to it", len(segs))
+    out = cs
+    if moved:
+        coords = cs.coords.copy()
+        at = np.fromiter(moved, dtype=np.int64, count=len(moved))
+        coords[at] = np.array(list(moved.values())) - cs.origin
+        out = replace(cs, coords=coords, repairs=dict(cs.repairs))
+        count(out.repairs, f"stubs of at most {tolerance:g} perpendicular to the frame straightened", len(moved))
+    ext = [k for k in made if not is_stub[k]]
+    if ext:
+        out, _ = merge_per_level(out, np.unique(owner[ext]), [segs[made.index(k)] for k in ext],
+                                 [cs.levels[owner[k]] for k in ext])
+        count(out.repairs, f"line ends within {tolerance:g} of the frame extended to it", len(ext))
     return replace(out, log=out.log + tuple(records))
+
+
+def _back(c, o, op, at, length):
+    """For each end vertex ``at`` of the open lines ``op`` (their first ends, then their last), the
+    vertex of its line at least ``length`` back along the line from it (at least the next one; at
+    most the line's other end)."""
+    seg = np.hypot(*np.diff(c, axis=0).T)
+    seg[o[1:-1] - 1] = 0.0  # no length between one line and the next
+    run = np.r_[0.0, np.cumsum(seg)]  # arc length, monotone over all the lines
+    n = len(op)
+    first, end = np.r_[o[op], o[op]], np.r_[o[op + 1] - 1, o[op + 1] - 1]
+    fwd = np.arange(2 * n) < n  # a first end looks forward along its line, a last one backward
+    ahead = np.searchsorted(run, run[at] + length, side="left")
+    behind = np.searchsorted(run, run[at] - length, side="right") - 1
+    return np.where(fwd, np.clip(ahead, at + 1, end), np.clip(behind, first, at - 1))
+
+
+def _frame_distances(p, frame):
+    """Distances of the points ``p`` inside the frame to its sides (west, east, south, north)."""
+    x0, y0, x1, y1 = map(float, frame)
+    return np.column_stack([p[:, 0] - x0, x1 - p[:, 0], p[:, 1] - y0, y1 - p[:, 1]])

@@ -30,8 +30,10 @@ cross      contours of different levels that cross: the stretch of the line
            (:data:`SEPARATION` of the tolerance) from it (:func:`untangle`)
 gap        line ends of one level within the snap tolerance: joined
            (:func:`contourdtm.contours.snap_gaps`)
-frame      line ends within the snap tolerance of the frame: extended to it
-           (:func:`contourdtm.contours.extend_to_frame`)
+frame      line ends within the snap tolerance of the frame: extended to it;
+           a last segment on the frame, perpendicular to it and at most the
+           snap tolerance long (gdal_contour's border stub): the line continued
+           straight to the frame instead (:func:`contourdtm.contours.extend_to_frame`)
 ring       a ring too small to triangulate: kept as a vertex at its level;
            one collapsed to a segment: kept as a thin ring around it
            (:func:`contourdtm.contours.from_lines`)
