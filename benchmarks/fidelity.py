@@ -9,7 +9,8 @@ On accuracy.py's cases with a truth (by default the synthetic ``saddles``, ``hil
   (goal 5: at most 10 %). A saddle point is a cell where the truth's gradient is a local minimum
   over 5 x 5 cells, below a tenth of the map's median gradient, and the Hessian's determinant is
   negative (finite differences on the cells). Real truths have saddles at every scale of their
-  noise: no saddle column there.
+  noise: no saddle column there. With ``--peers``, the same figure for accuracy.py's peers on the
+  same contours and grid (one build each), the best of them in its own column.
 * on a clip: the contours cut at a frame :data:`INSET` of the map's shorter side inside each side
   (``shapely.clip_by_rect``: a map sheet cut out of the whole, nothing of the contours beyond it)
   and the grid of the same cells. The clip's DTM is compared with the whole map's on the cells more
@@ -106,6 +107,27 @@ def clipped_case(case, inset):
     return dataclasses.replace(case, dir=d, contours=gpkg, template=template, spec=spec, truth=truth), k
 
 
+def saddle_error(values, case, cells):
+    """P95 and mean of the error over the saddle cells ``cells``, in % of the interval."""
+    err = (values - case.truth) / case.interval * 100
+    return float(np.nanpercentile(np.abs(err[cells]), 95)), float(np.nanmean(err[cells]))
+
+
+def peer_saddles(case, cells, peers, timeout, notes):
+    """The saddle P95 of each of ``peers`` (accuracy.py's methods) on ``case``: {method: % CI}."""
+    out = {}
+    for method in peers:
+        if not accuracy.applicable(method, case, notes):
+            continue
+        path = case.dir / f"peer_{method}.tif"
+        status, _, text = accuracy.run_method(method, case, path, timeout)
+        if status != "ok":
+            notes.append(f"{case.tag}: {method} failed: {text.strip()[-200:]}")
+            continue
+        out[method] = saddle_error(accuracy.read_prediction(path, case.spec), case, cells)[0]
+    return out
+
+
 def build(case, name, timeout):
     """``contourdtm build`` (the defaults) on ``case``: (DTM or None, seconds, output)."""
     out = case.dir / f"{name}.tif"
@@ -113,8 +135,9 @@ def build(case, name, timeout):
     return (accuracy.read_prediction(out, case.spec) if status == "ok" else None), wall, text
 
 
-def run_case(case, args):
-    """The record of one case: saddle error, clip difference (see the module's docstring)."""
+def run_case(case, args, notes):
+    """The record of one case: saddle error (and the peers'), clip difference (see the module's
+    docstring)."""
     rec = dict(case=case.name, interval=case.interval, rows=case.spec.shape[0], cols=case.spec.shape[1])
     cell = min(case.spec.resolution)
     bw = band_width(case.truth, cell, case.interval)
@@ -130,8 +153,9 @@ def run_case(case, args):
         rec["saddles"] = n
         if n:
             rec["saddle_share"] = float(cells.mean())
-            rec["saddle_p95_pct"] = float(np.nanpercentile(err[cells], 95))
-            rec["saddle_bias_pct"] = float(np.nanmean(((whole - case.truth) / case.interval * 100)[cells]))
+            rec["saddle_p95_pct"], rec["saddle_bias_pct"] = saddle_error(whole, case, cells)
+            if args.peers:
+                rec["peer_saddle_p95_pct"] = peer_saddles(case, cells, args.peers, args.timeout, notes)
     clip, k = clipped_case(case, INSET)
     part, rec["clip_s"], text = build(clip, "clip", args.timeout)
     if part is None:
@@ -163,11 +187,19 @@ COLUMNS = [
     ("saddles", lambda r: _f(r.get("saddles"), "{}")),
     ("saddle P95 %CI", lambda r: _f(r.get("saddle_p95_pct"), "{:.1f}")),
     ("saddle bias %CI", lambda r: _f(r.get("saddle_bias_pct"), "{:+.1f}")),
+    ("best peer's saddle P95 %CI", lambda r: _best_peer(r.get("peer_saddle_p95_pct"))),
     (f"clip p99 %CI (>{BANDS:g} bw)", lambda r: _f(r.get("clip_p99_pct"), "{:.2f}")),
     ("clip max %CI", lambda r: _f(r.get("clip_max_pct"), "{:.2f}")),
     ("max at bw", lambda r: _f(r.get("clip_max_at_bw"), "{:.1f}")),
     ("goals", lambda r: judge(r)),
 ]
+
+
+def _best_peer(p95):
+    if not p95:
+        return "–"
+    method = min(p95, key=p95.get)
+    return f"{p95[method]:.1f} ({method})"
 
 
 def judge(r):
@@ -190,7 +222,14 @@ def main(argv=None):
     ap.add_argument("--json", type=Path, help="write the records (and the machine, versions, notes) here")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per build (default 600)")
+    ap.add_argument("--peers", default="", help="comma-separated accuracy.py methods whose saddle P95 is measured "
+                    "too, on the synthetic cases (default none; e.g. scipy_linear_tin,grass_r.surf.contour,"
+                    "grass_v.surf.rst)")
     args = ap.parse_args(argv)
+    args.peers = [m for m in args.peers.split(",") if m]
+    unknown = sorted(set(args.peers) - set(accuracy.METHODS))
+    if unknown:
+        ap.error(f"unknown peers: {', '.join(unknown)} (accuracy.py's methods: {', '.join(accuracy.METHODS)})")
     out = args.out or Path(tempfile.mkdtemp(prefix="contourdtm-fidelity-"))
     out.mkdir(parents=True, exist_ok=True)
     meta = dict(machine=accuracy.machine(), versions=accuracy.versions(), out=str(out.resolve()),
@@ -205,7 +244,7 @@ def main(argv=None):
             continue
         for ci in (accuracy.REAL[name][0] if name in accuracy.REAL else accuracy.SYNTHETIC_CI):
             case = accuracy.prepare(name, ci, out, loaded)
-            rec = run_case(case, args)
+            rec = run_case(case, args, notes)
             records.append(rec)
             print(f"  {case.tag}: {judge(rec)}", file=sys.stderr, flush=True)
     print()

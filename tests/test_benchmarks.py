@@ -139,6 +139,25 @@ def test_fidelity_finds_the_saddle_of_a_quadratic_saddle_and_only_it():
     assert fid.saddle_points(X / 100.0 + Y / 50.0, 10.0).size == 0  # a plane has none
 
 
+def test_fidelity_saddle_error_and_the_best_peer():
+    """The P95 and the mean of the error over the saddle cells, in % of the interval; the peers' best."""
+    import types
+
+    import numpy as np
+    fid = _fidelity()
+    truth = np.zeros((4, 5))
+    case = types.SimpleNamespace(truth=truth, interval=10.0)
+    cells = np.zeros(truth.shape, bool)
+    cells[1:3, 1:3] = True
+    values = truth.copy()
+    values[cells] = [1.0, -1.0, 2.0, -2.0]  # off by 10 % and 20 % of the interval, either way
+    values[0, 0] = 50.0  # not a saddle cell: not counted
+    p95, bias = fid.saddle_error(values, case, cells)
+    assert abs(p95 - 20.0) < 1e-9 and abs(bias) < 1e-9
+    assert fid._best_peer({"scipy_linear_tin": 54.9, "grass_v.surf.rst": 29.8}) == "29.8 (grass_v.surf.rst)"
+    assert fid._best_peer({}) == fid._best_peer(None) == "–"
+
+
 def test_fidelity_clip_keeps_the_cells_of_the_whole_grid():
     from contourdtm import GridSpec
     from rasterio.transform import from_origin
