@@ -900,6 +900,8 @@ def main(argv=None):
         print(table(run["records"], args.markdown))
         if args.summary:
             print("\n" + summary(run["records"]))
+        if args.compare:
+            print("\ncompared with the shared harness (" + str(args.compare) + "):\n" + compare(run["records"], args.compare))
         return
     logging.basicConfig(level=logging.ERROR)
     out = args.out or Path(tempfile.mkdtemp(prefix="contourdtm-accuracy-"))
