@@ -268,8 +268,9 @@ def _fmt_bytes(n):
               help="Thin the vertices along each contour within this (default: a hundredth of the cell; 0: keep "
               "every vertex). Each vertex dropped lies within it of a TIN edge at its level.")
 @click.option("--snap-tolerance", type=float, default=None,
-              help="Join line ends of one level closer than this, and extend ends this close to the frame to it "
-              "(default: the cell size; 0: never).")
+              help="Join line ends of one level closer than this, extend ends this close to the frame to it, and "
+              "straighten last segments this short perpendicular to it (gdal_contour's border stubs) (default: the "
+              "cell size; 0: never).")
 @click.option("-j", "--jobs", type=int, default=None,
               help="Threads for the faces and for the grid's kernels (default: all cores).")
 @click.option("--memory-limit", default=None, metavar="SIZE",
