@@ -1052,14 +1052,15 @@ def _cli_subprocess(*args, timeout):
 
 
 def test_1e5_tiny_islands_finish_or_fail_in_bounded_time(tmp_path):
-    """10^5 rings of a millionth of a cell (600 018 vertices): build and check finish, or fail
-    cleanly, within 300 s each (a no-hang bound, in a subprocess with a timeout; speed targets live in
+    """10^5 rings of a millionth of a cell (600 018 vertices), each kept as a vertex at its level:
+    build and check finish, or fail cleanly, within 300 s each (a no-hang bound, in a subprocess with a timeout; speed targets live in
     benchmarks/). Measured on the 2-core VM: build 26 s (1.9 GB), check 9 s (0.6 GB; it was 82 s and
     4.8 GB, the faces sampled at the tiny rings' median segment)."""
     src = tmp_path / "islands.gpkg"
     subprocess.run([sys.executable, "-c", ISLANDS, "100000", str(src)], check=True, timeout=120)
     res, secs = _cli_subprocess("check", src, timeout=300)
-    assert res.returncode == 0 and "clean: 100009 lines" in res.stderr, res.stderr[-2000:]
+    # each ring, no wider than the thinning tolerance, is kept as a vertex at its level (a repair, listed)
+    assert res.returncode == 1 and "build would repair 100000 (ring 100000)" in res.stderr, res.stderr[-2000:]
     out = tmp_path / "dtm.tif"
     res, secs = _cli_subprocess("build", src, "-o", out, "--resolution", 1, "-q", timeout=300)
     print(f"10^5 tiny islands: exit {res.returncode} in {secs:.0f} s")

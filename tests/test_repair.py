@@ -184,6 +184,24 @@ def test_thinning_keeps_every_dropped_vertex_within_the_tolerance_of_its_line():
     assert shapely.distance(thinned, shapely.points(shapely.get_coordinates(dense))).max() <= 0.05 + 1e-9
 
 
+def test_a_ring_no_wider_than_the_thinning_tolerance_is_a_vertex_at_its_level_whatever_the_extent():
+    # gdal_contour's ring around a cell at the level: four vertices millimetres apart. The merge tolerance
+    # (a fraction of the map's diagonal) made it a vertex in a large map and left it a ring in a small one
+    micro = shapely.LineString([(50.00007, 50.0), (50.0, 49.9997), (49.9975, 50.0), (50.0, 50.00008), (50.00007, 50.0)])
+    for size in (100.0, 60.0, 4000.0):  # the sheet, and maps of other extents around it
+        corner = shapely.LineString([(0.0, 0.0), (size, size)]) if size > 100 else shapely.LineString([(0, 0), (1, 0)])
+        cs = from_lines([micro, ring(50, 50, 20), corner], [30.0, 20.0, 10.0])
+        out = thin(cs, 0.1)
+        kept = [r for r in out.log if r.kind == "ring" and r.message.endswith("kept as a vertex at its level")]
+        assert len(kept) == 1 and kept[0].level == 30.0, (size, out.log)
+        assert abs(kept[0].x - 50.0) < 0.01 and abs(kept[0].y - 50.0) < 0.01
+        assert 30.0 not in out.levels  # the ring itself is gone: a vertex stands for it
+        spots = contourdtm.pipeline.ring_spots(out)
+        np.testing.assert_allclose(spots.z, [30.0])
+        assert out.repairs["rings kept as a thin ring or a vertex at their level"] >= 1
+    assert thin(cs, 0.0) is cs  # no thinning: every ring as it is
+
+
 def test_dense_input_gives_a_tin_near_the_clean_maps_size():
     rings = [ring(50, 50, r, n=48) for r in (10, 20, 30, 40)]
     levels = [40.0, 30.0, 20.0, 10.0]

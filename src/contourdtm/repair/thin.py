@@ -5,7 +5,7 @@ import numpy as np
 import shapely
 
 from ..checks import intersecting_lines
-from ..contours import ContourSet, from_lines
+from ..contours import KEPT_AS_VERTEX, ContourSet, Repair, from_lines
 from .common import log, merge_distance
 from .polyline import locate
 
@@ -24,6 +24,15 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     lose its area keeps its vertices too. Not a repair (nothing was wrong): counted in
     ``repairs["vertices thinned"]``, not logged per vertex.
 
+    A ring no wider than ``tolerance`` (its box's diagonal) says no more than a vertex at its level,
+    and is kept as one (class ``ring``, as :func:`contourdtm.contours.from_lines` keeps the rings too
+    small to triangulate: the pipeline makes it a spot height). Else whether such a ring stayed a
+    ring would depend on the map's extent: from_lines merges vertices within the merge tolerance, a
+    fraction of the map's diagonal, so a ring of a few millimetres (gdal_contour's, around a cell at
+    the level) became a vertex in a whole map and stayed a ring of three vertices in a sheet cut
+    from it (benchmarks/fidelity.py's hills: the top's summit 1 m apart, 5.4 % of the interval, 5
+    band widths inside the sheet's frame).
+
     Returns
     -------
     ContourSet
@@ -32,6 +41,7 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     cs = contours
     if not tolerance > 0 or cs.n_lines == 0:
         return cs
+    cs = _tiny_rings(cs, tolerance)
     geoms = cs.geometries()
     thinned = shapely.simplify(geoms, tolerance, preserve_topology=False)
     nv0 = shapely.get_num_coordinates(geoms)
@@ -81,6 +91,31 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     rep[f"vertices thinned (within {tolerance:g})"] = n_drop
     log.info("contours: %d of %d vertices thinned within %g along their lines", n_drop, cs.n_vertices, tolerance)
     return ContourSet(out.coords, out.offsets, out.levels, out.fids, out.closed, out.origin, out.crs, rep, cs.log)
+
+
+def _tiny_rings(cs: ContourSet, tolerance: float) -> ContourSet:
+    """``cs`` without its rings no wider than ``tolerance``, each recorded as kept as a vertex at its
+    level (at its first vertex) (:func:`thin`)."""
+    o = cs.offsets
+    lo = np.minimum.reduceat(cs.coords, o[:-1], axis=0) if cs.n_vertices else np.zeros((0, 2))
+    hi = np.maximum.reduceat(cs.coords, o[:-1], axis=0) if cs.n_vertices else np.zeros((0, 2))
+    tiny = cs.closed & (np.hypot(*(hi - lo).T) <= tolerance)
+    if not tiny.any():
+        return cs
+    records = tuple(Repair("ring", int(cs.fids[k]), None, *(cs.coords[o[k]] + cs.origin), float(cs.levels[k]),
+                           f"a ring of level {cs.levels[k]:g} no wider than {tolerance:g}: {KEPT_AS_VERTEX}")
+                    for k in np.flatnonzero(tiny))
+    log.warning("contours: %d rings no wider than %g kept as a vertex at their level (features %s%s; e.g. at "
+                "(%.3f, %.3f))", len(records), tolerance, ", ".join(str(r.fid) for r in records[:10]),
+                ", ..." if len(records) > 10 else "", records[0].x, records[0].y)
+    keep = ~tiny
+    out = from_lines(cs.geometries()[keep], cs.levels[keep], fids=cs.fids[keep], crs=cs.crs, origin=cs.origin,
+                     join=False)
+    rep = dict(cs.repairs)
+    key = "rings kept as a thin ring or a vertex at their level"
+    rep[key] = rep.get(key, 0) + len(records)
+    return ContourSet(out.coords, out.offsets, out.levels, out.fids, out.closed, out.origin, out.crs, rep,
+                      cs.log + records + out.log)
 
 
 def _pinned(line, at, tolerance):
