@@ -8,8 +8,8 @@ import sys
 
 import click
 
-from .options import (field_opt, handle_errors, interval_opt, layer_opt, overwrite_opt, repair_kwargs, setup_logging,
-                      verbosity)
+from .options import (field_opt, handle_errors, interval_opt, layer_opt, overwrite_opt, repair_kwargs, repair_opts,
+                      setup_logging, verbosity)
 
 log = logging.getLogger("contourdtm")
 
@@ -258,15 +258,7 @@ def _fmt_bytes(n):
 @click.option("--strict", is_flag=True, help="Refuse (exit 2, located) the contours' repairs that change their lines "
               "(self, overlap, touch, cross) and a spot height that contradicts its face, instead of repairing or "
               "skipping them with a warning.")
-@click.option("--refuse", "refuse", multiple=True, metavar="CLASS",
-              type=click.Choice(["self", "overlap", "touch", "join", "cross", "gap", "frame", "ring"]),
-              help="Refuse this class of repair (repeatable; the classes: docs/repairs.md).")
-@click.option("--repair-tolerance", type=float, default=None, metavar="D",
-              help="Map units (default: the cell size): a loop a line makes of itself smaller than this is dropped; "
-              "a stretch moved off a contour it crossed stays a hundredth of it away.")
-@click.option("--thin-tolerance", type=float, default=None, metavar="D",
-              help="Thin the vertices along each contour within this (default: a hundredth of the cell; 0: keep "
-              "every vertex). Each vertex dropped lies within it of a TIN edge at its level.")
+@repair_opts
 @click.option("--snap-tolerance", type=float, default=None,
               help="Join line ends of one level closer than this, extend ends this close to the frame to it, and "
               "straighten last segments this short perpendicular to it (gdal_contour's border stubs) (default: the "

@@ -47,12 +47,13 @@ def repair_opts(f):
     (:func:`repair_kwargs`)."""
     f = click.option("--thin-tolerance", type=float, default=None, metavar="D",
                      help="Thin the vertices along each contour within this (default: build's fraction of the cell; "
-                     "0: keep every vertex). Each vertex dropped lies within it of a TIN edge at its level.")(f)
+                     "0: keep every vertex). Each vertex dropped lies within it of a TIN edge at its level; a ring no wider "
+                     "than it is kept as a vertex at its level.")(f)
     f = click.option("--repair-tolerance", type=float, default=None, metavar="D",
                      help="Map units (default: the cell size): a loop a line makes of itself smaller than this is "
                      "dropped; a stretch moved off a contour it crossed stays a hundredth of it away.")(f)
     f = click.option("--refuse", "refuse", multiple=True, metavar="CLASS", type=click.Choice(REFUSABLE),
-                     help="Refuse this class of repair (repeatable): see docs/repairs.md.")(f)
+                     help="Refuse this class of repair (repeatable; the classes: docs/repairs.md).")(f)
     return f
 
 

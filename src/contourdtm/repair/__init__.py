@@ -36,7 +36,8 @@ frame      line ends within the snap tolerance of the frame: extended to it;
            straight to the frame instead (:func:`contourdtm.contours.extend_to_frame`)
 ring       a ring too small to triangulate: kept as a vertex at its level;
            one collapsed to a segment: kept as a thin ring around it
-           (:func:`contourdtm.contours.from_lines`)
+           (:func:`contourdtm.contours.from_lines`); a ring no wider than the
+           thinning tolerance: kept as a vertex at its level (:func:`thin`)
 vertex     consecutive vertices within the merge tolerance, spikes: merged
            (:func:`contourdtm.contours.from_lines`; one warning for all)
 =========  ====================================================================
