@@ -20,11 +20,10 @@ from .types import MERGE_TOL, ContourSet, Repair
 STUB_ANGLE = 1.0
 
 #: A line end is continued straight to the frame (:func:`extend_to_frame`) if that takes at most this
-#: many tolerances of line: from half a cell inside (a tracer's last cell centres), a line that meets
-#: the frame at 7 degrees or more. Measured on accuracy.py's plane + cone (every other synthetic case
-#: unchanged): RMSE 1.19 % CI with 2 (the nearest frame point for the 6 ends at smaller angles), 1.04
-#: with 4 and 8.
-REACH = 4.0
+#: many tolerances of line. Measured on accuracy.py's and realworld.py's maps (RMSE % CI; with 4): the
+#: plane + cone 1.19 (1.04), topobathy traced by skimage and contourpy 20.13 and 20.14 (20.16, 20.09),
+#: the clean maps the same; the simpler rule, and the same for both kinds of end, kept.
+REACH = 2.0
 
 
 def snap_gaps(contours: ContourSet, tolerance: float, frame: Sequence[float] | None = None) -> ContourSet:
@@ -133,11 +132,9 @@ def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[floa
     ending on the map frame" (section "Preprocessing of contours"), and a line
     end left inside the map is a dangle the frame rule (Fig. 8) cannot close.
     An open-line end at most ``tolerance`` from the frame (and not on it) gets
-    one more vertex on the frame: where the line, continued straight in the
-    direction of its last ``tolerance`` (at least its last segment; a
-    near-duplicate vertex at the end says nothing of it), meets the frame, if
-    that is within :data:`REACH` tolerances; else the nearest point of the frame. No
-    vertex is moved.
+    one more vertex on the frame: where its last segment, continued straight,
+    meets the frame, if that is within :data:`REACH` tolerances; else the
+    nearest point of the frame. No vertex is moved.
 
     gdal_contour instead reaches the frame with a stub: from the line's last
     point on the outermost cell centres, a segment perpendicular to the
@@ -151,9 +148,10 @@ def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[floa
     the frame whose last segment is at most ``tolerance`` long and within
     :data:`STUB_ANGLE` of the frame's normal, on a line of three vertices or
     more, is taken for such a stub: the end vertex is moved along the frame
-    to where the line before the stub, continued straight (as above), meets the frame,
-    if that is within :data:`REACH` tolerances of the stub's inner vertex (else the
-    stub stays: it is what the nearest-point rule above would make).
+    to where the segment before the stub, continued straight, meets the
+    frame, if that is within :data:`REACH` tolerances of the stub's inner
+    vertex (else the stub stays: it is what the nearest-point rule above
+    would make).
 
     An extension or a straightened stub that would cross or touch another
     contour (or another extension) is not made; a line end left short of the
@@ -199,10 +197,9 @@ def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[floa
     along = np.abs(np.einsum("ij,ij->i", stub, normal))
     is_stub = long_ & (np.abs(dist.min(axis=1)) <= ftol) & (length > ftol) & (length <= tolerance) & \
         (along >= np.cos(np.radians(STUB_ANGLE)) * length)
-    # the stub's inner vertex takes the end's place: straight on from the line before the stub
-    inner_at = np.where(is_stub, prev, last)
-    inner = c[inner_at]
-    d = inner - c[_back(c, o, op, inner_at, tolerance)]
+    # the stub's inner vertex takes the end's place: straight on from the segment before the stub
+    inner = np.where(is_stub[:, None], c[prev], e)
+    d = inner - c[np.where(is_stub, np.clip(np.r_[o[op] + 2, o[op + 1] - 3], 0, len(c) - 1), prev)]
     dist_in = _frame_distances(inner, frame)
     near = ~is_stub & (dist.min(axis=1) > ftol) & (dist.min(axis=1) <= tolerance) & (dist.min(axis=1) >= -ftol)
     if not (near | is_stub).any():
@@ -276,21 +273,6 @@ def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[floa
                                  [cs.levels[owner[k]] for k in ext])
         count(out.repairs, f"line ends within {tolerance:g} of the frame extended to it", len(ext))
     return replace(out, log=out.log + tuple(records))
-
-
-def _back(c, o, op, at, length):
-    """For each end vertex ``at`` of the open lines ``op`` (their first ends, then their last), the
-    vertex of its line at least ``length`` back along the line from it (at least the next one; at
-    most the line's other end)."""
-    seg = np.hypot(*np.diff(c, axis=0).T)
-    seg[o[1:-1] - 1] = 0.0  # no length between one line and the next
-    run = np.r_[0.0, np.cumsum(seg)]  # arc length, monotone over all the lines
-    n = len(op)
-    first, end = np.r_[o[op], o[op]], np.r_[o[op + 1] - 1, o[op + 1] - 1]
-    fwd = np.arange(2 * n) < n  # a first end looks forward along its line, a last one backward
-    ahead = np.searchsorted(run, run[at] + length, side="left")
-    behind = np.searchsorted(run, run[at] - length, side="right") - 1
-    return np.where(fwd, np.clip(ahead, at + 1, end), np.clip(behind, first, at - 1))
 
 
 def _frame_distances(p, frame):
