@@ -222,7 +222,7 @@ def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[floa
     tree = shapely.STRtree(geoms)
     segs: list = []
     moved: dict = {}  # stub end vertex: its new place
-    made: list = []   # (k, segment) in the order made
+    made: list = []   # the ends brought to the frame, in the order of segs
     for k in np.flatnonzero(near | is_stub):
         seg = shapely.linestrings(np.stack([inner[k], target[k]]))
         hit = tree.query(seg, predicate="intersects")
@@ -269,7 +269,7 @@ def extend_to_frame(contours: ContourSet, tolerance: float, frame: Sequence[floa
         count(out.repairs, f"stubs of at most {tolerance:g} perpendicular to the frame straightened", len(moved))
     ext = [k for k in made if not is_stub[k]]
     if ext:
-        out, _ = merge_per_level(out, np.unique(owner[ext]), [segs[made.index(k)] for k in ext],
+        out, _ = merge_per_level(out, np.unique(owner[ext]), [sg for sg, k in zip(segs, made) if not is_stub[k]],
                                  [cs.levels[owner[k]] for k in ext])
         count(out.repairs, f"line ends within {tolerance:g} of the frame extended to it", len(ext))
     return replace(out, log=out.log + tuple(records))

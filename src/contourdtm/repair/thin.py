@@ -1,4 +1,5 @@
-"""Thinning of dense lines (issue 31, point 3): not a repair, a cost."""
+"""Thinning of dense lines (issue 31, point 3): not a repair, a cost; and the rings no wider than its
+tolerance, kept as vertices at their level (class ``ring``)."""
 from __future__ import annotations
 
 import numpy as np
@@ -21,7 +22,7 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     comes within the merge tolerance of it (where the triangulation sees them meet), its vertices there
     stay and the pieces between them are thinned; a line that the thinning makes meet another more, or
     come nearer it, or cross itself where it did not before, keeps all its vertices. A ring that would
-    lose its area keeps its vertices too. Not a repair (nothing was wrong): counted in
+    lose its area keeps its vertices too. The thinning is not a repair (nothing was wrong): counted in
     ``repairs["vertices thinned"]``, not logged per vertex.
 
     A ring no wider than ``tolerance`` (its box's diagonal) says no more than a vertex at its level,
