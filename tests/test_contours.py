@@ -426,31 +426,48 @@ def test_extend_to_frame_leaves_far_ends_ends_on_the_frame_and_blocked_ends():
     assert extend_to_frame(cs, 0.0, FRAME) is cs
 
 
-def test_plane_traced_short_of_the_frame_is_replicated_up_to_it():
-    # a plane traced by contourpy from cell centres: every line stops half a
-    # cell inside the grid; extended, the map's border is as good as its middle
+def _traced_plane(stubs):
+    """A plane traced by contourpy from the cell centres of a 80 x 80 grid of 5 m cells: every line stops
+    half a cell inside the grid; with ``stubs``, each goes on to the frame perpendicular to it, as
+    gdal_contour's do. Returns the contours, the grid and the plane at the cell centres."""
     import contourpy
 
     from contourdtm.grid import spec_from_bounds
 
     cell, n = 5.0, 80
+    size = n * cell
     x = (np.arange(n) + 0.5) * cell
     X, Y = np.meshgrid(x, x[::-1])
     Z = 0.1 * X + 0.05 * Y
+
+    def stub(p):  # the nearest point of the frame
+        q = np.array(p, dtype=float)
+        k = int(np.argmin([q[0], size - q[0], q[1], size - q[1]]))
+        q[k // 2] = (0.0, size)[k % 2]
+        return q
+
     gen = contourpy.contour_generator(X, Y, Z)
     lines, lv = [], []
     for L in np.arange(5.0, 60.0, 5.0):
         for ln in gen.lines(L):
-            lines.append(shapely.LineString(ln))
+            lines.append(shapely.LineString(np.vstack([stub(ln[0]), ln, stub(ln[-1])]) if stubs else ln))
             lv.append(L)
-    cs = from_lines(lines, lv)
-    spec = spec_from_bounds((0, 0, n * cell, n * cell), cell)
-    err = {}
-    for name, c in (("as traced", cs), ("extended", extend_to_frame(cs, cell, spec.bounds))):
-        tin = contourdtm.build_tin(c, frame=spec.bounds, spacing=cell, interval=5.0)
-        e = tin.grid(like=spec).values - Z
-        inner = (Z > 5) & (Z < 55)  # between the first and last contours (the corners beyond are extrapolated)
-        err[name] = np.abs(e[inner]).max()
+    return from_lines(lines, lv), spec_from_bounds((0, 0, size, size), cell), Z
+
+
+def _plane_error(cs, spec, Z):
+    """The largest error of the TIN of ``cs`` on the plane ``Z``, between its first and last contours
+    (the corners beyond are extrapolated)."""
+    tin = contourdtm.build_tin(cs, frame=spec.bounds, spacing=spec.resolution[0], interval=5.0)
+    inner = (Z > 5) & (Z < 55)
+    return np.abs(tin.grid(like=spec).values - Z)[inner].max()
+
+
+def test_plane_traced_short_of_the_frame_is_replicated_up_to_it():
+    # extended, the map's border is as good as its middle
+    cs, spec, Z = _traced_plane(stubs=False)
+    err = {name: _plane_error(c, spec, Z) for name, c in (("as traced", cs),
+                                                            ("extended", extend_to_frame(cs, 5.0, spec.bounds)))}
     assert err["extended"] < 0.01 * 5.0 < err["as traced"], err
 
 
@@ -479,40 +496,11 @@ def test_extend_to_frame_leaves_lines_that_meet_the_frame_as_drawn():
 
 
 def test_plane_traced_by_gdal_contour_is_replicated_up_to_the_frame():
-    # the contourpy plane above, with gdal_contour's stubs: perpendicular from the last cell centres
-    # to the frame. Kept, a stub lies off its level by the gradient times half a cell, and the frame's
-    # continuation carries that along the frame; straightened, the border is as good as the middle
-    import contourpy
-
-    from contourdtm.grid import spec_from_bounds
-
-    cell, n = 5.0, 80
-    x = (np.arange(n) + 0.5) * cell
-    X, Y = np.meshgrid(x, x[::-1])
-    Z = 0.1 * X + 0.05 * Y
-    gen = contourpy.contour_generator(X, Y, Z)
-    size = n * cell
-
-    def stub(p):
-        q = np.array(p, dtype=float)
-        d = np.array([q[0], size - q[0], q[1], size - q[1]])
-        k = int(np.argmin(d))
-        q[k // 2] = (0.0, size)[k % 2]
-        return q
-
-    lines, lv = [], []
-    for L in np.arange(5.0, 60.0, 5.0):
-        for ln in gen.lines(L):
-            lines.append(shapely.LineString(np.vstack([stub(ln[0]), ln, stub(ln[-1])])))
-            lv.append(L)
-    cs = from_lines(lines, lv)
-    spec = spec_from_bounds((0, 0, size, size), cell)
-    err = {}
-    for name, c in (("with stubs", cs), ("straightened", extend_to_frame(cs, cell, spec.bounds))):
-        tin = contourdtm.build_tin(c, frame=spec.bounds, spacing=cell, interval=5.0)
-        e = tin.grid(like=spec).values - Z
-        inner = (Z > 5) & (Z < 55)
-        err[name] = np.abs(e[inner]).max()
+    # kept, a stub lies off its level by the gradient times half a cell, and the frame's continuation
+    # carries that along the frame; straightened, the border is as good as the middle
+    cs, spec, Z = _traced_plane(stubs=True)
+    err = {name: _plane_error(c, spec, Z) for name, c in (("with stubs", cs),
+                                                            ("straightened", extend_to_frame(cs, 5.0, spec.bounds)))}
     assert err["straightened"] < 0.01 * 5.0 < err["with stubs"], err
 
 
