@@ -14,6 +14,7 @@ from contourdtm.contours import from_lines
 from contourdtm.errors import InputError
 from contourdtm.pipeline import prepare_contours
 from contourdtm.repair import CUT, classes_of, cut_apart, rebuild_levels, thin, untangle
+from contourdtm.repair.thin import LATTICE
 
 FRAME = (0.0, 0.0, 100.0, 100.0)
 
@@ -202,6 +203,24 @@ def test_a_ring_no_wider_than_the_thinning_tolerance_is_a_vertex_at_its_level_wh
     assert thin(cs, 0.0) is cs  # no thinning: every ring as it is
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.floats(0.05, 0.95))
+def test_thinning_a_line_cut_shorter_keeps_the_same_vertices_beyond_the_cut(seed, where):
+    """A sheet cut from a map: the part of a line beyond the first lattice line past the cut is thinned
+    as in the whole line (Douglas-Peucker alone starts from the line's ends)."""
+    rng = np.random.default_rng(seed)
+    n = 400
+    xy = np.column_stack([np.linspace(0.0, 300.0, n), np.cumsum(rng.normal(0.0, 0.05, n))])
+    whole = thin(from_lines([shapely.LineString(xy)], [10.0]), 0.01)
+    k = int(where * n)
+    part = thin(from_lines([shapely.LineString(xy[k:])], [10.0]), 0.01)
+    beyond = (np.floor(xy[k, 0] / (LATTICE * 0.01)) + 1) * LATTICE * 0.01  # the first lattice line past the cut
+    w = whole.coords + whole.origin
+    p = part.coords + part.origin
+    assert (w[:, 0] >= beyond).sum() >= 3
+    np.testing.assert_allclose(w[w[:, 0] >= beyond], p[p[:, 0] >= beyond])
+
+
 def test_dense_input_gives_a_tin_near_the_clean_maps_size():
     rings = [ring(50, 50, r, n=48) for r in (10, 20, 30, 40)]
     levels = [40.0, 30.0, 20.0, 10.0]
@@ -347,7 +366,13 @@ def test_thinning_keeps_the_vertices_of_a_line_another_comes_a_rounding_near():
     assert np.hypot(*(kept - a.coords[3]).T).min() < 1e-9 and len(kept) < 13
     assert shapely.distance(cs.geometries()[0], cs.geometries()[1]) == pytest.approx(1e-12, abs=1e-13)
     far = thin(from_lines([a, shapely.LineString([(60, 100), (60, 0)])], [10.0, 10.0]), 0.04)
-    assert far.offsets[1] - far.offsets[0] == 2  # with no line near, the straight run is thinned
+    # with no line near, the straight run is thinned to its ends and the vertices that begin a square
+    # of the thinning's lattice
+    xy = np.array(a.coords)
+    sq = np.floor(xy / (LATTICE * 0.04))
+    pins = xy[np.r_[True, (sq[1:] != sq[:-1]).any(axis=1)] | (np.arange(len(xy)) == len(xy) - 1)]
+    np.testing.assert_allclose(far.coords[far.offsets[0]:far.offsets[1]] + far.origin, pins)
+    assert 2 < len(pins) < 13
 
 
 def test_two_jittered_copies_of_one_line_that_meet_many_times_are_mended_everywhere():

@@ -12,13 +12,23 @@ from .polyline import locate
 
 __all__ = ["thin"]
 
+#: The side of the lattice, in tolerances, whose lines anchor the thinning (:func:`thin`): 10 cells at
+#: build's default tolerance, a hundredth of the cell.
+LATTICE = 1000
+
 
 def thin(contours: ContourSet, tolerance: float) -> ContourSet:
     """Thin the vertices along each line within ``tolerance`` (issue 31, point 3: dense input costs
     what its information costs).
 
     Douglas–Peucker (``shapely.simplify`` without topology preservation: each vertex dropped lies
-    within ``tolerance`` of the segment that replaces it), line by line. Where a line meets another, or
+    within ``tolerance`` of the segment that replaces it), line by line, piece by piece between the
+    vertices where a line enters a new square of a lattice of :data:`LATTICE` tolerances in map
+    coordinates, which stay. Douglas–Peucker starts from a line's ends, so that a line cut shorter (a
+    sheet cut from the map) kept other vertices all along: benchmarks/fidelity.py's franke, clipped,
+    differed from the whole map by up to 5.9 % of the interval 9.7 band widths inside the sheet (0.0
+    at that cell without the thinning), where the smooth surface curved other triangles. The
+    lattice's squares are the same for any extent. Where a line meets another, or
     comes within the merge tolerance of it (where the triangulation sees them meet), its vertices there
     stay and the pieces between them are thinned; a line that the thinning makes meet another more, or
     come nearer it, or cross itself where it did not before, keeps all its vertices. A ring that would
@@ -44,7 +54,7 @@ def thin(contours: ContourSet, tolerance: float) -> ContourSet:
         return cs
     cs = _tiny_rings(cs, tolerance)
     geoms = cs.geometries()
-    thinned = shapely.simplify(geoms, tolerance, preserve_topology=False)
+    thinned = _simplified(geoms, tolerance)
     nv0 = shapely.get_num_coordinates(geoms)
     nv1 = shapely.get_num_coordinates(thinned)
     ok = ~shapely.is_empty(thinned) & (nv1 >= np.where(cs.closed, 4, 2))
@@ -119,11 +129,45 @@ def _tiny_rings(cs: ContourSet, tolerance: float) -> ContourSet:
                       cs.log + records + out.log)
 
 
+def _lattice_starts(xy, index, tolerance):
+    """Whether each vertex ``xy`` (of the lines ``index``) begins a piece of :func:`thin`: the first
+    of its line, or the first in a new square of the lattice."""
+    sq = np.floor(xy / (LATTICE * tolerance))
+    return np.r_[True, (sq[1:] != sq[:-1]).any(axis=1) | (index[1:] != index[:-1])]
+
+
+def _simplified(geoms, tolerance):
+    """Douglas–Peucker within ``tolerance`` of each line of ``geoms``, piece by piece between the
+    vertices of :func:`_lattice_starts`, each piece ending where the next begins."""
+    xy, li = shapely.get_coordinates(geoms, return_index=True)
+    if not len(xy):
+        return geoms
+    start = np.flatnonzero(_lattice_starts(xy, li, tolerance))
+    piece = np.cumsum(_lattice_starts(xy, li, tolerance)) - 1  # of each vertex
+    # a piece's last vertex is the next one's first, on the same line
+    shared = start[1:][li[start[1:]] == li[start[1:] - 1]]
+    idx = np.r_[np.arange(len(xy)), shared]
+    pid = np.r_[piece, piece[shared] - 1]
+    order = np.lexsort((idx, pid))
+    idx, pid = idx[order], pid[order]
+    keep = np.bincount(pid, minlength=len(start))[pid] >= 2  # a line's last vertex alone in its square
+    used, compact = np.unique(pid[keep], return_inverse=True)  # only ends the piece before
+    pieces = shapely.simplify(shapely.linestrings(xy[idx[keep]], indices=compact), tolerance,
+                              preserve_topology=False)
+    pxy, pk = shapely.get_coordinates(pieces, return_index=True)
+    owner = li[start[used]][pk]  # the line of each coordinate of the pieces
+    first = np.r_[True, pk[1:] != pk[:-1]]  # a piece's first coordinate: the last of the piece before,
+    new_line = np.r_[True, owner[1:] != owner[:-1]]  # unless the piece begins its line
+    take = ~first | new_line
+    return shapely.linestrings(pxy[take], indices=owner[take])
+
+
 def _pinned(line, at, tolerance):
     """``line`` thinned (Douglas-Peucker within ``tolerance``) piece by piece between its vertices
-    ``at``, which stay."""
+    ``at`` and those of :func:`_lattice_starts`, which stay."""
     c = shapely.get_coordinates(line)
-    cuts = sorted({0, len(c) - 1, *at})
+    lattice = np.flatnonzero(_lattice_starts(c, np.zeros(len(c), np.int64), tolerance))
+    cuts = sorted({0, len(c) - 1, *at, *lattice.tolist()})
     parts = [shapely.get_coordinates(shapely.simplify(shapely.LineString(c[p:q + 1]), tolerance,
                                                       preserve_topology=False)) for p, q in zip(cuts[:-1], cuts[1:])]
     return shapely.LineString(np.vstack([parts[0]] + [q[1:] for q in parts[1:]]))
