@@ -6,6 +6,7 @@ import numpy as np
 import shapely
 
 from ..checks import intersecting_lines
+from .._jit import numba
 from ..contours import KEPT_AS_VERTEX, ContourSet, Repair, from_lines
 from .common import log, merge_distance
 from .polyline import locate
@@ -138,28 +139,59 @@ def _lattice_starts(xy, index, tolerance):
 
 def _simplified(geoms, tolerance):
     """Douglas–Peucker within ``tolerance`` of each line of ``geoms``, piece by piece between the
-    vertices of :func:`_lattice_starts`, each piece ending where the next begins."""
+    vertices of :func:`_lattice_starts`, each piece ending where the next begins (:func:`_douglas_peucker`:
+    GEOS's, on all the pieces in one pass rather than a geometry per piece)."""
     xy, li = shapely.get_coordinates(geoms, return_index=True)
     if not len(xy):
         return geoms
     start = np.flatnonzero(_lattice_starts(xy, li, tolerance))
-    piece = np.cumsum(_lattice_starts(xy, li, tolerance)) - 1  # of each vertex
-    # a piece's last vertex is the next one's first, on the same line
-    shared = start[1:][li[start[1:]] == li[start[1:] - 1]]
-    idx = np.r_[np.arange(len(xy)), shared]
-    pid = np.r_[piece, piece[shared] - 1]
-    order = np.lexsort((idx, pid))
-    idx, pid = idx[order], pid[order]
-    keep = np.bincount(pid, minlength=len(start))[pid] >= 2  # a line's last vertex alone in its square
-    used, compact = np.unique(pid[keep], return_inverse=True)  # only ends the piece before
-    pieces = shapely.simplify(shapely.linestrings(xy[idx[keep]], indices=compact), tolerance,
-                              preserve_topology=False)
-    pxy, pk = shapely.get_coordinates(pieces, return_index=True)
-    owner = li[start[used]][pk]  # the line of each coordinate of the pieces
-    first = np.r_[True, pk[1:] != pk[:-1]]  # a piece's first coordinate: the last of the piece before,
-    new_line = np.r_[True, owner[1:] != owner[:-1]]  # unless the piece begins its line
-    take = ~first | new_line
-    return shapely.linestrings(pxy[take], indices=owner[take])
+    last = np.r_[start[1:] - 1, len(xy) - 1]  # the piece's last vertex of its own square
+    end = np.where(np.r_[li[start[1:]] == li[start[1:] - 1], False], last + 1, last)  # ends where the next begins
+    keep = np.ones(len(xy), np.bool_)
+    _douglas_peucker(np.ascontiguousarray(xy, dtype=np.float64), start, end, float(tolerance), keep)
+    return shapely.linestrings(xy[keep], indices=li[keep])
+
+
+@numba.njit(cache=True, nogil=True)
+def _douglas_peucker(xy, start, end, tol, keep):  # pragma: no cover - compiled
+    """Clear ``keep`` at the vertices that Douglas–Peucker within ``tol`` drops from each piece
+    ``start[p]..end[p]`` of ``xy``, as GEOS's DouglasPeuckerLineSimplifier does: a vertex farthest
+    from the section's chord (the distance to the segment) splits it unless within ``tol``."""
+    stack = np.empty((max(len(xy), 1), 2), np.int64)
+    for p in range(len(start)):
+        top = 0
+        stack[0, 0], stack[0, 1] = start[p], end[p]
+        top = 1
+        while top:
+            top -= 1
+            i, j = stack[top, 0], stack[top, 1]
+            if j - i < 2:
+                continue
+            ax, ay, bx, by = xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1]
+            dx, dy = bx - ax, by - ay
+            len2 = dx * dx + dy * dy
+            dmax, kmax = -1.0, i
+            for k in range(i + 1, j):
+                px, py = xy[k, 0], xy[k, 1]
+                if len2 == 0.0:
+                    d = np.hypot(px - ax, py - ay)
+                else:
+                    r = ((px - ax) * dx + (py - ay) * dy) / len2
+                    if r <= 0.0:
+                        d = np.hypot(px - ax, py - ay)
+                    elif r >= 1.0:
+                        d = np.hypot(px - bx, py - by)
+                    else:
+                        d = abs(((ay - py) * dx - (ax - px) * dy) / len2) * np.sqrt(len2)
+                if d > dmax:
+                    dmax, kmax = d, k
+            if dmax <= tol:
+                for k in range(i + 1, j):
+                    keep[k] = False
+            else:
+                stack[top, 0], stack[top, 1] = i, kmax
+                stack[top + 1, 0], stack[top + 1, 1] = kmax, j
+                top += 2
 
 
 def _pinned(line, at, tolerance):
