@@ -8,7 +8,7 @@ import shapely
 from ..checks import intersecting_lines
 from .._jit import numba
 from ..contours import KEPT_AS_VERTEX, ContourSet, Repair, from_lines
-from .common import log, merge_distance
+from .common import log, merge_distance, rebuilt
 from .polyline import locate
 
 __all__ = ["thin"]
@@ -120,14 +120,10 @@ def _tiny_rings(cs: ContourSet, tolerance: float) -> ContourSet:
     log.warning("contours: %d rings no wider than %g kept as a vertex at their level (features %s%s; e.g. at "
                 "(%.3f, %.3f))", len(records), tolerance, ", ".join(str(r.fid) for r in records[:10]),
                 ", ..." if len(records) > 10 else "", records[0].x, records[0].y)
-    keep = ~tiny
-    out = from_lines(cs.geometries()[keep], cs.levels[keep], fids=cs.fids[keep], crs=cs.crs, origin=cs.origin,
-                     join=False)
-    rep = dict(cs.repairs)
+    out = rebuilt(cs, np.flatnonzero(tiny), [], [], [], records)
     key = "rings kept as a thin ring or a vertex at their level"
-    rep[key] = rep.get(key, 0) + len(records)
-    return ContourSet(out.coords, out.offsets, out.levels, out.fids, out.closed, out.origin, out.crs, rep,
-                      cs.log + records + out.log)
+    out.repairs[key] = out.repairs.get(key, 0) + len(records)  # rebuilt's dict: the set's own
+    return out
 
 
 def _lattice_starts(xy, index, tolerance):
@@ -137,14 +133,16 @@ def _lattice_starts(xy, index, tolerance):
     return np.r_[True, (sq[1:] != sq[:-1]).any(axis=1) | (index[1:] != index[:-1])]
 
 
-def _simplified(geoms, tolerance):
+def _simplified(geoms, tolerance, pins=None):
     """Douglas–Peucker within ``tolerance`` of each line of ``geoms``, piece by piece between the
-    vertices of :func:`_lattice_starts`, each piece ending where the next begins (:func:`_douglas_peucker`:
-    GEOS's, on all the pieces in one pass rather than a geometry per piece)."""
+    vertices of :func:`_lattice_starts` and the vertices ``pins`` (a mask of their coordinates, if
+    given), each piece ending where the next begins (:func:`_douglas_peucker`: GEOS's, on all the
+    pieces in one pass rather than a geometry per piece)."""
     xy, li = shapely.get_coordinates(geoms, return_index=True)
     if not len(xy):
         return geoms
-    start = np.flatnonzero(_lattice_starts(xy, li, tolerance))
+    begins = _lattice_starts(xy, li, tolerance)
+    start = np.flatnonzero(begins if pins is None else begins | pins)
     last = np.r_[start[1:] - 1, len(xy) - 1]  # the piece's last vertex of its own square
     end = np.where(np.r_[li[start[1:]] == li[start[1:] - 1], False], last + 1, last)  # ends where the next begins
     keep = np.ones(len(xy), np.bool_)
@@ -195,14 +193,10 @@ def _douglas_peucker(xy, start, end, tol, keep):  # pragma: no cover - compiled
 
 
 def _pinned(line, at, tolerance):
-    """``line`` thinned (Douglas-Peucker within ``tolerance``) piece by piece between its vertices
-    ``at`` and those of :func:`_lattice_starts`, which stay."""
-    c = shapely.get_coordinates(line)
-    lattice = np.flatnonzero(_lattice_starts(c, np.zeros(len(c), np.int64), tolerance))
-    cuts = sorted({0, len(c) - 1, *at, *lattice.tolist()})
-    parts = [shapely.get_coordinates(shapely.simplify(shapely.LineString(c[p:q + 1]), tolerance,
-                                                      preserve_topology=False)) for p, q in zip(cuts[:-1], cuts[1:])]
-    return shapely.LineString(np.vstack([parts[0]] + [q[1:] for q in parts[1:]]))
+    """``line`` thinned as :func:`_simplified` thins it, its vertices ``at`` staying too."""
+    pins = np.zeros(shapely.get_num_coordinates(line), np.bool_)
+    pins[list(at)] = True
+    return _simplified(np.array([line]), tolerance, pins)[0]
 
 
 def _nearer(geoms, thinned, a, b, eps) -> bool:
